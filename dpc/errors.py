@@ -1,0 +1,57 @@
+"""Error types of dpc. Every error a user can cause is a :class:`DpcError` with a
+message that says where and why, and an optional hint. The CLI prints them without
+a traceback and exits with :attr:`DpcError.exit_code`."""
+
+from __future__ import annotations
+
+
+class DpcError(Exception):
+    """Base of every error dpc reports to a user."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, hint: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.hint = hint
+
+    def __str__(self) -> str:
+        return self.message if not self.hint else f"{self.message}\n  hint: {self.hint}"
+
+
+class RecipeError(DpcError):
+    """A recipe (or a file it names) is malformed or invalid. Nothing has run."""
+
+    exit_code = 2
+
+
+class ConfigError(DpcError):
+    """A plugin's configuration is invalid (raised by factories and config schemas)."""
+
+    exit_code = 2
+
+
+class PluginError(DpcError):
+    """A plugin could not be loaded, is misdeclared, or clashes with another."""
+
+    exit_code = 2
+
+
+class DeviceError(DpcError):
+    """A device failed at run time (link lost, alarm, timeout)."""
+
+    exit_code = 4
+
+
+class TrackingLost(DeviceError):
+    """The tracker gave no usable frame within the allowed time."""
+
+
+class AbortError(DpcError):
+    """The correction of a hole was aborted by a safety rule; ``reason`` is for the report."""
+
+    exit_code = 5
+
+    def __init__(self, reason: str, hint: str | None = None) -> None:
+        super().__init__(reason, hint)
+        self.reason = reason

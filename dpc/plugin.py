@@ -1,0 +1,125 @@
+"""Writing a dpc plugin — the author quickstart.
+
+A plugin is a Python module that implements some of dpc's hooks
+(:mod:`dpc.hookspecs`), marked with :data:`hookimpl`, and is made known to dpc
+through the ``dpc`` entry-point group. dpc's own built-ins (the simulated cell,
+the controllers) are registered in exactly this way.
+
+1. Write the module::
+
+       # my_tracker/plugin.py
+       from pydantic import BaseModel, Field
+       from dpc.plugin import hookimpl, TrackerType
+
+       class MyTrackerConfig(BaseModel, extra="forbid"):
+           host: str = Field("127.0.0.1", description="address of the tracker bridge")
+           port: int = Field(5000, ge=1, le=65535, description="TCP port")
+
+       def make_tracker(config: MyTrackerConfig, context):
+           return MyTracker(config, clock=context.clock)   # satisfies dpc.devices.Tracker
+
+       @hookimpl
+       def dpc_trackers():
+           return [TrackerType(name="my_tracker", factory=make_tracker,
+                               config=MyTrackerConfig,
+                               description="My tracker over TCP")]
+
+2. Declare the entry point in your ``pyproject.toml``::
+
+       [project.entry-points.dpc]
+       my_tracker = "my_tracker.plugin"
+
+3. ``pip install -e .`` and check ``dpc plugins`` lists it. A recipe then uses it::
+
+       devices:
+         tracker: {plugin: my_tracker, config: {host: 10.0.0.5}}
+
+Rules the manager enforces: hook names must exist (a misspelled ``dpc_*`` function
+is an error, not silently ignored); a device name may be registered by one plugin
+only (a clash names both distributions); ``DPC_DISABLED_PLUGINS=name1,name2``
+(entry-point names) keeps plugins from loading. The config model is validated
+before your factory runs: a recipe with a bad key never reaches your code. Raise
+:class:`dpc.errors.ConfigError` from a factory for errors only the device can see.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import pluggy
+from pydantic import BaseModel
+
+PROJECT = "dpc"
+
+hookimpl = pluggy.HookimplMarker(PROJECT)
+"""Marker for hook implementations: decorate ``dpc_*`` functions with ``@hookimpl``."""
+
+
+class EmptyConfig(BaseModel, extra="forbid"):
+    """Config schema of a plugin that takes no options."""
+
+
+@dataclass(frozen=True)
+class DeviceType:
+    """A named device factory a plugin registers.
+
+    ``factory(config, context)`` receives an instance of ``config`` (validated from
+    the recipe) and a :class:`dpc.devices.DeviceContext`, and returns the device.
+    """
+
+    name: str
+    factory: Callable[[Any, Any], Any]
+    config: type[BaseModel] = EmptyConfig
+    description: str = ""
+
+    kind = "device"
+
+    def __post_init__(self) -> None:
+        if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
+            raise ValueError(f"{self.kind} name {self.name!r} must be a non-empty identifier")
+        if not callable(self.factory):
+            raise TypeError(f"{self.kind} {self.name!r}: factory is not callable")
+        if not (isinstance(self.config, type) and issubclass(self.config, BaseModel)):
+            raise TypeError(f"{self.kind} {self.name!r}: config must be a pydantic BaseModel class")
+
+
+@dataclass(frozen=True)
+class TrackerType(DeviceType):
+    """Registers a :class:`dpc.devices.Tracker` factory."""
+
+    kind = "tracker"
+
+
+@dataclass(frozen=True)
+class RobotType(DeviceType):
+    """Registers a :class:`dpc.devices.Robot` factory."""
+
+    kind = "robot"
+
+
+@dataclass(frozen=True)
+class ControllerType(DeviceType):
+    """Registers a :class:`dpc.devices.Controller` factory. The factory is called once
+    per job; the engine calls ``reset()`` before each hole."""
+
+    kind = "controller"
+
+
+@dataclass(frozen=True)
+class RegistrarType(DeviceType):
+    """Registers a :class:`dpc.devices.Registrar` factory."""
+
+    kind = "registrar"
+
+
+__all__ = [
+    "ControllerType",
+    "DeviceType",
+    "EmptyConfig",
+    "RegistrarType",
+    "RobotType",
+    "TrackerType",
+    "hookimpl",
+]
