@@ -1,0 +1,171 @@
+"""The records a run report is made of: one :class:`CycleRecord` per correction
+cycle (a row of ``log.csv``) and one :class:`HoleResult` per hole (an entry of
+``report.json``). Errors and corrections are in mm and degrees, in the user frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dpc.records import AXES, Correction, PoseError
+
+CYCLE_STATES: frozenset[str] = frozenset(
+    {"measure", "correct", "hold", "converged", "aborted", "inserted", "failed"}
+)
+"""What a correction cycle did (the ``state`` column of ``log.csv``)."""
+
+HOLE_STATUSES: frozenset[str] = frozenset({"inserted", "failed", "aborted"})
+"""How a hole ended."""
+
+RUN_STATUSES: frozenset[str] = frozenset({"completed", "aborted", "failed", "interrupted"})
+"""How a run ended (``report.json`` says ``"running"`` until it has)."""
+
+
+@dataclass(slots=True)
+class CycleRecord:
+    """One cycle of one hole's correction loop.
+
+    ``t_s`` is the time since the start of this hole's correction, ``clock_s`` the
+    job clock (simulated or real). ``error_measured`` is what the tracker saw,
+    ``error_true`` the ground truth where the cell knows it (the simulator does).
+    ``correction`` is the offset sent this cycle (None when none was sent),
+    ``pending_mm`` how much of the earlier offsets the robot had not yet consumed,
+    ``samples`` how many tracker frames the filter used.
+    """
+
+    round: int
+    hole: str
+    cycle: int
+    t_s: float
+    clock_s: float
+    state: str
+    error_measured: PoseError | None
+    error_true: PoseError | None
+    correction: Correction | None
+    pending_mm: float | None
+    samples: int
+
+
+@dataclass(slots=True)
+class HoleResult:
+    """How one hole of one round ended.
+
+    ``status`` is ``"inserted"``, ``"failed"`` or ``"aborted"``; ``reason`` says why
+    a hole was not inserted. ``time_to_tolerance_s`` is the time from the start of
+    the correction until the error was within tolerance (None if it never was).
+    ``cycles`` counts the correction cycles. Error dicts map each axis of
+    :data:`dpc.records.AXES` to mm or degrees; ``overshoot_pct`` to percent of the
+    initial error (see :func:`dpc.report.metrics.overshoot_pct`). ``insertion``
+    holds what is known about the insertion itself, e.g. the true lateral and angle
+    error of the pin at the hole.
+    """
+
+    round: int
+    id: str
+    status: str
+    reason: str | None
+    time_to_tolerance_s: float | None
+    cycles: int
+    overshoot_pct: dict[str, float]
+    final_error_measured: dict[str, float]
+    final_error_true: dict[str, float] | None
+    initial_error_measured: dict[str, float] | None = None
+    initial_error_true: dict[str, float] | None = None
+    insertion: dict | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.status not in HOLE_STATUSES:
+            raise ValueError(
+                f"hole {self.id!r}: status must be one of {sorted(HOLE_STATUSES)}, "
+                f"got {self.status!r}"
+            )
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (no NaN or infinity: those become None)."""
+        return {
+            "round": int(self.round),
+            "id": str(self.id),
+            "status": self.status,
+            "reason": self.reason,
+            "time_to_tolerance_s": json_safe(self.time_to_tolerance_s),
+            "cycles": int(self.cycles),
+            "overshoot_pct": axes_dict(self.overshoot_pct),
+            "final_error_measured": axes_dict(self.final_error_measured),
+            "final_error_true": axes_dict(self.final_error_true),
+            "initial_error_measured": axes_dict(self.initial_error_measured),
+            "initial_error_true": axes_dict(self.initial_error_true),
+            "insertion": json_safe(self.insertion),
+            "warnings": [str(w) for w in self.warnings],
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> HoleResult:
+        """The inverse of :meth:`to_json` (unknown keys are ignored)."""
+        return cls(
+            round=int(data["round"]),
+            id=str(data["id"]),
+            status=data["status"],
+            reason=data.get("reason"),
+            time_to_tolerance_s=data.get("time_to_tolerance_s"),
+            cycles=int(data.get("cycles", 0)),
+            overshoot_pct=dict(data.get("overshoot_pct") or {}),
+            final_error_measured=dict(data.get("final_error_measured") or {}),
+            final_error_true=data.get("final_error_true"),
+            initial_error_measured=data.get("initial_error_measured"),
+            initial_error_true=data.get("initial_error_true"),
+            insertion=data.get("insertion"),
+            warnings=list(data.get("warnings") or []),
+        )
+
+
+def axes_dict(values: Any) -> dict[str, float | None] | None:
+    """``{x, y, z, w, p, r: float}`` from a PoseError/Correction, a mapping or a
+    6-vector; None stays None, and NaN becomes None."""
+    if values is None:
+        return None
+    if isinstance(values, Mapping):
+        return {str(k): json_safe(_to_float(v)) for k, v in values.items()}
+    if hasattr(values, "as_dict"):
+        return {k: json_safe(float(v)) for k, v in values.as_dict().items()}
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if arr.shape != (len(AXES),):
+        raise ValueError(f"expected {len(AXES)} values ({','.join(AXES)}), got {arr.shape[0]}")
+    return {k: json_safe(float(v)) for k, v in zip(AXES, arr, strict=True)}
+
+
+def _to_float(v: Any) -> Any:
+    if isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool):
+        return float(v)
+    return v
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` made JSON-ready: NaN/±inf → None, numpy scalars and arrays → Python
+    numbers and lists, tuples → lists, paths → strings, mapping keys → strings."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return [json_safe(v) for v in value.tolist()]
+    if hasattr(value, "as_dict") and callable(value.as_dict):
+        return json_safe(value.as_dict())
+    if isinstance(value, (list, tuple, set, frozenset)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, Path):
+        return value.as_posix()
+    return str(value)

@@ -1,0 +1,347 @@
+"""The run report: ``log.csv`` written cycle by cycle as the run goes,
+``report.json`` rewritten (atomically) after every hole, plots at the end.
+
+An abort, a crash or Ctrl-C therefore leaves a log of every cycle that ran and a
+valid ``report.json`` (``"status": "running"``) of every hole that finished.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from dpc.errors import DpcError
+from dpc.records import AXES
+
+from .metrics import summary_stats
+from .records import RUN_STATUSES, CycleRecord, HoleResult, json_safe
+
+SCHEMA_VERSION = 1
+REPORT_FILE = "report.json"
+LOG_FILE = "log.csv"
+PLOTS_DIR = "plots"
+
+LOG_COLUMNS: tuple[str, ...] = (
+    "round",
+    "hole",
+    "cycle",
+    "t_s",
+    "clock_s",
+    "state",
+    "samples",
+    *(f"err_{a}" for a in AXES),
+    *(f"true_{a}" for a in AXES),
+    *(f"corr_{a}" for a in AXES),
+    "pending_mm",
+)
+"""The columns of ``log.csv``: ``err_*`` measured error, ``true_*`` ground truth
+(empty when unknown), ``corr_*`` the correction sent (empty when none)."""
+
+
+def _cell(value: float | int | None) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, int):
+        return str(value)
+    f = float(value)
+    return repr(f) if f == f and f not in (float("inf"), float("-inf")) else ""
+
+
+def _six(values) -> list[str]:
+    return [""] * len(AXES) if values is None else [_cell(float(v)) for v in values]
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` through a temporary file in the same
+    directory and ``os.replace``, so a reader never sees a half-written file.
+    NaN and infinity are written as null."""
+    text = json.dumps(json_safe(data), indent=2, allow_nan=False, ensure_ascii=False)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def error_text(exc: BaseException) -> str:
+    """The text a report gives for an exception: a DpcError's own message, else
+    ``Type: message``."""
+    if isinstance(exc, DpcError):
+        return str(exc)
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (KeyboardInterrupt)"
+    msg = str(exc)
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+class RunReport:
+    """The report of one ``dpc run`` in ``out_dir``.
+
+    ``log.csv`` is opened (with its header) and ``report.json`` written with status
+    ``"running"`` as soon as the report is created. Call :meth:`log_cycle` every
+    cycle, :meth:`add_hole` when a hole ends, :meth:`warn` for anything the reader
+    should know, and :meth:`finish` at the end. Used as a context manager, an
+    exception still finishes the report (status ``"failed"``, or ``"interrupted"``
+    on Ctrl-C) with the error text, and is re-raised; a block left normally without
+    :meth:`finish` finishes as ``"completed"``.
+
+    ``tolerance`` is ``(mm, deg)``. ``meta`` (anything JSON-able: versions, recipe
+    path, plugins) is stored under ``"meta"``. ``plots=False`` skips the plots (and
+    does not keep the cycle records in memory).
+    """
+
+    def __init__(
+        self,
+        out_dir: Path,
+        recipe: str,
+        seed: int | None,
+        tolerance: tuple[float, float],
+        meta: dict | None = None,
+        *,
+        plots: bool = True,
+    ) -> None:
+        self.out_dir = Path(out_dir)
+        self.recipe = str(recipe)
+        self.seed = None if seed is None else int(seed)
+        self.tolerance = (float(tolerance[0]), float(tolerance[1]))
+        self.meta = dict(meta or {})
+        self.make_plots = plots
+        self.warnings: list[str] = []
+        self.holes: list[HoleResult] = []
+        self.rows: dict[tuple[int, str], list[CycleRecord]] = {}
+        self.report_path = self.out_dir / REPORT_FILE
+        self.log_path = self.out_dir / LOG_FILE
+        self.plots_dir = self.out_dir / PLOTS_DIR
+        self._t0 = time.monotonic()
+        self._status = "running"
+        self._error: str | None = None
+        self._wall: float | None = None
+        self._sim: float | None = None
+        self._plots: list[Path] = []
+        self._hole_plots: dict[tuple[int, str], Path] = {}
+        self._paths: dict[str, Path] | None = None
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self._log = open(self.log_path, "w", newline="", encoding="utf-8")
+        except OSError as e:
+            raise DpcError(
+                f"{self.out_dir}: cannot write the run report: {e.strerror or e}",
+                hint="choose another output directory (--out)",
+            ) from e
+        self._csv = csv.writer(self._log)
+        self._csv.writerow(LOG_COLUMNS)
+        self._log.flush()
+        self._write_report()
+
+    # ------------------------------------------------------------------ run time
+
+    @property
+    def finished(self) -> bool:
+        return self._paths is not None
+
+    @property
+    def status(self) -> str:
+        return self._status
+
+    def log_cycle(self, rec: CycleRecord) -> None:
+        """Append one row to ``log.csv`` and flush it."""
+        if self._log.closed:
+            raise RuntimeError(f"{self.log_path}: the report is closed")
+        self._csv.writerow(
+            [
+                rec.round,
+                rec.hole,
+                rec.cycle,
+                _cell(rec.t_s),
+                _cell(rec.clock_s),
+                rec.state,
+                rec.samples,
+                *_six(rec.error_measured),
+                *_six(rec.error_true),
+                *_six(rec.correction),
+                _cell(rec.pending_mm),
+            ]
+        )
+        self._log.flush()
+        if self.make_plots:
+            self.rows.setdefault((int(rec.round), str(rec.hole)), []).append(rec)
+
+    def add_hole(self, result: HoleResult) -> None:
+        """Record a finished hole and rewrite ``report.json`` (status ``"running"``)."""
+        if self.finished:
+            raise RuntimeError(f"{self.report_path}: the report is already finished")
+        self.holes.append(result)
+        self._write_report()
+
+    def warn(self, msg: str) -> None:
+        """Add a run-level warning (kept in order, repeated messages once)."""
+        msg = str(msg)
+        if msg not in self.warnings:
+            self.warnings.append(msg)
+            self._write_report()
+
+    def finish(
+        self,
+        status: str,
+        wall_time_s: float,
+        sim_time_s: float | None,
+        error: str | None = None,
+    ) -> dict[str, Path]:
+        """Write the plots and the final ``report.json``; close the log.
+
+        ``status`` is ``"completed"``, ``"aborted"``, ``"failed"`` or
+        ``"interrupted"``. Returns the paths written: ``"report"``, ``"log"``, and
+        one per plot keyed by its file stem (``"round1_holeH2"``, ``"round1"``).
+        A plot that cannot be drawn becomes a warning, never a lost report.
+        Calling it again returns the same paths.
+        """
+        if self._paths is not None:
+            return dict(self._paths)
+        if status not in RUN_STATUSES:
+            raise ValueError(f"run status must be one of {sorted(RUN_STATUSES)}, got {status!r}")
+        self._status, self._error = status, error
+        self._wall, self._sim = float(wall_time_s), sim_time_s
+        self._close_log()
+        if self.make_plots:
+            self._draw_plots()
+        self._write_report()
+        paths = {"report": self.report_path, "log": self.log_path}
+        paths.update({p.stem: p for p in self._plots})
+        self._paths = paths
+        self.rows.clear()
+        return dict(paths)
+
+    def close(self) -> None:
+        """Close the log (idempotent). Does not finish the report: if :meth:`finish`
+        was not called, ``report.json`` keeps status ``"running"``."""
+        self._close_log()
+
+    def __enter__(self) -> RunReport:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool:
+        try:
+            if not self.finished:
+                wall = time.monotonic() - self._t0
+                if exc is None:
+                    self.finish("completed", wall, self._sim)
+                else:
+                    status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+                    self.finish(status, wall, self._sim, error_text(exc))
+        except Exception:
+            if exc is None:
+                raise
+        finally:
+            self.close()
+        return False
+
+    # ----------------------------------------------------------------- internals
+
+    def _close_log(self) -> None:
+        if not self._log.closed:
+            self._log.flush()
+            self._log.close()
+
+    def _draw_plots(self) -> None:
+        from .plots import plot_filename, plot_hole, plot_round_overview
+
+        results = {(h.round, str(h.id)): h for h in self.holes}
+        used: set[str] = set()
+        by_round: dict[int, dict[str, list[CycleRecord]]] = {}
+        for (rnd, hole), rows in self.rows.items():
+            if not rows:
+                continue
+            by_round.setdefault(rnd, {})[hole] = rows
+            name = plot_filename(rnd, hole)
+            n = 2
+            while name in used:
+                name = plot_filename(rnd, f"{hole}-{n}")
+                n += 1
+            used.add(name)
+            result = results.get((rnd, hole))
+            status = result.status if result else "unfinished"
+            title = f"{self.recipe} — round {rnd}, hole {hole}: {status}"
+            try:
+                path = plot_hole(
+                    rows,
+                    self.plots_dir / name,
+                    title,
+                    self.tolerance,
+                    result.time_to_tolerance_s if result else None,
+                )
+            except Exception as e:  # a plot must never cost the report
+                self.warnings.append(f"plot of round {rnd} hole {hole} failed: {error_text(e)}")
+                continue
+            self._plots.append(path)
+            self._hole_plots[(rnd, hole)] = path
+        for rnd, holes in sorted(by_round.items()):
+            if len(holes) < 2:
+                continue
+            try:
+                path = plot_round_overview(
+                    holes,
+                    self.plots_dir / f"round{rnd}.png",
+                    f"{self.recipe} — round {rnd}: error of every hole",
+                    self.tolerance,
+                )
+            except Exception as e:
+                self.warnings.append(f"overview plot of round {rnd} failed: {error_text(e)}")
+                continue
+            self._plots.append(path)
+
+    def _rel(self, path: Path) -> str:
+        return path.relative_to(self.out_dir).as_posix()
+
+    def to_json(self) -> dict[str, Any]:
+        """The content of ``report.json`` as it stands now."""
+        rounds: dict[int, list[dict[str, Any]]] = {}
+        for h in self.holes:
+            entry = h.to_json()
+            plot = self._hole_plots.get((h.round, str(h.id)))
+            if plot is not None:
+                entry["plot"] = self._rel(plot)
+            rounds.setdefault(int(h.round), []).append(entry)
+        times = [h.time_to_tolerance_s for h in self.holes if h.status == "inserted"]
+        wall = self._wall if self._wall is not None else time.monotonic() - self._t0
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "recipe": self.recipe,
+            "seed": self.seed,
+            "wall_time_s": wall,
+            "sim_time_s": self._sim,
+            "status": self._status,
+            "error": self._error,
+            "tolerance": {"position_mm": self.tolerance[0], "orientation_deg": self.tolerance[1]},
+            "warnings": list(self.warnings),
+            "summary": {
+                "holes": len(self.holes),
+                "inserted": sum(1 for h in self.holes if h.status == "inserted"),
+                "time_to_tolerance_s": summary_stats(times),
+            },
+            "rounds": [{"round": r, "holes": holes} for r, holes in sorted(rounds.items())],
+            "plots": [self._rel(p) for p in self._plots],
+            "log": LOG_FILE,
+            "meta": self.meta,
+        }
+
+    def _write_report(self) -> None:
+        write_json_atomic(self.report_path, self.to_json())
