@@ -6,7 +6,9 @@ a whole job runs in simulated time, much faster than real time and deterministic
 
 from __future__ import annotations
 
+import heapq
 import time
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 
@@ -45,20 +47,37 @@ class RealClock:
 
 
 class SimClock:
-    """Simulated time: ``sleep`` advances time instantly. Starts at ``start_s``."""
+    """Simulated time: ``sleep`` advances time instantly. Starts at ``start_s``.
+
+    Simulated devices may schedule callbacks with :meth:`call_at`; sleeping past a
+    callback's time first advances the clock to exactly that time and runs it, so a
+    simulated tracker can sample the world at its true exposure instants while the
+    engine sleeps (events run in time order; ties in scheduling order).
+    """
 
     simulated = True
 
     def __init__(self, start_s: float = 0.0) -> None:
         self._t = float(start_s)
+        self._events: list[tuple[float, int, Callable[[], None]]] = []
+        self._counter = 0
 
     def now(self) -> float:
         return self._t
 
+    def call_at(self, t_s: float, callback: Callable[[], None]) -> None:
+        """Run ``callback()`` when simulated time reaches ``t_s`` (now, if already past)."""
+        heapq.heappush(self._events, (max(t_s, self._t), self._counter, callback))
+        self._counter += 1
+
     def sleep(self, dt_s: float) -> None:
         if dt_s > 0:
-            self._t += dt_s
+            self.sleep_until(self._t + dt_s)
 
     def sleep_until(self, t_s: float) -> None:
+        while self._events and self._events[0][0] <= t_s:
+            t_event, _, callback = heapq.heappop(self._events)
+            self._t = max(self._t, t_event)
+            callback()
         if t_s > self._t:
             self._t = t_s

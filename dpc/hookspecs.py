@@ -93,3 +93,20 @@ def dpc_on_cycle(cycle: Any, job: Any) -> None:
     (time, measured and true error, correction, state). Keep it fast: it runs in the
     correction loop.
     """
+
+
+# ---------------------------------------------------------------------------
+# Command-line hooks: called when the ``dpc`` command builds its parser.
+# ---------------------------------------------------------------------------
+
+
+@hookspec
+def dpc_cli_commands(subparsers: Any) -> None:
+    """Add sub-commands to ``dpc``.
+
+    :param subparsers: the ``argparse`` sub-parsers action; add a parser with
+        ``p = subparsers.add_parser("name", help=...)`` and give it a handler with
+        ``p.set_defaults(handler=func)``, where ``func(args) -> int`` returns the exit
+        code. Import heavy libraries inside ``func``, not at module level, so that
+        ``dpc --help`` stays fast.
+    """

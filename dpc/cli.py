@@ -1,0 +1,177 @@
+"""The ``dpc`` command line.
+
+Exit codes: 0 success; 2 invalid recipe, config or plugin (nothing ran); 4 device
+failure; 5 a hole was aborted by a safety rule; 6 the job ran but a hole was not
+inserted; 130 interrupted; 1 internal error. Heavy libraries are imported only by
+the sub-commands (and plugins) that need them, so ``dpc --help`` answers at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from dpc import __version__
+from dpc.errors import DpcError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dpc",
+        description="Dynamic pose correction of industrial robots: run YAML recipes on real or simulated cells.",
+    )
+    p.add_argument("--version", action="version", version=f"dpc {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a recipe and write a report")
+    run.add_argument("recipe", type=Path, help="recipe YAML file")
+    run.add_argument("--seed", type=int, default=None, help="simulation seed (overrides the recipe's)")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                     help="override a recipe value, e.g. --set controller.config.gain=0.9 (repeatable)")
+    run.add_argument("--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)")
+    run.add_argument("--quiet", action="store_true", help="no progress display")
+
+    val = sub.add_parser("validate", help="check a recipe without running it")
+    val.add_argument("recipe", type=Path)
+    val.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+
+    sch = sub.add_parser("schema", help="print the recipe JSON Schema (for editors)")
+    sch.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
+
+    sub.add_parser("plugins", help="list installed plugins and what they provide")
+
+    rep = sub.add_parser("report", help="print the summary table of a run")
+    rep.add_argument("directory", type=Path)
+
+    _plugin_commands(sub)
+    return p
+
+
+def _plugin_commands(sub: argparse._SubParsersAction) -> None:
+    """Let plugins add sub-commands (hook ``dpc_cli_commands``)."""
+    from dpc.manager import get_manager
+
+    try:
+        get_manager().hook.dpc_cli_commands(subparsers=sub)
+    except DpcError as exc:  # a broken plugin must not take the whole CLI down
+        print(f"dpc: warning: plugin commands unavailable: {exc.message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        handler = getattr(args, "handler", None) or _COMMANDS[args.command]
+        return int(handler(args) or 0)
+    except DpcError as exc:
+        print(f"dpc: error: {exc.message}", file=sys.stderr)
+        if exc.hint:
+            print(f"  hint: {exc.hint}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("dpc: interrupted", file=sys.stderr)
+        return 130
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from dpc.job import Job
+    from dpc.recipe.loader import load_recipe
+    from dpc.report import Progress
+
+    loaded = load_recipe(args.recipe, args.overrides)
+    out = args.out or Path("runs") / loaded.recipe.name / time.strftime("%Y%m%d-%H%M%S")
+    progress = Progress(enabled=None if not args.quiet else False)
+    seed = args.seed if args.seed is not None else loaded.recipe.seed
+    print(f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}", file=sys.stderr)
+    job = Job(loaded, out, seed=args.seed, progress=progress)
+    try:
+        outcome = job.run()
+    except Exception as exc:
+        print(f"dpc: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"  the log and report so far are in {out}; please report this bug", file=sys.stderr)
+        return 1
+    finally:
+        progress.close()
+    report = out / "report.json"
+    print(f"report: {report}")
+    print(f"log:    {out / 'log.csv'}")
+    plots = outcome.paths.get("plots_dir") or (out / "plots")
+    print(f"plots:  {plots}")
+    if outcome.error:
+        print(f"dpc: {outcome.status}: {outcome.error}", file=sys.stderr)
+    from dpc.report.summary import format_summary, load_report
+
+    if report.exists():
+        print(format_summary(load_report(out)))
+    return outcome.exit_code
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from dpc.recipe.loader import load_recipe
+    from dpc.recipe.schema import step_kind
+
+    loaded = load_recipe(args.recipe, args.overrides)
+    r = loaded.recipe
+    kinds = ", ".join(step_kind(s) for s in r.steps)
+    print(
+        f"{args.recipe}: ok — recipe {r.name!r}: tracker {r.devices.tracker.plugin}, robot "
+        f"{r.devices.robot.plugin}, controller {r.controller.plugin}; part {loaded.part.name} with "
+        f"{len(loaded.part.holes)} holes; {r.rounds} round(s); steps: {kinds}"
+    )
+    return 0
+
+
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from dpc.recipe.loader import recipe_json_schema
+
+    text = json.dumps(recipe_json_schema(), indent=2)
+    if args.out:
+        args.out.write_text(text + "\n")
+        print(f"wrote {args.out}")
+    else:
+        print(text)
+    return 0
+
+
+def _cmd_plugins(args: argparse.Namespace) -> int:
+    from dpc.manager import KINDS, get_manager
+
+    manager = get_manager()
+    rows = []
+    for kind in KINDS:
+        for name, reg in sorted(manager.types(kind).items()):
+            rows.append((kind, name, str(reg.provider), reg.type.description))
+    width = [max([len(r[i]) for r in rows] + [len(h)]) for i, h in enumerate(("KIND", "NAME", "FROM"))]
+    print(f"{'KIND':<{width[0]}}  {'NAME':<{width[1]}}  {'FROM':<{width[2]}}  DESCRIPTION")
+    for kind, name, prov, desc in rows:
+        print(f"{kind:<{width[0]}}  {name:<{width[1]}}  {prov:<{width[2]}}  {desc}")
+    if manager.disabled:
+        print(f"\ndisabled: {', '.join(manager.disabled)}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from dpc.report.summary import format_summary, load_report
+
+    print(format_summary(load_report(args.directory)))
+    return 0
+
+
+_COMMANDS = {
+    "run": _cmd_run,
+    "validate": _cmd_validate,
+    "schema": _cmd_schema,
+    "plugins": _cmd_plugins,
+    "report": _cmd_report,
+}
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

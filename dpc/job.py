@@ -1,0 +1,478 @@
+"""Running a recipe: build the devices from plugins, run the steps (teach the user
+frame, the TCP, probe holes or teach approach poses, insert), repeat the insert
+steps for every round, and feed the report as the job goes.
+
+A step that fails for a known reason (a :class:`dpc.errors.DpcError`) stops the
+job; what was logged stays logged and ``report.json`` says why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dpc import frames
+from dpc.clock import RealClock, SimClock
+from dpc.correction import CorrectionLoop, FixedTarget, LoopResult, LoopSettings, PartRelativeTarget, Target
+from dpc.devices import Controller, DeviceContext, GroundTruth, JogTarget, Prober, Robot, Tracker
+from dpc.errors import AbortError, DeviceError, DpcError, TrackingLost
+from dpc.manager import PluginManager, get_manager
+from dpc.part import PartSpec, frame_from_z
+from dpc.recipe.loader import LoadedRecipe
+from dpc.recipe.schema import (
+    InsertParams,
+    ProbeHolesParams,
+    PluginRef,
+    ServoParams,
+    TeachApproachParams,
+    TeachTcpParams,
+    TeachUFrameParams,
+    step_kind,
+    step_params,
+)
+from dpc.records import AXES, Correction, PoseError
+from dpc.report import HoleResult, Progress, RunReport
+from dpc.report.metrics import ise, overshoot_pct
+from dpc.spatial import (
+    angle_axis,
+    apply_correction,
+    invert,
+    make_transform,
+    mean_pose,
+    pose_from_xyzwpr,
+    xyzwpr_from_pose,
+)
+
+@dataclass
+class JobOutcome:
+    """How a job ended: ``status`` is 'completed', 'aborted' or 'failed'."""
+
+    status: str
+    error: str | None
+    out_dir: Path
+    paths: dict[str, Path] = field(default_factory=dict)
+    holes: list[HoleResult] = field(default_factory=list)
+    exit_code: int = 0
+
+
+class Job:
+    """One run of a loaded recipe."""
+
+    def __init__(
+        self,
+        loaded: LoadedRecipe,
+        out_dir: Path,
+        seed: int | None = None,
+        manager: PluginManager | None = None,
+        progress: Progress | None = None,
+    ) -> None:
+        self.loaded = loaded
+        self.recipe = loaded.recipe
+        self.part: PartSpec = loaded.part
+        self.seed = seed if seed is not None else self.recipe.seed
+        self.manager = manager or get_manager()
+        self.out_dir = Path(out_dir)
+        self.progress = progress or Progress(enabled=False)
+        self.clock = SimClock() if self.recipe.clock == "simulated" else RealClock()
+        self.context = DeviceContext(clock=self.clock, seed=self.seed, part=self.part)
+        self.uframe2sensor: np.ndarray | None = (
+            pose_from_xyzwpr(self.recipe.uframe) if self.recipe.uframe is not None else None
+        )
+        self.targets: dict[str, Target] = {}
+        self.target_modes: dict[str, str] = {}
+        self.teach_info: dict[str, Any] = {}
+        self.results: list[HoleResult] = []
+        self.compute_s: list[float] = []
+        self.tracker: Tracker | None = None
+        self.robot: Robot | None = None
+        self.controller: Controller | None = None
+        self.report: RunReport | None = None
+        self.round = 1
+
+    # -- building -----------------------------------------------------------------
+
+    def _build(self, kind: str, ref: PluginRef, config: Any) -> Any:
+        registered = self.manager.get(kind, ref.plugin)
+        try:
+            return registered.type.factory(config, self.context)
+        except DpcError:
+            raise
+        except Exception as exc:
+            raise DeviceError(
+                f"{kind} plugin {ref.plugin!r} ({registered.provider}) failed to start: {type(exc).__name__}: {exc}"
+            ) from exc
+
+    def _build_devices(self) -> None:
+        cfg = self.loaded.configs
+        self.robot = self._build("robot", self.recipe.devices.robot, cfg["robot"])
+        self.tracker = self._build("tracker", self.recipe.devices.tracker, cfg["tracker"])
+        self.controller = self._build("controller", self.recipe.controller, cfg["controller"])
+        for kind, obj, proto in (("robot", self.robot, Robot), ("tracker", self.tracker, Tracker),
+                                 ("controller", self.controller, Controller)):
+            if not isinstance(obj, proto):
+                raise DeviceError(f"{kind} plugin returned {type(obj).__name__}, which does not satisfy dpc.devices.{proto.__name__}")
+        self.robot.connect()
+        self.tracker.connect()
+        if self.recipe.tcp is not None:
+            self.robot.set_tcp(pose_from_xyzwpr(self.recipe.tcp))
+
+    # -- running --------------------------------------------------------------------
+
+    def run(self) -> JobOutcome:
+        """Run the whole recipe; never raises for known failures (see the outcome)."""
+        wall0 = time.perf_counter()
+        tol = self.recipe.tolerance
+        self.report = RunReport(
+            self.out_dir,
+            recipe=self.recipe.name,
+            seed=self.seed,
+            tolerance=(tol.position_mm, tol.orientation_deg),
+            meta={"recipe_path": str(self.loaded.path), "controller": self.recipe.controller.plugin,
+                  "robot": self.recipe.devices.robot.plugin, "tracker": self.recipe.devices.tracker.plugin},
+        )
+        status, error, exit_code = "completed", None, 0
+        try:
+            self._build_devices()
+            for self.round in range(1, self.recipe.rounds + 1):
+                for index, step in enumerate(self.recipe.steps):
+                    kind = step_kind(step)
+                    if self.round > 1 and kind not in ("insert", "servo"):
+                        continue
+                    self._run_step(index, step)
+        except AbortError as exc:
+            status, error, exit_code = "aborted", exc.reason, exc.exit_code
+        except DpcError as exc:
+            status, error, exit_code = "failed", str(exc), exc.exit_code
+        except KeyboardInterrupt:
+            status, error, exit_code = "interrupted", "interrupted by the operator", 130
+        except Exception as exc:
+            status, error, exit_code = "failed", f"internal error: {type(exc).__name__}: {exc}", 1
+            self._finish(status, error, wall0)
+            raise
+        finally:
+            self._close_devices()
+        if status == "completed" and any(h.status != "inserted" for h in self.results):
+            status, exit_code = "completed_with_failures", 6
+        paths = self._finish(status, error, wall0)
+        return JobOutcome(status, error, self.out_dir, paths, list(self.results), exit_code)
+
+    def _finish(self, status: str, error: str | None, wall0: float) -> dict[str, Path]:
+        assert self.report is not None
+        if self.report.finished:
+            return {}
+        if self.teach_info:
+            self.report.meta["teach"] = self.teach_info
+        if self.compute_s:
+            c = np.asarray(self.compute_s) * 1e3
+            self.report.meta["engine_compute_ms"] = {
+                "median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "n": len(c)
+            }
+        sim = self.clock.now() if isinstance(self.clock, SimClock) else None
+        report_status = status if status != "completed_with_failures" else "completed"
+        return self.report.finish(report_status, time.perf_counter() - wall0, sim, error)
+
+    def _close_devices(self) -> None:
+        for dev in (self.tracker, self.robot):
+            if dev is not None:
+                try:
+                    dev.close()
+                except Exception as exc:  # closing must never hide the real outcome
+                    if self.report is not None:
+                        self.report.warn(f"closing {type(dev).__name__} failed: {exc}")
+
+    def _run_step(self, index: int, step: Any) -> None:
+        kind = step_kind(step)
+        params = step_params(step)
+        hook = self.manager.hook
+        hook.dpc_before_step(step=step, index=index, job=self)
+        try:
+            handler = getattr(self, f"_step_{kind}")
+            result = handler(params, index)
+        except BaseException as exc:
+            hook.dpc_on_step_error(step=step, index=index, job=self, error=exc)
+            if isinstance(exc, DpcError) and not isinstance(exc, AbortError):
+                raise type(exc)(f"steps[{index}] {kind}: {exc.message}", exc.hint) from exc
+            raise
+        hook.dpc_after_step(step=step, index=index, job=self, result=result)
+
+    def _on_cycle(self, rec: Any) -> None:
+        assert self.report is not None
+        self.report.log_cycle(rec)
+        self.progress.cycle(rec)
+        self.manager.hook.dpc_on_cycle(cycle=rec, job=self)
+
+    # -- measuring --------------------------------------------------------------------
+
+    def measure(self, models: list[str], samples: int) -> dict[str, np.ndarray]:
+        """Mean ``model2sensor`` of each model over ``samples`` frames in which all of
+        them are visible and finite. Aborts when tracking is lost for too long."""
+        assert self.tracker is not None
+        timeout = self.recipe.safety.tracking_timeout_s
+        got: list[dict[str, np.ndarray]] = []
+        last_good = self.clock.now()
+        while len(got) < samples:
+            try:
+                frame = self.tracker.read(timeout_s=timeout)
+            except TrackingLost as exc:
+                raise AbortError(f"tracking lost while measuring {', '.join(models)}: {exc}") from None
+            ok = not frame.stale and all(
+                frame.visible(m) and np.all(np.isfinite(frame.pose(m))) for m in models
+            )
+            if ok:
+                got.append({m: frame.pose(m) for m in models})
+                last_good = self.clock.now()
+            elif self.clock.now() - last_good > timeout:
+                missing = [m for m in models if not frame.visible(m)]
+                what = f"model(s) {', '.join(missing)} not visible" if missing else "invalid frames"
+                raise AbortError(f"tracking lost while measuring: {what} for more than {timeout:g} s")
+        return {m: mean_pose([g[m] for g in got]) for m in models}
+
+    def _truth(self) -> dict[str, np.ndarray] | None:
+        return self.tracker.true_poses() if isinstance(self.tracker, GroundTruth) else None
+
+    def _need_uframe(self) -> np.ndarray:
+        if self.uframe2sensor is None:
+            raise DpcError("the user frame is not known", hint="add a teach_uframe step first or give `uframe`")
+        return self.uframe2sensor
+
+    # -- steps ------------------------------------------------------------------------
+
+    def _step_teach_uframe(self, p: TeachUFrameParams, index: int) -> dict[str, Any]:
+        assert self.robot is not None
+        tool = self.recipe.models.tool
+        B = pose_from_xyzwpr(p.origin)
+        A = B.copy()
+        A[:3, 3] += (p.distance_mm, 0.0, 0.0)
+        C = B.copy()
+        C[:3, 3] += (0.0, p.distance_mm, 0.0)
+        points = []
+        for pose in (A, B, C):  # thesis §5.2.4: A, then −x to B, then +y to C
+            self.robot.move_to(pose)
+            points.append(self.measure([tool], p.samples)[tool][:3, 3])
+        res = frames.uframe_from_points(*points)
+        self.uframe2sensor = res.uframe2sensor
+        info = {"uframe2sensor": xyzwpr_from_pose(res.uframe2sensor).round(4).tolist(),
+                "angle_deg": round(float(res.angle_deg), 4)}
+        self.teach_info["uframe"] = info
+        self.progress.message(f"user frame taught: angle BA–BC {res.angle_deg:.3f}°")
+        return info
+
+    def _step_teach_tcp(self, p: TeachTcpParams, index: int) -> dict[str, Any]:
+        assert self.robot is not None
+        flanges = []
+        for wpr in p.orientations:
+            self.robot.jog(JogTarget(kind="tip_on_point", description=f"touch the fixed point with the tool tip at W,P,R {list(wpr)}",
+                                     point_uframe=tuple(p.point), wpr_deg=tuple(wpr)))
+            flanges.append(self.robot.flange_pose())
+        res = frames.tcp_from_flange_poses(flanges)
+        if res.rms_mm > p.max_rms_mm:
+            raise DpcError(
+                f"TCP fit residual {res.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g} mm",
+                hint="re-touch the point more carefully or use more different orientations",
+            )
+        self.robot.set_tcp(res.tool2flange)
+        info = {"tool2flange": xyzwpr_from_pose(res.tool2flange).round(4).tolist(), "rms_mm": round(float(res.rms_mm), 5)}
+        self.teach_info["tcp"] = info
+        return info
+
+    def _holes(self, selection: Any) -> list[str]:
+        return self.part.hole_ids() if selection == "all" else list(selection)
+
+    def _step_probe_holes(self, p: ProbeHolesParams, index: int) -> dict[str, Any]:
+        if not isinstance(self.tracker, Prober):
+            raise DpcError(f"tracker {self.recipe.devices.tracker.plugin!r} has no probe", hint="use teach_approach instead")
+        out = {}
+        for hole_id in self._holes(p.holes):
+            hole = self.part.hole(hole_id)
+            pts = self.tracker.probe(f"{self.part.name}/{hole_id}", p.points)
+            circle = frames.circle_from_points(pts)
+            if circle.rms_mm > p.max_rms_mm:
+                raise DpcError(f"hole {hole_id}: circle fit rms {circle.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g}")
+            if abs(2 * circle.radius_mm - hole.diameter) > 0.5:
+                raise DpcError(
+                    f"hole {hole_id}: probed diameter {2 * circle.radius_mm:.3f} mm, the part says {hole.diameter} mm",
+                    hint="probe the rim of the right hole",
+                )
+            z = np.asarray(circle.normal, dtype=float)
+            desired = make_transform(frame_from_z(z), np.asarray(circle.center) - z * p.standoff_mm)
+            part_name = self.part.name
+            approach2part = self.part.approach2part(hole_id, p.standoff_mm)
+
+            def truth(t: dict[str, np.ndarray], a2p: np.ndarray = approach2part, name: str = part_name) -> np.ndarray | None:
+                return t[name] @ a2p if name in t else None
+
+            self.targets[hole_id] = FixedTarget(desired, truth=truth)
+            out[hole_id] = {"center": np.round(circle.center, 4).tolist(), "rms_mm": round(float(circle.rms_mm), 5)}
+        self.teach_info.setdefault("probed", {}).update(out)
+        return out
+
+    def _step_teach_approach(self, p: TeachApproachParams, index: int) -> dict[str, Any]:
+        assert self.robot is not None
+        tool, part_model = self.recipe.models.tool, self.recipe.models.part
+        if part_model is None:
+            raise DpcError("teach_approach needs a tracked part model", hint="set models.part")
+        out = {}
+        for hole_id in self._holes(p.holes):
+            self.robot.jog(JogTarget(kind="hole_approach", description=f"jog the tool over hole {hole_id}, Z into the hole, {p.standoff_mm:g} mm above",
+                                     part=self.part.name, hole=hole_id, standoff_mm=p.standoff_mm))
+            m = self.measure([tool, part_model], p.samples)
+            approach2part = frames.approach_from_measurement(m[tool], m[part_model])
+            truth = self._truth()
+            true_a2p = None
+            if truth is not None and tool in truth and part_model in truth:
+                true_a2p = frames.approach_from_measurement(truth[tool], truth[part_model])
+            self.targets[hole_id] = PartRelativeTarget(approach2part, part_model, true_a2p)
+            out[hole_id] = {"approach2part": xyzwpr_from_pose(approach2part).round(4).tolist()}
+        self.teach_info.setdefault("approach", {}).update(out)
+        return out
+
+    def _settings(self, position_only: bool) -> LoopSettings:
+        r = self.recipe
+        return LoopSettings(r.models.tool, r.models.part, r.filter, r.wait, r.tolerance, r.safety, position_only)
+
+    def _step_insert(self, p: InsertParams, index: int) -> list[HoleResult]:
+        assert self.robot is not None and self.tracker is not None and self.controller is not None
+        uframe2sensor = self._need_uframe()
+        loop = CorrectionLoop(self.tracker, self.robot, self.controller, uframe2sensor,
+                              self._settings(p.control == "position"), self.clock, self._on_cycle)
+        results = []
+        for hole_id in self._holes(p.holes):
+            target = self.targets.get(hole_id)
+            if target is None:
+                raise DpcError(f"hole {hole_id} has no target", hint="add a teach_approach or probe_holes step for it")
+            part_pose = None
+            if target.needs_part:
+                part_model = self.recipe.models.part
+                assert part_model is not None
+                part_pose = self.measure([part_model], max(3, self.recipe.filter.window))[part_model]
+            start = invert(uframe2sensor) @ target.desired2sensor(part_pose)
+            self.robot.move_to(start)
+            outcome = loop.run(target, hole_id, self.round)
+            self.compute_s.extend(outcome.compute_s)
+            result = self._hole_result(hole_id, outcome, p)
+            results.append(result)
+            self.results.append(result)
+            self.report.add_hole(result)  # type: ignore[union-attr]
+            self.progress.hole_done(result)
+            if result.status == "aborted":
+                self._stop_tracking(force=True)
+                raise AbortError(f"round {self.round} hole {hole_id}: {result.reason}")
+        return results
+
+    def _stop_tracking(self, force: bool = False) -> None:
+        assert self.robot is not None
+        try:
+            self.robot.stop_tracking()
+        except DpcError:
+            if not force:
+                raise
+
+    def _hole_result(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> HoleResult:
+        assert self.robot is not None
+        tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
+        errors = np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
+        status, reason, insertion = "aborted", outcome.reason, None
+        if outcome.status == "converged":
+            insertion = self._judge_insertion(hole_id, outcome, p)
+            self._stop_tracking()
+            travel = (self._standoff(hole_id) + p.depth_mm)
+            self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, travel)))
+            if p.retract:
+                self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, -travel)))
+            if insertion is not None and not insertion["clear"]:
+                status, reason = "failed", (
+                    f"collision: pin {insertion['lateral_mm']:.3f} mm off the hole axis, tilted "
+                    f"{insertion['angle_deg']:.3f}° (clearance {insertion['clearance_mm']:.3f} mm)"
+                )
+            else:
+                status, reason = "inserted", None
+        return HoleResult(
+            round=self.round,
+            id=hole_id,
+            status=status,
+            reason=reason,
+            time_to_tolerance_s=outcome.time_to_tolerance_s,
+            cycles=outcome.cycles,
+            overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
+            final_error_measured=_as_dict(outcome.final_error_measured),
+            final_error_true=_as_dict(outcome.final_error_true) if outcome.final_error_true else None,
+            initial_error_measured=_as_dict(outcome.initial_error_measured) if outcome.initial_error_measured else None,
+            initial_error_true=_as_dict(outcome.initial_error_true) if outcome.initial_error_true else None,
+            insertion=insertion,
+        )
+
+    def _standoff(self, hole_id: str) -> float:
+        for step in self.recipe.steps:
+            kind = step_kind(step)
+            if kind in ("teach_approach", "probe_holes"):
+                params = step_params(step)
+                if hole_id in self._holes(params.holes):  # type: ignore[attr-defined]
+                    return float(params.standoff_mm)  # type: ignore[attr-defined]
+        return 0.0
+
+    def _judge_insertion(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> dict[str, Any] | None:
+        """With ground truth: would the pin enter the hole without touching it?"""
+        truth = outcome.final_truth
+        part_name = self.part.name
+        tool = self.recipe.models.tool
+        if not truth or tool not in truth or part_name not in truth:
+            return None
+        hole = self.part.hole(hole_id)
+        hole2sensor = truth[part_name] @ self.part.hole2part(hole_id)
+        tool2hole = invert(hole2sensor) @ truth[tool]
+        angle = float(np.degrees(np.arccos(np.clip(tool2hole[2, 2], -1.0, 1.0))))
+        # the pin tip where it enters the mouth, and its tilt over the insertion depth
+        tip = tool2hole[:3, 3]
+        along = tool2hole[:3, 2]
+        t_mouth = -tip[2] / along[2] if abs(along[2]) > 1e-9 else 0.0
+        at_mouth = tip + along * t_mouth
+        lateral = float(np.hypot(at_mouth[0], at_mouth[1]))
+        tilt = p.depth_mm * math.tan(math.radians(angle))
+        clearance = (hole.diameter - p.pin_diameter_mm) / 2.0
+        return {"lateral_mm": round(lateral, 5), "angle_deg": round(angle, 5), "clearance_mm": round(clearance, 4),
+                "clear": bool(lateral + tilt <= clearance)}
+
+    def _step_servo(self, p: ServoParams, index: int) -> dict[str, Any]:
+        assert self.robot is not None and self.tracker is not None
+        uframe2sensor = self._need_uframe()
+        controller = self.controller
+        if p.controller is not None:
+            controller = self._build("controller", p.controller, self.loaded.configs[f"steps[{index}].controller"])
+        target_u = pose_from_xyzwpr(p.target)
+        start = apply_correction(target_u, Correction(*p.start_offset))
+        desired = uframe2sensor @ target_u
+        # the target is a fixed pose in the sensor frame: its truth is itself
+        target = FixedTarget(desired, truth=lambda _truth: desired)
+        self.robot.move_to(start)
+        loop = CorrectionLoop(self.tracker, self.robot, controller, uframe2sensor,
+                              self._settings(False), self.clock, self._on_cycle)
+        outcome = loop.run(target, p.label, self.round, duration_s=p.duration_s)
+        self._stop_tracking(force=True)
+        errors = np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
+        result_ise = ise(outcome.times_s, errors) if len(errors) > 1 else dict.fromkeys(AXES, 0.0)
+        tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
+        res = HoleResult(
+            round=self.round, id=p.label, status="inserted" if outcome.time_to_tolerance_s is not None else "failed",
+            reason=None if outcome.time_to_tolerance_s is not None else "never within tolerance",
+            time_to_tolerance_s=outcome.time_to_tolerance_s, cycles=outcome.cycles,
+            overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
+            final_error_measured=_as_dict(outcome.final_error_measured),
+            final_error_true=_as_dict(outcome.final_error_true) if outcome.final_error_true else None,
+            initial_error_measured=_as_dict(outcome.initial_error_measured) if outcome.initial_error_measured else None,
+            insertion={"ise": result_ise, "controller": (p.controller or self.recipe.controller).plugin},
+        )
+        self.results.append(res)
+        self.report.add_hole(res)  # type: ignore[union-attr]
+        self.progress.hole_done(res)
+        return {"ise": result_ise}
+
+
+def _as_dict(err: PoseError | None) -> dict[str, float]:
+    if err is None:
+        return dict.fromkeys(AXES, float("nan"))
+    return {k: round(float(v), 6) for k, v in zip(AXES, err, strict=True)}

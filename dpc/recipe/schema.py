@@ -1,0 +1,303 @@
+"""The recipe schema (version 1): pydantic models with ``extra="forbid"`` and a
+description on every field. ``dpc schema`` exports it as JSON Schema for editors.
+
+A recipe names its devices (plugins and their configs), the tracker model names,
+the part, frames, filter, wait strategy, tolerance, safety envelope, rounds and
+the steps. Steps are single-key mappings (``- insert: {depth_mm: 20}``), a tagged
+union on that key. Units: mm and degrees everywhere.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag
+
+from dpc.part import PartSpec
+
+SCHEMA_VERSION = 1
+
+XYZWPR = Annotated[
+    tuple[float, float, float, float, float, float],
+    Field(description="a Fanuc position [X, Y, Z, W, P, R] (mm, deg)"),
+]
+WPR = Annotated[tuple[float, float, float], Field(description="Fanuc angles [W, P, R] (deg)")]
+XYZ = Annotated[tuple[float, float, float], Field(description="a point [X, Y, Z] (mm)")]
+HoleSelection = Annotated[
+    Literal["all"] | list[str],
+    Field(description="'all' or a list of hole ids of the part, in the order to do them"),
+]
+
+
+def _null_is_empty(value: Any) -> Any:
+    """YAML ``key:`` with nothing after it is null; for a mapping of options that all
+    have defaults (``- probe_holes:``, ``config:``) it means "no options"."""
+    return {} if value is None else value
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+class PluginRef(Strict):
+    """A device or controller provided by a plugin, and its configuration."""
+
+    plugin: str = Field(description="registered name (see `dpc plugins`), e.g. 'sim', 'pid'")
+    config: Annotated[
+        dict[str, Any], BeforeValidator(_null_is_empty, json_schema_input_type=dict[str, Any] | None)
+    ] = Field(default_factory=dict, description="options validated by the schema the plugin registers")
+
+
+class Devices(Strict):
+    """The devices of the cell."""
+
+    tracker: PluginRef = Field(description="the optical tracker")
+    robot: PluginRef = Field(description="the robot (offset interface)")
+
+
+class Models(Strict):
+    """Names of the tracker models the job uses."""
+
+    tool: str = Field("tool", description="tracker model of the robot tool; its origin is at the TCP")
+    part: str | None = Field(
+        "cube", description="tracker model of the part; null when the part is not tracked (probed instead)"
+    )
+
+
+class FilterSpec(Strict):
+    """How a window of tracker frames becomes one pose estimate."""
+
+    kind: Literal["mean", "rms"] = Field(
+        "mean", description="'mean' (translation mean + rotation mean, unbiased) or 'rms' (thesis eq. 3.36, biased)"
+    )
+    window: int = Field(10, ge=1, le=1000, description="frames per estimate (thesis: 10)")
+    fine_window: int | None = Field(
+        None, ge=1, le=1000,
+        description="frames per estimate once the error is within twice the tolerance (null: same as window); "
+        "a longer window near the target averages tracker noise down where it matters",
+    )
+    part_window: int | None = Field(
+        None, ge=1, le=1000,
+        description="frames averaged for the part pose (null: same as the tool); the part window restarts "
+        "when the part jumps by more than part_jump_mm",
+    )
+    part_jump_mm: float = Field(0.2, gt=0, description="a part sample this far from its window mean restarts the window (mm)")
+
+
+class WaitSpec(Strict):
+    """How the loop waits after applying a correction before measuring again."""
+
+    strategy: Literal["until_consumed", "fixed", "none"] = Field(
+        "until_consumed",
+        description="'until_consumed': wait until the robot executed the offset, then a fresh window "
+        "(§6.2 second method); 'fixed': wait a fixed number of frames (§6.2 first method, 10·Ts); "
+        "'none': control on every frame with a sliding window",
+    )
+    fixed_frames: int = Field(10, ge=1, description="frames to wait with 'fixed' (10 ⇒ 10·Ts = 0.345 s)")
+    settle_frames: int = Field(
+        1, ge=0, description="frames discarded after the offset is consumed (covers tracker latency)"
+    )
+    consume_timeout_s: float = Field(3.0, gt=0, description="abort if an offset is not consumed in this time (s)")
+
+
+class Tolerance(Strict):
+    """When the tool is on target (per axis, in uframe)."""
+
+    position_mm: float = Field(0.05, gt=0, description="±mm on each of X, Y, Z")
+    orientation_deg: float = Field(0.05, gt=0, description="±deg on each of W, P, R")
+    goal_position_mm: float | None = Field(
+        None, gt=0,
+        description="once inside the tolerance, keep trimming until within this (mm; null: stop at the tolerance, "
+        "like the thesis)",
+    )
+    goal_orientation_deg: float | None = Field(None, gt=0, description="as goal_position_mm, for W, P, R (deg)")
+    max_goal_cycles: int = Field(3, ge=0, description="trim cycles allowed inside the tolerance before inserting anyway")
+    noise_margin_sigma: float = Field(
+        0.0, ge=0,
+        description="require |error| + k·σ ≤ tolerance, σ the standard error of the window mean from the "
+        "frames' spread (0: trust the filtered value, like the thesis)",
+    )
+
+
+class Safety(Strict):
+    """The safety envelope: any violation aborts the hole with a reason."""
+
+    max_step_mm: float = Field(10.0, gt=0, description="largest single position correction (mm)")
+    max_step_deg: float = Field(2.0, gt=0, description="largest single orientation correction (deg)")
+    max_total_mm: float = Field(10.0, gt=0, description="largest accumulated position correction per hole (mm)")
+    max_total_deg: float = Field(2.0, gt=0, description="largest accumulated orientation correction per hole (deg)")
+    tracking_timeout_s: float = Field(
+        1.0, gt=0, description="tracking lost (no usable frame) for this long aborts the hole (s)"
+    )
+    hole_timeout_s: float = Field(30.0, gt=0, description="a hole not on target after this time is aborted (s)")
+
+
+# --- steps --------------------------------------------------------------------------
+
+
+class TeachUFrameParams(Strict):
+    """Teach the user frame from points A, B, C (thesis §5.2.4, eq. 5.1–5.4): the robot
+    moves to A = B + d·X, B, and C = B + d·Y in its user frame while the tracker measures
+    the tool."""
+
+    origin: XYZWPR = Field(description="commanded tool pose at point B, in uframe (mm, deg)")
+    distance_mm: float = Field(150.0, gt=0, description="jog distance d from B to A and to C (mm)")
+    samples: int = Field(10, ge=1, description="frames averaged per point")
+
+
+class TeachTcpParams(Strict):
+    """Teach the TCP: the tool tip touches one fixed point in N ≥ 3 orientations (the
+    three-point method generalised, least squares)."""
+
+    point: XYZ = Field(description="approximate fixed point (mm, uframe) the tip is jogged to")
+    orientations: list[WPR] = Field(min_length=3, description="tool orientations [W, P, R] (deg), at least 3")
+    max_rms_mm: float = Field(0.5, gt=0, description="refuse the result if the fit residual rms exceeds this (mm)")
+
+
+class ProbeHolesParams(Strict):
+    """Probe hole rims with a tracked hand probe (experiment 1): circle centre and axis
+    of each hole from ≥ 4 points; the target is the centre, backed off along the axis."""
+
+    holes: HoleSelection = "all"
+    points: int = Field(8, ge=4, description="probed points per hole rim")
+    standoff_mm: float = Field(5.0, ge=0, description="approach distance above the hole mouth (mm)")
+    max_rms_mm: float = Field(0.1, gt=0, description="refuse a circle fit worse than this (mm)")
+
+
+class TeachApproachParams(Strict):
+    """Teach the approach pose of each hole relative to the part (experiment 2, eq. 6.2):
+    the tool is jogged over the hole; tool and part are measured together."""
+
+    holes: HoleSelection = "all"
+    standoff_mm: float = Field(5.0, ge=0, description="height of the approach pose above the mouth (mm)")
+    samples: int = Field(20, ge=1, description="frames averaged for the taught pose")
+
+
+class InsertParams(Strict):
+    """Correct the tool onto each hole's approach pose, then insert along tool Z."""
+
+    holes: HoleSelection = "all"
+    depth_mm: float = Field(20.0, gt=0, description="insertion depth along the tool Z axis (mm)")
+    control: Literal["pose", "position"] = Field(
+        "pose", description="'pose': position and orientation; 'position': X, Y, Z only (experiment 1)"
+    )
+    retract: bool = Field(True, description="move back out after inserting")
+    pin_diameter_mm: float = Field(
+        15.24, gt=0, description="diameter of the pin on the tool (mm); with ground truth, judges the insertion"
+    )
+
+
+class ServoParams(Strict):
+    """Servo the tool to a fixed pose in uframe (thesis §4.3 simulation, eq. 4.12a) for a
+    fixed time, reporting the integral of squared error per axis."""
+
+    label: str = Field(description="name of this run in the report")
+    target: XYZWPR = Field(description="desired tool pose in uframe (mm, deg)")
+    start_offset: XYZWPR = Field(
+        (0.0, 5.0, 5.0, 1.0, 1.0, 1.0), description="start pose = target + this offset in uframe (mm, deg)"
+    )
+    duration_s: float = Field(5.0, gt=0, description="servo time (s)")
+    controller: PluginRef | None = Field(None, description="controller for this run (default: the recipe's)")
+
+
+class TeachUFrameStep(Strict):
+    teach_uframe: TeachUFrameParams
+
+
+class TeachTcpStep(Strict):
+    teach_tcp: TeachTcpParams
+
+
+class ProbeHolesStep(Strict):
+    probe_holes: Annotated[
+        ProbeHolesParams, BeforeValidator(_null_is_empty, json_schema_input_type=ProbeHolesParams | None)
+    ] = Field(default_factory=ProbeHolesParams)
+
+
+class TeachApproachStep(Strict):
+    teach_approach: Annotated[
+        TeachApproachParams, BeforeValidator(_null_is_empty, json_schema_input_type=TeachApproachParams | None)
+    ] = Field(default_factory=TeachApproachParams)
+
+
+class InsertStep(Strict):
+    insert: Annotated[
+        InsertParams, BeforeValidator(_null_is_empty, json_schema_input_type=InsertParams | None)
+    ] = Field(default_factory=InsertParams)
+
+
+class ServoStep(Strict):
+    servo: ServoParams
+
+
+STEP_TYPES: dict[str, type[Strict]] = {
+    "teach_uframe": TeachUFrameStep,
+    "teach_tcp": TeachTcpStep,
+    "probe_holes": ProbeHolesStep,
+    "teach_approach": TeachApproachStep,
+    "insert": InsertStep,
+    "servo": ServoStep,
+}
+
+
+def _step_tag(value: Any) -> str | None:
+    if isinstance(value, dict) and len(value) == 1:
+        key = next(iter(value))
+        return key if key in STEP_TYPES else None
+    if isinstance(value, BaseModel):
+        return next(k for k, t in STEP_TYPES.items() if isinstance(value, t))
+    return None
+
+
+Step = Annotated[
+    Annotated[TeachUFrameStep, Tag("teach_uframe")]
+    | Annotated[TeachTcpStep, Tag("teach_tcp")]
+    | Annotated[ProbeHolesStep, Tag("probe_holes")]
+    | Annotated[TeachApproachStep, Tag("teach_approach")]
+    | Annotated[InsertStep, Tag("insert")]
+    | Annotated[ServoStep, Tag("servo")],
+    Discriminator(
+        _step_tag,
+        custom_error_type="step_kind",
+        custom_error_message="a step is a mapping with exactly one key naming its kind",
+        custom_error_context={"kinds": ", ".join(STEP_TYPES)},
+    ),
+]
+
+
+def step_kind(step: BaseModel) -> str:
+    """The kind (key) of a validated step, e.g. 'insert'."""
+    return next(iter(type(step).model_fields))
+
+
+def step_params(step: BaseModel) -> Strict:
+    """The parameters model of a validated step."""
+    return getattr(step, step_kind(step))
+
+
+class Recipe(Strict):
+    """A dpc recipe (schema version 1)."""
+
+    schema_version: Literal[1] = Field(description="recipe format version; must come first; this dpc reads 1")
+    name: str = Field(description="recipe name, used in reports")
+    description: str = Field("", description="free text")
+    seed: int | None = Field(None, description="simulation seed (overridden by `dpc run --seed`)")
+    clock: Literal["simulated", "real"] = Field(
+        "simulated", description="'simulated' for the simulated cell, 'real' next to a real robot"
+    )
+    devices: Devices
+    controller: PluginRef = Field(
+        default_factory=lambda: PluginRef(plugin="deadbeat"), description="the feedback controller"
+    )
+    models: Models = Field(default_factory=Models)
+    part: PartSpec | str = Field(description="the part description, inline or a path relative to this file")
+    uframe: XYZWPR | None = Field(
+        None, description="uframe2sensor if already known (else a teach_uframe step must come first)"
+    )
+    tcp: XYZWPR | None = Field(None, description="tool2flange to set on the robot at the start, if known")
+    filter: FilterSpec = Field(default_factory=FilterSpec)
+    wait: WaitSpec = Field(default_factory=WaitSpec)
+    tolerance: Tolerance = Field(default_factory=Tolerance)
+    safety: Safety = Field(default_factory=Safety)
+    rounds: int = Field(1, ge=1, le=100, description="how often the insert steps are repeated (teach steps run once)")
+    steps: list[Step] = Field(min_length=1, description="what the job does, in order")

@@ -1,0 +1,217 @@
+"""The simulated optical tracker: a C-Track-like sensor seeing the TRUE tool and
+part of the simulated cell at 29 Hz, with the noise of thesis §3.4, latency and
+occasional loss of sight. Frames are exposed at exact simulated instants (the clock
+runs a callback at each exposure), so latency and motion blur of the loop are
+faithful. It also simulates a tracked hand probe (HandyProbe) and offers the
+ground truth for reports.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation
+
+from dpc.clock import SimClock
+from dpc.devices import DeviceContext
+from dpc.errors import ConfigError, TrackingLost
+from dpc.records import Measurement
+from dpc.spatial import invert, pose_from_xyzwpr
+
+from .part_motion import PartMotion, PartMotionConfig
+
+XYZWPR = tuple[float, float, float, float, float, float]
+
+
+class SimTrackerConfig(BaseModel):
+    """Simulated tracker (defaults: a Creaform C-Track as measured in thesis §3.4)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rate_hz: float = Field(29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz")
+    latency_s: float = Field(0.015, ge=0, le=1.0, description="delay from exposure to delivery (s)")
+    noise_mm: tuple[float, float, float] = Field(
+        (0.011, 0.009, 0.021),
+        description="σ of the position noise along the sensor X, Y, Z axes (mm); §3.4 p-p 0.06/0.05/0.12",
+    )
+    noise_deg: float = Field(0.003, ge=0, description="σ of the orientation noise about each axis (deg)")
+    noise_scale: float = Field(1.0, ge=0, description="multiplies all noise (0: a perfect tracker)")
+    dropout_prob: float = Field(
+        0.002, ge=0, le=1, description="probability per frame and model that an occlusion starts"
+    )
+    dropout_frames: int = Field(3, ge=1, description="mean length of an occlusion (frames)")
+    never_sees: list[str] = Field(default_factory=list, description="models that are never visible (fault injection)")
+    nan_every: int = Field(0, ge=0, description="every N-th frame carries NaN in the tool pose (fault injection; 0: off)")
+    tool_model: str = Field("tool", description="model name of the tool (origin at the true TCP)")
+    part_model: str = Field("cube", description="model name of the part (origin at the part centre)")
+    sensor_pose: XYZWPR | None = Field(
+        None, description="sensor2world [X,Y,Z,W,P,R] (mm, deg); default: 2.5 m in front of the robot, facing it"
+    )
+    part_pose: XYZWPR = Field(
+        (1100.0, 0.0, -250.0, 0.0, 0.0, 0.0), description="initial part2world [X,Y,Z,W,P,R] (mm, deg)"
+    )
+    part_motion: PartMotionConfig = Field(default_factory=PartMotionConfig, description="how the part moves")
+    probe_noise_mm: float = Field(0.01, ge=0, description="σ of a probed point (mm)")
+    probe_time_s: float = Field(0.5, ge=0, description="operator time per probed point (s)")
+
+
+class SimTracker:
+    """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober`` and ``GroundTruth``."""
+
+    def __init__(self, config: SimTrackerConfig, world, clock: SimClock, rng: np.random.Generator) -> None:
+        self.config = config
+        self.world = world
+        self.clock = clock
+        self.rate_hz = config.rate_hz
+        self.latency_s = config.latency_s
+        self._rng = rng
+        self._frames: deque[Measurement] = deque(maxlen=64)
+        self._next_index = 0
+        self._t0 = clock.now()
+        self._occluded: dict[str, int] = {}
+        self._connected = False
+        self._last_returned = -np.inf
+        self._sigma_mm = np.asarray(config.noise_mm) * config.noise_scale
+        self._sigma_rad = np.deg2rad(config.noise_deg) * config.noise_scale
+
+    # -- Tracker -------------------------------------------------------------------
+
+    def connect(self) -> None:
+        if not self._connected:
+            self._connected = True
+            self._t0 = self.clock.now()
+            self._next_index = 0
+            self._schedule_next()
+
+    def read(self, timeout_s: float) -> Measurement:
+        """The newest frame delivered since the last read; waits for the next one if
+        none is new. Raises TrackingLost after ``timeout_s`` without a frame."""
+        if not self._connected:
+            self.connect()
+        deadline = self.clock.now() + timeout_s
+        while True:
+            now = self.clock.now()
+            fresh = [f for f in self._frames if self._last_returned < f.received <= now]
+            if fresh:
+                frame = fresh[-1]
+                self._last_returned = frame.received
+                return frame
+            t_next = self._next_delivery()
+            if t_next > deadline:
+                self.clock.sleep_until(deadline)
+                raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
+            self.clock.sleep_until(t_next)
+
+    def close(self) -> None:
+        self._connected = False
+
+    # -- GroundTruth ---------------------------------------------------------------
+
+    def true_poses(self) -> dict[str, np.ndarray]:
+        """True ``model2sensor`` of the tool and the part now (mm)."""
+        return self._true_poses()
+
+    # -- Prober --------------------------------------------------------------------
+
+    def probe(self, feature: str, count: int) -> np.ndarray:
+        """``count`` points (mm, sensor frame) probed on the rim of a hole: feature
+        ``"<part model>/<hole id>"``."""
+        model, _, hole_id = feature.partition("/")
+        if model != self.config.part_model or not hole_id:
+            raise ConfigError(f"simulated probe: unknown feature {feature!r}", hint=f"use '{self.config.part_model}/<hole id>'")
+        part = self.world.part_spec
+        hole = part.hole(hole_id)
+        hole2part = part.hole2part(hole_id)
+        radius = hole.diameter / 2.0
+        angles = np.linspace(0.0, 2 * np.pi, count, endpoint=False) + self._rng.uniform(0, 2 * np.pi)
+        angles = angles + self._rng.normal(0.0, 0.05, count)
+        local = np.column_stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(count), np.ones(count)])
+        self.clock.sleep(self.config.probe_time_s * count)
+        part2sensor = invert(self.world.sensor2world) @ self.world.part2world(self.clock.now())
+        pts = (part2sensor @ hole2part @ local.T).T[:, :3]
+        return pts + self._rng.normal(0.0, self.config.probe_noise_mm * self.config.noise_scale, pts.shape)
+
+    # -- internals -----------------------------------------------------------------
+
+    def _exposure_time(self, index: int) -> float:
+        return self._t0 + index / self.rate_hz
+
+    def _next_delivery(self) -> float:
+        return self._exposure_time(self._next_index) + self.latency_s
+
+    def _schedule_next(self) -> None:
+        self.clock.call_at(self._exposure_time(self._next_index), self._expose)
+
+    def _expose(self) -> None:
+        if not self._connected:
+            return
+        t = self._exposure_time(self._next_index)
+        self._next_index += 1
+        self._schedule_next()
+        truth = self._true_poses()
+        poses: dict[str, np.ndarray] = {}
+        for name, T in truth.items():
+            if self._visible(name):
+                poses[name] = self._noisy(T)
+        c = self.config
+        if c.nan_every and self._next_index % c.nan_every == 0 and c.tool_model in poses:
+            poses[c.tool_model] = np.full((4, 4), np.nan)
+        frame = Measurement(timestamp=t, poses=poses, received=t + self.latency_s)
+        self._frames.append(frame)
+
+    def _true_poses(self) -> dict[str, np.ndarray]:
+        sensor2world_inv = invert(self.world.sensor2world)
+        out: dict[str, np.ndarray] = {}
+        robot = self.world.robot
+        if robot is not None:
+            out[self.config.tool_model] = sensor2world_inv @ robot.true_tool2world()
+        out[self.config.part_model] = sensor2world_inv @ self.world.part2world(self.clock.now())
+        return out
+
+    def _visible(self, model: str) -> bool:
+        if model in self.config.never_sees:
+            return False
+        left = self._occluded.get(model, 0)
+        if left > 0:
+            self._occluded[model] = left - 1
+            return False
+        if self.config.dropout_prob and self._rng.random() < self.config.dropout_prob:
+            self._occluded[model] = int(self._rng.geometric(1.0 / self.config.dropout_frames)) - 1
+            return False
+        return True
+
+    def _noisy(self, T: np.ndarray) -> np.ndarray:
+        if not np.any(self._sigma_mm) and not self._sigma_rad:
+            return T.copy()
+        dR = Rotation.from_rotvec(self._rng.normal(0.0, self._sigma_rad, 3)).as_matrix()
+        out = T.copy()
+        out[:3, :3] = dR @ T[:3, :3]
+        out[:3, 3] = T[:3, 3] + self._rng.normal(0.0, 1.0, 3) * self._sigma_mm
+        return out
+
+
+def make_sim_tracker(config: SimTrackerConfig, context: DeviceContext) -> SimTracker:
+    """Factory of the ``sim`` tracker: joins (or creates) the simulated world of the job."""
+    from .world import SimWorld, default_sensor2world
+
+    if not isinstance(context.clock, SimClock):
+        raise ConfigError(
+            "the simulated tracker needs simulated time", hint="set `clock: simulated` in the recipe"
+        )
+    if context.part is None:
+        raise ConfigError("the simulated tracker needs the recipe's part description")
+    world = context.shared("dpc_sim.world", lambda: SimWorld(clock=context.clock))
+    motion = PartMotion(config.part_motion, pose_from_xyzwpr(config.part_pose), context.rng("sim.part"))
+    world.part_spec = context.part
+    world.part2world = motion.part2world
+    world.part_motion = motion
+    world.on_gross_move.append(motion.on_gross_move)
+    world.sensor2world = pose_from_xyzwpr(config.sensor_pose) if config.sensor_pose else default_sensor2world()
+
+    def approach2world(part: str, hole: str, standoff_mm: float) -> np.ndarray:
+        return motion.part2world(context.clock.now()) @ context.part.approach2part(hole, standoff_mm)
+
+    world.approach2world = approach2world
+    return SimTracker(config, world, context.clock, context.rng("sim.tracker"))

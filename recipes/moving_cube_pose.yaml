@@ -1,0 +1,59 @@
+# Thesis experiment 2 (§6.2): dynamic pose correction to insert the holes of a
+# moving cube. The approach pose of each hole is taught relative to the tracked
+# cube (eq. 6.2); the desired pose follows the cube (eq. 6.3–6.4), which steps
+# between holes and drifts slowly. Position and orientation are corrected in the
+# user frame until within ±0.05 mm / ±0.05°, then the pin is inserted.
+#
+#   dpc run recipes/moving_cube_pose.yaml --seed 3
+#   dpc run recipes/moving_cube_pose.yaml --set controller.plugin=pid   # the thesis's PID
+schema_version: 1
+name: moving_cube_pose
+description: Experiment 2 of the thesis in the simulated cell, with dpc's best controller.
+seed: 1
+clock: simulated
+
+devices:
+  tracker:
+    plugin: sim
+    config:
+      part_motion:
+        step_between_holes_mm: 3.0     # the operator nudges the cube between holes
+        step_between_holes_deg: 0.4
+        drift_mm_s: [0.01, -0.01, 0.0] # and it creeps
+  robot:
+    plugin: sim
+
+controller:
+  plugin: deadbeat
+
+models: {tool: tool, part: cube}
+part: parts/thesis_cube.yaml
+
+filter:
+  kind: mean
+  window: 4          # short window while far from the target
+  fine_window: 16    # long window near it: the tracker noise averages down where it matters
+  part_window: 30    # the cube is still most of the time; restarts when it jumps
+wait:
+  strategy: until_consumed
+  settle_frames: 0
+tolerance:
+  position_mm: 0.05
+  orientation_deg: 0.05
+  goal_position_mm: 0.02      # trim inside the band before inserting
+  goal_orientation_deg: 0.02
+safety:
+  max_step_mm: 10
+  max_step_deg: 2
+  max_total_mm: 10
+  max_total_deg: 2
+  tracking_timeout_s: 1.0
+  hole_timeout_s: 30
+
+steps:
+  - teach_uframe: {origin: [100, 100, 350, 180, 0, 0], distance_mm: 200, samples: 20}
+  - teach_tcp:
+      point: [150, 150, 250]
+      orientations: [[180, 0, 0], [160, 0, 0], [180, 20, 0], [200, -10, 45], [170, -20, -45]]
+  - teach_approach: {holes: all, standoff_mm: 5, samples: 30}
+  - insert: {holes: all, depth_mm: 20, control: pose}
