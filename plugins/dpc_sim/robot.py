@@ -1,0 +1,661 @@
+"""The simulated Fanuc M-20iA with Dynamic Path Modification (DPM).
+
+Two robots in one: the *controller* believes the nominal kinematics (Table 4.1) and
+the nominal tool ``tcp``; the *arm* is the true kinematics (D-H and joint-zero errors,
+:class:`~dpc_sim.kinematics.KinematicErrors`) carrying the true tool ``true_tcp``.
+
+- Commanded poses are ``tool2uframe`` in the controller's terms. The joints are the
+  nominal IK of the commanded flange pose ``uframe2world · tool2uframe · tcp⁻¹``.
+- The true tool pose is the true forward kinematics at those joints, times the true
+  TCP, plus the repeatability error drawn at the end of every gross move
+  (``move_to``/``move_tool``; a uniform random translation in a ball of radius
+  ``repeatability_mm``, held until the next move — DPM offsets do not add to it).
+- DPM (stationary tracking): ``start_tracking()`` holds the robot at its FINE point and
+  sets DO[1]; ``apply(correction)`` queues an incremental uframe offset (DPM
+  semantics of :func:`dpc.spatial.apply_correction`: position added, rotation
+  pre-multiplied about the TCP the controller believes). Interpolation periods (ITPs)
+  tick on the clock grid ``k · itp_s``; each ITP executes at most ``max_mm_per_itp``
+  of the remaining linear offset, along the remaining vector, and — independently —
+  at most ``max_deg_per_itp`` of the remaining rotation angle, about the remaining
+  rotation's axis. ``pending()`` is what is left. ``stop_tracking()`` is the sync
+  signal: it refuses while offsets are pending (the program would move on with a
+  half-executed correction) unless ``force=True``, which discards them.
+- Time: the robot advances the clock only in blocking moves (``move_to``,
+  ``move_tool``, ``jog`` sleep for their duration); everything else brings the DPM
+  state lazily up to ``clock.now()`` (whole ITPs, in closed form: no IK per ITP). The
+  joints and the true pose are computed only when asked, by warm-started IK (cached
+  until the commanded pose changes). During a blocking move a query (e.g. from a
+  tracker callback the simulated clock runs while the robot sleeps) sees the arm on
+  its way: joint interpolation for ``move_to``/``jog``, a straight tool-frame line for
+  ``move_tool``, with a smooth (cubic) time profile, then settling at the target.
+
+Configuration units: mm, degrees, seconds. All randomness comes from the
+``sim.robot`` stream of the job's seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from dpc.devices import DeviceContext, JogTarget
+from dpc.errors import ConfigError, DeviceError
+from dpc.records import Correction
+from dpc.spatial import (
+    check_transform,
+    invert,
+    make_transform,
+    matrix_to_wpr,
+    pose_from_xyzwpr,
+    wpr_to_matrix,
+)
+from dpc_sim.world import WORLD_KEY, GrossMove, SimWorld
+
+if TYPE_CHECKING:
+    from dpc_sim.kinematics import ErrorStats, KinematicErrors, M20iAKinematics
+
+XYZWPR = Annotated[
+    tuple[float, float, float, float, float, float],
+    Field(description="[X, Y, Z, W, P, R] (mm, deg)"),
+]
+Joints = tuple[float, float, float, float, float, float]
+
+_EPS_MM = 1e-9
+_EPS_RAD = 1e-11
+_LIMITS_DEG = (
+    (-170.0, 170.0),
+    (-100.0, 160.0),
+    (-185.0, 273.0),
+    (-200.0, 200.0),
+    (-140.0, 140.0),
+    (-270.0, 270.0),
+)
+
+
+class SimRobotConfig(BaseModel):
+    """Configuration of the simulated Fanuc M-20iA with DPM (mm, deg, s)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kinematic_error_mm: float = Field(
+        2.0,
+        ge=0.0,
+        le=20.0,
+        description="mean absolute flange position error (mm) of the true robot vs its nominal "
+        "model over the work area; D-H and joint-zero errors are drawn from the seed and scaled "
+        "to it (2 mm gives roughly 1–3 mm per pose, like an uncalibrated robot; 0: perfect robot)",
+    )
+    repeatability_mm: float = Field(
+        0.08,
+        ge=0.0,
+        description="repeatability (mm): radius of the random position error the robot settles "
+        "with at the end of every move_to/move_tool (not applied to DPM offsets)",
+    )
+    itp_s: float = Field(0.008, gt=0.0, description="DPM interpolation period (s); 8 ms on a Fanuc")
+    max_mm_per_itp: float = Field(
+        0.2, gt=0.0, description="largest linear offset executed per ITP (mm); 0.2 mm per DPM specs"
+    )
+    max_deg_per_itp: float = Field(
+        0.05,
+        gt=0.0,
+        description="largest rotation angle executed per ITP (deg); 0.05° per 8 ms = 6.25 °/s "
+        "(≈ 0.17 mm per ITP at a 200 mm tool)",
+    )
+    uframe2world: XYZWPR = Field(
+        (800.0, -300.0, -400.0, 0.0, 0.0, 0.0),
+        description="user frame placement in the world (mm, deg), as the controller has it",
+    )
+    tcp: XYZWPR = Field(
+        (0.0, 0.0, 200.0, 0.0, 0.0, 0.0),
+        description="tool frame (tool2flange) the controller believes (mm, deg)",
+    )
+    true_tcp: XYZWPR = Field(
+        (0.35, -0.25, 200.4, 0.0, 0.0, 0.0),
+        description="the real tool2flange of the mounted tool (mm, deg); differs from tcp so "
+        "teaching the TCP matters",
+    )
+    speed_mm_s: float = Field(500.0, gt=0.0, description="TCP speed of gross moves (mm/s)")
+    speed_deg_s: float = Field(
+        90.0, gt=0.0, description="tool reorientation speed of gross moves (deg/s)"
+    )
+    joint_speed_deg_s: float = Field(
+        150.0, gt=0.0, description="speed of the joint that travels furthest in a move (deg/s)"
+    )
+    settle_s: float = Field(0.2, ge=0.0, description="settling time at the end of every move (s)")
+    jog_s: float = Field(
+        5.0, ge=0.0, description="time an operator takes to jog to a teaching target (s)"
+    )
+    start_joints_deg: Joints = Field(
+        (0.0, 0.0, 0.0, 0.0, -90.0, 0.0),
+        description="joint angles J1..J6 (deg) at start; default: upper arm vertical, tool down",
+    )
+
+    @model_validator(mode="after")
+    def _check_joints(self) -> SimRobotConfig:
+        for i, (v, (lo, hi)) in enumerate(zip(self.start_joints_deg, _LIMITS_DEG, strict=True)):
+            if not lo <= v <= hi:
+                raise ValueError(
+                    f"start_joints_deg: J{i + 1} = {v}° is beyond its limit [{lo}°, {hi}°]"
+                )
+        return self
+
+
+@dataclass(frozen=True)
+class MoveToolRecord:
+    """What the last ``move_tool`` did, for the world to judge (e.g. an insertion).
+
+    ``offset2tool`` is the commanded tool-frame offset; poses are commanded
+    ``tool2uframe`` and true ``tool2world`` at the start and the end (mm); times in s.
+    """
+
+    offset2tool: np.ndarray
+    start_s: float
+    end_s: float
+    from_tool2uframe: np.ndarray
+    to_tool2uframe: np.ndarray
+    from_true_tool2world: np.ndarray
+    to_true_tool2world: np.ndarray
+
+
+@dataclass
+class _Motion:
+    kind: str
+    t0: float
+    t_arrive: float
+    cmd0: np.ndarray
+    cmd1: np.ndarray
+    q0: np.ndarray
+    q1: np.ndarray
+    settle0: np.ndarray
+    settle1: np.ndarray
+    linear: bool
+
+
+def _rotvec_matrix(rv: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector (rad), Rodrigues."""
+    th = math.sqrt(rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2])
+    if th < 1e-300:
+        return np.eye(3)
+    k = rv / th
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(th) * K + (1.0 - math.cos(th)) * (K @ K)
+
+
+def _matrix_rotvec(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of a rotation matrix, via the quaternion (stable near 0 and π)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w = 0.25 * s
+        v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / s
+    else:
+        i = int(np.argmax([R[0, 0], R[1, 1], R[2, 2]]))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 0.0))
+        v = np.zeros(3)
+        v[i] = 0.25 * s
+        v[j] = (R[j, i] + R[i, j]) / s
+        v[k] = (R[k, i] + R[i, k]) / s
+        w = (R[k, j] - R[j, k]) / s
+    if w < 0.0:
+        v, w = -v, -w
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if n < 1e-300:
+        return np.zeros(3)
+    return v * (2.0 * math.atan2(n, w) / n)
+
+
+def _smooth(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+class SimRobot:
+    """A simulated M-20iA satisfying :class:`dpc.devices.Robot` (see the module docstring)."""
+
+    def __init__(
+        self,
+        config: SimRobotConfig,
+        world: SimWorld,
+        rng: np.random.Generator,
+        *,
+        errors: KinematicErrors | None = None,
+    ) -> None:
+        from dpc_sim.kinematics import KinematicErrors, M20iAKinematics
+
+        self.config = config
+        self.world = world
+        self.clock = world.clock
+        self.itp_s = float(config.itp_s)
+        self._rng = rng
+        self._max_mm = float(config.max_mm_per_itp)
+        self._max_rad = math.radians(config.max_deg_per_itp)
+
+        self.nominal: M20iAKinematics = M20iAKinematics()
+        self.errors: KinematicErrors = (
+            errors if errors is not None else KinematicErrors.sample(rng, config.kinematic_error_mm)
+        )
+        self.true: M20iAKinematics = self.errors.true_kinematics()
+
+        self.uframe2world = pose_from_xyzwpr(config.uframe2world)
+        self._world2uframe = invert(self.uframe2world)
+        world.uframe2world = self.uframe2world.copy()
+        self._tcp = pose_from_xyzwpr(config.tcp)
+        self._tcp_inv = invert(self._tcp)
+        self._true_tcp = pose_from_xyzwpr(config.true_tcp)
+
+        self._q = np.asarray(config.start_joints_deg, dtype=float)
+        self._cmd = self._world2uframe @ self.nominal.flange2world(self._q) @ self._tcp
+        self._q_valid = True
+        self._true_flange: np.ndarray | None = None
+        self._settle = np.zeros(3)
+
+        self._tracking = False
+        self._rem_lin = np.zeros(3)
+        self._rem_rot = np.zeros(3)  # rotation vector (rad), uframe
+        self._tick = self._tick_at(self.clock.now())
+        self._motion: _Motion | None = None
+        self._closed = False
+        self.connected = False
+        self.last_move_tool: MoveToolRecord | None = None
+        world.robot = self
+
+    # ------------------------------------------------------------------ Robot Protocol
+
+    def connect(self) -> None:
+        if self._closed:
+            raise DeviceError("simulated robot: connect() after close()")
+        self.connected = True
+
+    def close(self) -> None:
+        """Release the robot; idempotent. Ground-truth queries keep working."""
+        self._closed = True
+        self._tracking = False
+        self.connected = False
+
+    def pose(self) -> np.ndarray:
+        """Commanded ``tool2uframe`` (mm) including the DPM offsets executed so far."""
+        self._check_open()
+        return self._commanded_now().copy()
+
+    def flange_pose(self) -> np.ndarray:
+        """Commanded ``flange2uframe`` (mm): the nominal FK of the joints, in uframe."""
+        self._check_open()
+        return self._commanded_now() @ self._tcp_inv
+
+    def move_to(self, tool2uframe: np.ndarray) -> None:
+        """Joint move (blocking, FINE) to a commanded ``tool2uframe``; sleeps for
+        ``max(distance/speed_mm_s, angle/speed_deg_s, joint travel/joint_speed_deg_s)
+        + settle_s``. Of the two wrist configurations the least wound is taken. Raises
+        :class:`~dpc_sim.kinematics.UnreachableError` (a DeviceError) before moving."""
+        self._check_idle("move_to")
+        target = check_transform(tool2uframe, "move_to: tool2uframe")
+        q0 = self.joints()
+        q1 = self.nominal.ik_unwound(self.uframe2world @ target @ self._tcp_inv, q0)
+        self._run_motion("move_to", target, q1, self._draw_settle(), linear=False)
+
+    def move_tool(self, offset2tool: np.ndarray) -> None:
+        """Linear move (blocking, FINE) by an offset in the tool frame (``Tool_Offset``);
+        ``last_move_tool`` records it with the true poses before and after."""
+        self._check_idle("move_tool")
+        offset = check_transform(offset2tool, "move_tool: offset2tool")
+        cmd0 = self._commanded_now().copy()
+        true0 = self.true_tool2world()
+        target = cmd0 @ offset
+        q0 = self.joints()
+        q1 = self.nominal.ik(self.uframe2world @ target @ self._tcp_inv, q0)
+        settle1 = self._draw_settle()
+        true1 = self._true_flange_at(q1, settle1) @ self._true_tcp
+        t0 = self.clock.now()
+        duration = self._duration(cmd0, target, q0, q1) + self.config.settle_s
+        self.last_move_tool = MoveToolRecord(
+            offset.copy(), t0, t0 + duration, cmd0, target.copy(), true0, true1
+        )
+        self._run_motion("move_tool", target, q1, settle1, linear=True)
+
+    def set_tcp(self, tool2flange: np.ndarray) -> None:
+        """Set the tool frame the controller uses; the arm does not move, the commanded
+        ``tool2uframe`` changes accordingly."""
+        self._check_idle("set_tcp")
+        tcp = check_transform(tool2flange, "set_tcp: tool2flange")
+        flange = self._commanded_now() @ self._tcp_inv
+        self._tcp = tcp.copy()
+        self._tcp_inv = invert(tcp)
+        self._cmd = flange @ self._tcp
+
+    @property
+    def tcp(self) -> np.ndarray:
+        """The tool frame (tool2flange) the controller uses."""
+        return self._tcp.copy()
+
+    @property
+    def true_tcp(self) -> np.ndarray:
+        """The real tool2flange of the mounted tool."""
+        return self._true_tcp.copy()
+
+    def start_tracking(self) -> None:
+        """Enter stationary tracking at the current FINE point: DO[1] on, offsets accepted."""
+        self._check_idle("start_tracking")
+        self.advance_to(self.clock.now())
+        self._rem_lin = np.zeros(3)
+        self._rem_rot = np.zeros(3)
+        self._tracking = True
+
+    def apply(self, correction: Correction) -> None:
+        """Queue an incremental uframe offset (mm, deg); DeviceError outside tracking."""
+        self._check_open()
+        if not self._tracking:
+            raise DeviceError(
+                "simulated robot: apply() outside stationary tracking (DO[1] is off)",
+                hint="call start_tracking() at the FINE point before streaming offsets",
+            )
+        c = np.asarray(tuple(correction), dtype=float)
+        if c.shape != (6,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"apply: expected six finite numbers (mm, deg), got {correction!r}")
+        self.advance_to(self.clock.now())
+        self._rem_lin = self._rem_lin + c[:3]
+        if c[3] != 0.0 or c[4] != 0.0 or c[5] != 0.0:
+            R = wpr_to_matrix(c[3], c[4], c[5]) @ _rotvec_matrix(self._rem_rot)
+            self._rem_rot = _matrix_rotvec(R)
+
+    def pending(self) -> Correction:
+        """The queued offset not yet executed (mm, deg, uframe)."""
+        self._check_open()
+        self.advance_to(self.clock.now())
+        w, p, r = matrix_to_wpr(_rotvec_matrix(self._rem_rot))
+        lin = self._rem_lin
+        return Correction(float(lin[0]), float(lin[1]), float(lin[2]), w, p, r)
+
+    def stop_tracking(self, *, force: bool = False) -> None:
+        """The sync signal: DO[1] off, tracking ends. Refuses (DeviceError) while offsets
+        are pending; ``force=True`` discards them. A no-op when not tracking."""
+        self._check_open()
+        if not self._tracking:
+            return
+        self.advance_to(self.clock.now())
+        if self._has_pending() and not force:
+            p = self.pending()
+            raise DeviceError(
+                f"simulated robot: sync signal while offsets are pending ({p.position_mm:.3f} mm, "
+                f"{math.degrees(float(np.linalg.norm(self._rem_rot))):.4f}°)",
+                hint="wait until pending() is zero, or stop_tracking(force=True) to discard them",
+            )
+        self._rem_lin = np.zeros(3)
+        self._rem_rot = np.zeros(3)
+        self._tracking = False
+
+    def io(self, signal: str) -> bool:
+        """Digital signals: ``DO[1]`` is on while the robot waits at the tracking point."""
+        self._check_open()
+        name = signal.replace(" ", "").upper()
+        if name == "DO[1]":
+            return self._tracking
+        raise DeviceError(
+            f"simulated robot: unknown signal {signal!r}", hint="the simulated robot has DO[1]"
+        )
+
+    def jog(self, target: JogTarget) -> None:
+        """Jog exactly to a teaching target (an ideal operator watching the real tool).
+
+        ``tip_on_point``: the TRUE tool tip at ``uframe2world · point_uframe`` with tool
+        orientation ``wpr_deg`` in the uframe (default: the current commanded one).
+        ``hole_approach``: the TRUE tool at ``world.approach2world(part, hole, standoff_mm)``.
+        The true IK gives the joints; the commanded pose is the nominal FK there. No
+        repeatability error (the operator jogs until it is right). Sleeps ``jog_s``.
+        """
+        self._check_idle("jog")
+        if target.kind == "tip_on_point":
+            if target.point_uframe is None:
+                raise DeviceError("jog tip_on_point: point_uframe is missing")
+            if target.wpr_deg is None:
+                R_u = self._commanded_now()[:3, :3]
+            else:
+                R_u = wpr_to_matrix(*target.wpr_deg)
+            tool2world = self.uframe2world @ make_transform(R_u, target.point_uframe)
+        elif target.kind == "hole_approach":
+            if self.world.approach2world is None:
+                raise DeviceError(
+                    f"jog hole_approach ({target.part}/{target.hole}): the simulated world has no "
+                    "approach2world",
+                    hint="the simulated part model must set SimWorld.approach2world",
+                )
+            if target.part is None or target.hole is None:
+                raise DeviceError("jog hole_approach: part and hole are required")
+            tool2world = check_transform(
+                self.world.approach2world(target.part, target.hole, target.standoff_mm),
+                "approach2world",
+            )
+        else:
+            raise DeviceError(
+                f"simulated robot: unknown jog target kind {target.kind!r}",
+                hint="kinds: tip_on_point, hole_approach",
+            )
+        q1 = self.true.ik_unwound(tool2world @ invert(self._true_tcp), self.joints())
+        cmd1 = self._world2uframe @ self.nominal.flange2world(q1) @ self._tcp
+        self._run_motion("jog", cmd1, q1, np.zeros(3), linear=False, duration_s=self.config.jog_s)
+
+    # ------------------------------------------------------------------ simulation API
+
+    def advance_to(self, t_s: float) -> None:
+        """Execute the DPM interpolation periods up to clock time ``t_s`` (whole ITPs)."""
+        n = self._tick_at(t_s)
+        k = n - self._tick
+        if k <= 0:
+            return
+        self._tick = n
+        if not self._tracking:
+            return
+        moved = False
+        dist = float(np.linalg.norm(self._rem_lin))
+        if dist > 0.0:
+            s = k * self._max_mm
+            if s >= dist:
+                step = self._rem_lin
+                self._rem_lin = np.zeros(3)
+            else:
+                step = self._rem_lin * (s / dist)
+                self._rem_lin = self._rem_lin - step
+            self._cmd[:3, 3] += step
+            moved = True
+        ang = float(np.linalg.norm(self._rem_rot))
+        if ang > 0.0:
+            phi = k * self._max_rad
+            if phi >= ang:
+                rv = self._rem_rot
+                self._rem_rot = np.zeros(3)
+            else:
+                rv = self._rem_rot * (phi / ang)
+                self._rem_rot = self._rem_rot - rv
+            self._cmd[:3, :3] = _rotvec_matrix(rv) @ self._cmd[:3, :3]
+            moved = True
+        if moved:
+            self._q_valid = False
+            self._true_flange = None
+
+    def joints(self) -> np.ndarray:
+        """Current joint angles J1..J6 (deg): nominal IK of the commanded pose."""
+        self.advance_to(self.clock.now())
+        m = self._moving()
+        if m is not None:
+            return self._motion_state(m, need_cmd=False)[1]
+        if not self._q_valid:
+            flange2world = self.uframe2world @ self._cmd @ self._tcp_inv
+            self._q = self.nominal.ik(flange2world, self._q)
+            self._q_valid = True
+            self._true_flange = None
+        return self._q.copy()
+
+    def true_flange2world(self) -> np.ndarray:
+        """The real flange pose in the world now (mm): true kinematics + repeatability error."""
+        m = self._moving()
+        if m is not None:
+            _, q, settle = self._motion_state(m, need_cmd=False)
+            return self._true_flange_at(q, settle)
+        q = self.joints()
+        if self._true_flange is None:
+            self._true_flange = self._true_flange_at(q, self._settle)
+        return self._true_flange.copy()
+
+    def true_tool2world(self) -> np.ndarray:
+        """The real tool (true TCP) pose in the world now (mm), for the simulated tracker."""
+        return self.true_flange2world() @ self._true_tcp
+
+    def true_tool2uframe(self) -> np.ndarray:
+        """The real tool pose in the user frame as realised in the cell (mm)."""
+        return self._world2uframe @ self.true_tool2world()
+
+    @property
+    def tracking(self) -> bool:
+        """True during stationary tracking (DO[1] on)."""
+        return self._tracking
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def error_stats(self) -> ErrorStats | None:
+        """Absolute flange position error statistics of this robot over the work area."""
+        return self.errors.stats
+
+    # ------------------------------------------------------------------ internals
+
+    def _tick_at(self, t_s: float) -> int:
+        return math.floor(t_s / self.itp_s + 1e-9)
+
+    def _has_pending(self) -> bool:
+        return (
+            float(np.linalg.norm(self._rem_lin)) > _EPS_MM
+            or float(np.linalg.norm(self._rem_rot)) > _EPS_RAD
+        )
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise DeviceError("simulated robot is closed")
+
+    def _check_idle(self, what: str) -> None:
+        self._check_open()
+        if self._tracking:
+            raise DeviceError(
+                f"simulated robot: {what}() during stationary tracking",
+                hint="send the sync signal (stop_tracking()) first",
+            )
+        if self._moving() is not None:
+            raise DeviceError(f"simulated robot: {what}() while a move is in progress")
+
+    def _moving(self) -> _Motion | None:
+        m = self._motion
+        if m is not None and self.clock.now() < m.t_arrive:
+            return m
+        return None
+
+    def _commanded_now(self) -> np.ndarray:
+        self.advance_to(self.clock.now())
+        m = self._moving()
+        if m is not None:
+            cmd = self._motion_state(m)[0]
+            assert cmd is not None
+            return cmd
+        return self._cmd
+
+    def _motion_state(
+        self, m: _Motion, *, need_cmd: bool = True
+    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """(commanded tool2uframe, joints, settle error) of a move in progress; the
+        commanded pose of a joint move is only computed when ``need_cmd``."""
+        span = m.t_arrive - m.t0
+        s = _smooth((self.clock.now() - m.t0) / span) if span > 0 else 1.0
+        settle = m.settle0 + s * (m.settle1 - m.settle0)
+        if not m.linear:
+            q = m.q0 + s * (m.q1 - m.q0)
+            cmd = None
+            if need_cmd:
+                cmd = self._world2uframe @ self.nominal.flange2world(q) @ self._tcp
+            return cmd, q, settle
+        rel = _matrix_rotvec(m.cmd1[:3, :3] @ m.cmd0[:3, :3].T)
+        cmd = make_transform(
+            _rotvec_matrix(rel * s) @ m.cmd0[:3, :3],
+            m.cmd0[:3, 3] + s * (m.cmd1[:3, 3] - m.cmd0[:3, 3]),
+        )
+        q = self.nominal.ik(self.uframe2world @ cmd @ self._tcp_inv, m.q0 + s * (m.q1 - m.q0))
+        return cmd, q, settle
+
+    def _true_flange_at(self, q: np.ndarray, settle: np.ndarray) -> np.ndarray:
+        T = self.true.flange2world(q)
+        T[:3, 3] += settle
+        return T
+
+    def _draw_settle(self) -> np.ndarray:
+        v = self._rng.normal(size=3)
+        n = float(np.linalg.norm(v))
+        u = float(self._rng.random())
+        if n == 0.0:
+            return np.zeros(3)
+        return v / n * self.config.repeatability_mm * u ** (1.0 / 3.0)
+
+    def _duration(
+        self, cmd0: np.ndarray, cmd1: np.ndarray, q0: np.ndarray, q1: np.ndarray
+    ) -> float:
+        """Motion time (s) of a move: the slowest of TCP travel, tool reorientation and
+        the furthest-travelling joint."""
+        c = self.config
+        dist = float(np.linalg.norm(cmd1[:3, 3] - cmd0[:3, 3]))
+        ang = math.degrees(float(np.linalg.norm(_matrix_rotvec(cmd1[:3, :3] @ cmd0[:3, :3].T))))
+        joint = float(np.max(np.abs(q1 - q0)))
+        return max(dist / c.speed_mm_s, ang / c.speed_deg_s, joint / c.joint_speed_deg_s)
+
+    def _run_motion(
+        self,
+        kind: str,
+        cmd1: np.ndarray,
+        q1: np.ndarray,
+        settle1: np.ndarray,
+        *,
+        linear: bool,
+        duration_s: float | None = None,
+    ) -> None:
+        self.advance_to(self.clock.now())
+        cmd0 = self._cmd.copy()
+        q0 = self.joints()
+        motion_s = self._duration(cmd0, cmd1, q0, q1) if duration_s is None else duration_s
+        t0 = self.clock.now()
+        m = _Motion(
+            kind,
+            t0,
+            t0 + motion_s,
+            cmd0,
+            cmd1.copy(),
+            q0,
+            q1.copy(),
+            self._settle.copy(),
+            settle1,
+            linear,
+        )
+        # the final state holds from arrival on; queries before it see the motion
+        self._motion = m
+        self._cmd = cmd1.copy()
+        self._q = q1.copy()
+        self._q_valid = True
+        self._true_flange = None
+        self._settle = settle1.copy()
+        end_s = m.t_arrive + (self.config.settle_s if duration_s is None else 0.0)
+        self.world.announce_move(GrossMove(kind, t0, end_s, cmd0, cmd1.copy()))
+        try:
+            self.clock.sleep(end_s - t0)
+        finally:
+            self._motion = None
+            self._tick = self._tick_at(self.clock.now())
+
+
+def make_sim_robot(config: SimRobotConfig, context: DeviceContext) -> SimRobot:
+    """Factory of the ``sim`` robot: joins (or creates) the job's :class:`SimWorld`."""
+    world = context.shared(WORLD_KEY, lambda: SimWorld(clock=context.clock))
+    if world.robot is not None and not world.robot.closed:
+        raise ConfigError(
+            "the simulated cell already has a robot", hint="use one sim robot per job"
+        )
+    return SimRobot(config, world, context.rng("sim.robot"))
