@@ -1,0 +1,620 @@
+"""Loading recipes (and the part files they name) from YAML, with line numbers.
+
+The order of checks, each stage reporting every problem it finds:
+
+1. the file reads and parses as YAML (``file:line:col: problem``); no key appears
+   twice in one mapping; the top level is a mapping;
+2. ``schema_version`` (before anything else, so an old or new recipe is named as such);
+3. ``--set`` overrides are applied to the raw data;
+4. the schema (:mod:`dpc.recipe.schema`), the part (inline, or a file relative to
+   the recipe) and every plugin config (validated against the model the plugin
+   registered) — all errors together, as breadcrumbs sorted by line;
+5. checks that need the whole recipe: hole ids exist, every insert has a target,
+   the user frame is known before it is needed.
+
+Only PyYAML, pydantic and :mod:`dpc.part` are imported here: ``dpc validate`` must
+answer fast, without the heavy libraries of the simulated cell.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from dpc.errors import PluginError, RecipeError
+from dpc.part import THESIS_CUBE, PartSpec
+from dpc.recipe.errors import (
+    Issue,
+    Path_,
+    RecipeValidationError,
+    Source,
+    crumb,
+    did_you_mean,
+    issues_from_validation_error,
+    kind_of,
+    raise_issues,
+    show,
+)
+from dpc.recipe.overrides import apply_overrides_tracked
+from dpc.recipe.schema import (
+    SCHEMA_VERSION,
+    InsertParams,
+    ProbeHolesParams,
+    Recipe,
+    TeachApproachParams,
+    step_kind,
+    step_params,
+)
+
+M = TypeVar("M", bound=BaseModel)
+
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+_WHAT = {"PartSpec": "part description", "Recipe": "recipe"}
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
+# --- YAML with line numbers ------------------------------------------------------------
+
+
+class LineLoader(yaml.SafeLoader):
+    """A SafeLoader that records the line (1-based) where every mapping key and every
+    sequence item starts, by data path (``('steps', 2, 'insert')`` → 23), and the
+    keys that appear twice in one mapping."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self.lines: dict[Path_, int] = {}
+        self.duplicates: list[tuple[Path_, Any, int, int]] = []  # (mapping path, key, first, again)
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        self.lines[()] = node.start_mark.line + 1
+        self._record(node, (), frozenset(), frozenset())
+        return super().construct_document(node)
+
+    def _record(
+        self, node: yaml.Node, path: Path_, active: frozenset[int], skip: frozenset[Any]
+    ) -> None:
+        if id(node) in active:  # a recursive alias
+            return
+        active = active | {id(node)}
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, int] = {}
+            merged: list[yaml.Node] = []
+            for key_node, value_node in node.value:
+                if key_node.tag == _MERGE_TAG:
+                    merged.append(value_node)
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    hash(key)
+                except TypeError:
+                    continue  # the constructor reports unhashable keys
+                line = key_node.start_mark.line + 1
+                if key in seen:
+                    dup = (path, key, seen[key], line)
+                    if dup not in self.duplicates:
+                        self.duplicates.append(dup)
+                    continue
+                seen[key] = line
+                if key in skip:
+                    continue
+                self.lines[(*path, key)] = line
+                self._record(value_node, (*path, key), active, frozenset())
+            for value_node in merged:  # `<<: *anchor`: explicit keys win
+                sources = (
+                    value_node.value if isinstance(value_node, yaml.SequenceNode) else [value_node]
+                )
+                for src in sources:
+                    if isinstance(src, yaml.MappingNode):
+                        self._record(src, path, active, skip | frozenset(seen))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                self.lines[(*path, i)] = item.start_mark.line + 1
+                self._record(item, (*path, i), active, frozenset())
+
+
+def _yaml_hint(exc: yaml.MarkedYAMLError) -> str:
+    problem = exc.problem or ""
+    context = exc.context or ""
+    opened = f" opened at line {exc.context_mark.line + 1}" if exc.context_mark is not None else ""
+    if "\t" in problem:
+        return "indent with spaces, not tabs"
+    if "mapping values are not allowed" in problem:
+        return "quote a value that contains ': ' (e.g. name: 'a: b'), and check the indentation"
+    if "flow sequence" in context:
+        return f"close the [ ... ]{opened}, and separate the items with commas"
+    if "flow mapping" in context:
+        return f"close the {{ ... }}{opened}, and separate the entries with commas"
+    if "quoted scalar" in context:
+        return f"close the quote{opened}"
+    if "block" in context or "<block end>" in problem:
+        return (
+            "check the indentation: the keys of one mapping (and the items of one list) "
+            "start in the same column"
+        )
+    if "another document" in problem:
+        return "a file holds a single YAML document: remove the second '---'"
+    if "undefined alias" in problem:
+        return "define the anchor (&name) before using the alias (*name)"
+    if "cannot start any token" in problem:
+        return "quote a value that starts with a special character (@, `, %, |, >)"
+    if "unhashable key" in problem:
+        return "keys are plain names"
+    return "check the indentation and the quoting there"
+
+
+@dataclass
+class YamlFile:
+    """A parsed YAML file: its data and the line map (see :class:`LineLoader`)."""
+
+    data: Any
+    source: Source
+
+
+def read_yaml(path: Path, display: str | None = None) -> YamlFile:
+    """Read and parse one YAML file; RecipeValidationError for unreadable files,
+    malformed YAML and duplicate keys."""
+    name = display if display is not None else str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RecipeValidationError([Issue(name, None, "", "no such file")]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise RecipeValidationError(
+            [Issue(name, None, "", f"cannot read the file: {reason}")]
+        ) from None
+    return parse_yaml(text, name)
+
+
+def parse_yaml(text: str, name: str) -> YamlFile:
+    """Parse YAML text (named ``name`` in errors) into data and a line map."""
+    loader = LineLoader(text)
+    try:
+        data = loader.get_single_data()
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        problem = exc.problem or exc.context or "malformed YAML"
+        line, col = (mark.line + 1, mark.column + 1) if mark is not None else (None, None)
+        raise RecipeValidationError(
+            [Issue(name, line, "", problem, _yaml_hint(exc), column=col)]
+        ) from None
+    except yaml.YAMLError as exc:
+        raise RecipeValidationError([Issue(name, None, "", f"malformed YAML: {exc}")]) from None
+    finally:
+        loader.dispose()
+    raise_issues(
+        [
+            Issue(
+                name,
+                again,
+                crumb(where),
+                f"duplicate key {show(key)} "
+                + ("(twice on this line)" if first == again else f"(first at line {first})"),
+                "a key may appear once in a mapping: delete or rename one of them",
+            )
+            for where, key, first, again in loader.duplicates
+        ]
+    )
+    return YamlFile(data, Source(name, loader.lines))
+
+
+_SHAPE_HINTS = {
+    "recipe": "a recipe is a mapping: schema_version: 1, name: ..., devices: ..., part: ..., "
+    "steps: [...]; `dpc schema` prints the format",
+    "part description": "a part description is a mapping: name: ..., size: [x, y, z], holes: [...]",
+}
+
+
+def _top_mapping(doc: YamlFile, what: str) -> dict[str, Any]:
+    name = doc.source.name
+    hint = _SHAPE_HINTS.get(what)
+    if doc.data is None:
+        raise RecipeValidationError(
+            [Issue(name, None, "", f"the file is empty; expected a {what}", hint)]
+        )
+    if not isinstance(doc.data, dict):
+        got = kind_of(doc.data)
+        message = f"expected a mapping of keys at the top level, got {got}"
+        raise RecipeValidationError([Issue(name, 1, "", message, hint)])
+    return doc.data
+
+
+# --- generic model files ------------------------------------------------------------------
+
+
+def validate_model(
+    model: type[M], data: Any, source: Source, prefix: Path_ = ()
+) -> tuple[M | None, list[Issue]]:
+    """Validate ``data`` (found at ``prefix`` in ``source``) as ``model``."""
+    try:
+        return model.model_validate(data), []
+    except ValidationError as exc:
+        return None, issues_from_validation_error(exc, model, data, source, prefix)
+
+
+def load_model_file(path: Path, model: type[M]) -> M:
+    """Load one YAML file and validate it as ``model`` (a part description, …);
+    RecipeError with breadcrumbs naming the file and its lines."""
+    path = Path(path)
+    doc = read_yaml(path)
+    data = _top_mapping(doc, _WHAT.get(model.__name__, model.__name__))
+    instance, issues = validate_model(model, data, doc.source)
+    raise_issues(issues)
+    assert instance is not None
+    return instance
+
+
+# --- recipes -------------------------------------------------------------------------------
+
+
+@dataclass
+class LoadedRecipe:
+    """A validated recipe and what was resolved while loading it."""
+
+    recipe: Recipe
+    path: Path
+    part: PartSpec
+    configs: dict[str, BaseModel]
+    """Validated plugin configs: 'tracker', 'robot', 'controller', and
+    'steps[i].controller' for servo steps that name their own controller."""
+    raw: dict[str, Any]
+    """The YAML data after ``--set`` overrides, before validation."""
+
+
+def _check_schema_version(data: dict[str, Any], source: Source) -> None:
+    if "schema_version" not in data:
+        raise RecipeValidationError(
+            [
+                Issue(
+                    source.name,
+                    1,
+                    "schema_version",
+                    f"missing; this dpc reads schema version {SCHEMA_VERSION}",
+                    f"add `schema_version: {SCHEMA_VERSION}` as the first key",
+                )
+            ]
+        )
+    version = data["schema_version"]
+    if type(version) is int and version == SCHEMA_VERSION:
+        return
+    if type(version) is int and version > SCHEMA_VERSION:
+        hint = "this recipe needs a newer dpc (pip install -U dpc), or rewrite it for version 1"
+    elif isinstance(version, str) and version.strip() == str(SCHEMA_VERSION):
+        hint = f"write the version as a number: schema_version: {SCHEMA_VERSION}"
+    else:
+        hint = f"write schema_version: {SCHEMA_VERSION}"
+    raise RecipeValidationError(
+        [
+            source.issue(
+                ("schema_version",),
+                f"unknown version {show(version)}; this dpc reads schema version {SCHEMA_VERSION}",
+                hint,
+            )
+        ]
+    )
+
+
+def _resolve_part(
+    data: dict[str, Any], source: Source, recipe_path: Path
+) -> tuple[PartSpec | None, list[Issue]]:
+    """The part of the recipe: inline, or loaded from a file relative to the recipe."""
+    if "part" not in data:
+        return None, []  # the schema reports it missing
+    value = data["part"]
+    if isinstance(value, dict):
+        return validate_model(PartSpec, value, source, ("part",))
+    if isinstance(value, str) and value.strip():
+        rel = Path(value.strip()).expanduser()
+        file = rel if rel.is_absolute() else recipe_path.parent / rel
+        if not file.is_file():
+            return None, [
+                source.issue(
+                    ("part",),
+                    f"cannot read the part file {value!r}: "
+                    + ("not a file" if file.exists() else "no such file"),
+                    f"the path is relative to the recipe's folder (looked for {file})",
+                )
+            ]
+        try:
+            doc = read_yaml(file)
+            part_data = _top_mapping(doc, "part description")
+        except RecipeValidationError as exc:
+            return None, list(exc.issues)
+        return validate_model(PartSpec, part_data, doc.source)
+    return None, [
+        source.issue(
+            ("part",),
+            "expected a part description (a mapping) or the path of a part file, "
+            f"got {show(value)}",
+            "part: {name: cube, size: [101.6, 101.6, 101.6], holes: [...]} "
+            "or part: parts/cube.yaml",
+        )
+    ]
+
+
+def _plugin_refs(data: dict[str, Any]) -> list[tuple[Path_, str, str, Any]]:
+    """(data path, kind, configs key, raw ref) of every plugin reference in the raw data."""
+    refs: list[tuple[Path_, str, str, Any]] = []
+    devices = data.get("devices")
+    if isinstance(devices, dict):
+        for kind in ("tracker", "robot"):
+            if kind in devices:
+                refs.append((("devices", kind), kind, kind, devices[kind]))
+    refs.append(
+        (("controller",), "controller", "controller", data.get("controller", _DEFAULT_CONTROLLER))
+    )
+    steps = data.get("steps")
+    if isinstance(steps, list):
+        for i, step in enumerate(steps):
+            if isinstance(step, dict) and len(step) == 1 and isinstance(step.get("servo"), dict):
+                ref = step["servo"].get("controller")
+                if ref is not None:
+                    refs.append(
+                        (
+                            ("steps", i, "servo", "controller"),
+                            "controller",
+                            f"steps[{i}].controller",
+                            ref,
+                        )
+                    )
+    return refs
+
+
+_DEFAULT_CONTROLLER = object()
+
+
+def _validate_plugins(
+    data: dict[str, Any], source: Source, manager: Any
+) -> tuple[dict[str, BaseModel], list[Issue]]:
+    configs: dict[str, BaseModel] = {}
+    issues: list[Issue] = []
+    for path, kind, key, ref in _plugin_refs(data):
+        default = ref is _DEFAULT_CONTROLLER
+        if default:
+            ref = {
+                "plugin": Recipe.model_fields["controller"]
+                .get_default(call_default_factory=True)
+                .plugin
+            }
+        if not isinstance(ref, dict) or not isinstance(ref.get("plugin"), str):
+            continue  # the schema reports it
+        config = ref.get("config")
+        if config is None:
+            config = {}
+        if not isinstance(config, dict):
+            continue
+        if manager is None:
+            from dpc.manager import get_manager
+
+            manager = get_manager()
+        try:
+            registered = manager.get(kind, ref["plugin"])
+        except PluginError as exc:
+            if default:
+                issues.append(
+                    source.issue(
+                        path,
+                        f"{exc.message} (the default controller)",
+                        f"name one: controller: {{plugin: ...}}; {exc.hint}" if exc.hint else None,
+                    )
+                )
+            else:
+                hint = _plugin_hint(manager, kind, ref["plugin"]) or exc.hint
+                issues.append(source.issue((*path, "plugin"), exc.message, hint))
+            continue
+        model = registered.type.config
+        try:
+            configs[key] = model.model_validate(config)
+        except ValidationError as exc:
+            issues.extend(
+                issues_from_validation_error(exc, model, config, source, (*path, "config"))
+            )
+        except Exception as exc:  # a plugin's validator that breaks must name the plugin
+            issues.append(
+                source.issue(
+                    (*path, "config"),
+                    f"the {kind} plugin {ref['plugin']!r} failed to check its config: "
+                    f"{type(exc).__name__}: {exc}",
+                    f"report this to {registered.provider}",
+                )
+            )
+    return configs, issues
+
+
+def _plugin_hint(manager: Any, kind: str, name: str) -> str | None:
+    """A close match a little more forgiving than the manager's ('fanuk' → 'fanuc_dpm')."""
+    try:
+        known = sorted(manager.types(kind))
+    except Exception:
+        return None
+    close = difflib.get_close_matches(name, known, n=2, cutoff=0.5)
+    if not close:
+        close = [k for k in known if len(name) >= 3 and k[:3].lower() == name[:3].lower()]
+    if close:
+        return f"did you mean {' or '.join(repr(c) for c in close)}?"
+    return f"installed {kind}s: {', '.join(known) or 'none'}; `dpc plugins` lists them"
+
+
+def load_recipe(
+    path: str | Path, overrides: Sequence[str] = (), manager: Any = None
+) -> LoadedRecipe:
+    """Load, validate and check a recipe file.
+
+    :param path: the recipe YAML file; a part file it names is relative to it.
+    :param overrides: ``path.to.key=value`` strings (``dpc run --set``), applied to the
+        raw data before validation.
+    :param manager: the plugin manager that resolves device and controller names
+        (default :func:`dpc.manager.get_manager`).
+    :raises RecipeError: with every problem found, as breadcrumb lines.
+    """
+    path = Path(path)
+    doc = read_yaml(path)
+    data = _top_mapping(doc, "recipe")
+    _check_schema_version(data, doc.source)
+    data, set_paths = apply_overrides_tracked(data, list(overrides))
+    source = Source(doc.source.name, doc.source.lines, set_paths)
+
+    part, part_issues = _resolve_part(data, source, path)
+    validated = dict(data)
+    if part is not None:
+        validated["part"] = part
+    elif "part" in data:
+        validated["part"] = THESIS_CUBE  # stands in for an invalid part: check the rest too
+    recipe, issues = validate_model(Recipe, validated, source)
+    configs, plugin_issues = _validate_plugins(data, source, manager)
+    # the recipe's own issues first (then those of a part file it names)
+    raise_issues(issues + plugin_issues + part_issues)
+    assert recipe is not None and part is not None
+
+    raise_issues(check_recipe(recipe, part, source))
+    return LoadedRecipe(recipe=recipe, path=path, part=part, configs=configs, raw=data)
+
+
+# --- whole-recipe checks -------------------------------------------------------------------
+
+_NEEDS_HOLES = (ProbeHolesParams, TeachApproachParams, InsertParams)
+
+
+def check_recipe(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
+    """Checks that need the whole recipe (its steps in order, and the part)."""
+    issues: list[Issue] = []
+    ids = part.hole_ids()
+    uframe_known = recipe.uframe is not None
+    targets: set[str] = set()
+    target_step_seen = False
+    probed = False
+    reported: set[str] = set()
+    for i, step in enumerate(recipe.steps):
+        kind = step_kind(step)
+        params = step_params(step)
+        at: Path_ = ("steps", i, kind)
+        if kind == "teach_uframe":
+            uframe_known = True
+        elif kind != "teach_tcp" and not uframe_known and "uframe" not in reported:
+            reported.add("uframe")
+            issues.append(
+                source.issue(
+                    at,
+                    "needs the user frame: add a teach_uframe step before it, or give uframe",
+                    "uframe: [X, Y, Z, W, P, R] is uframe2sensor (mm, deg), "
+                    "if known from an earlier teach",
+                )
+            )
+        selected = ids
+        if isinstance(params, _NEEDS_HOLES) and params.holes != "all":
+            selected = list(params.holes)
+            issues.extend(_check_hole_ids(selected, ids, part.name, source, (*at, "holes")))
+            selected = [h for h in selected if h in ids]
+        if (
+            kind == "teach_approach"
+            and recipe.models.part is None
+            and "teach_approach" not in reported
+        ):
+            reported.add("teach_approach")
+            issues.append(
+                source.issue(
+                    at,
+                    "needs a tracked part, but models.part is null",
+                    "set models.part to the tracker model of the part, "
+                    "or probe the holes instead (probe_holes)",
+                )
+            )
+        if kind in ("teach_approach", "probe_holes"):
+            target_step_seen = True
+            targets.update(selected)
+            probed = probed or kind == "probe_holes"
+        if kind == "insert":
+            assert isinstance(params, InsertParams)
+            if not target_step_seen:
+                if "no_target" not in reported:
+                    reported.add("no_target")
+                    issues.append(
+                        source.issue(
+                            at,
+                            "no target: add a teach_approach or probe_holes step before it",
+                            "teach_approach teaches each hole's approach pose on the tracked part; "
+                            "probe_holes measures the hole centres with a hand probe",
+                        )
+                    )
+            else:
+                missing = [h for h in selected if h not in targets]
+                if missing:
+                    issues.append(
+                        source.issue(
+                            (*at, "holes"),
+                            f"no target for {', '.join(missing)}: add "
+                            f"{'it' if len(missing) == 1 else 'them'} to a teach_approach "
+                            "or probe_holes "
+                            "step before it",
+                        )
+                    )
+            if (
+                params.control == "pose"
+                and recipe.models.part is None
+                and not probed
+                and "pose" not in reported
+            ):
+                reported.add("pose")
+                issues.append(
+                    source.issue(
+                        (*at, "control"),
+                        "control 'pose' needs a tracked part (models.part) "
+                        "or a probe_holes step before it",
+                        "set models.part to the tracker model of the part, probe the holes first, "
+                        "or use control: position",
+                    )
+                )
+    return issues
+
+
+def _check_hole_ids(
+    selected: list[str], ids: list[str], part_name: str, source: Source, at: Path_
+) -> list[Issue]:
+    issues: list[Issue] = []
+    first: dict[str, int] = {}
+    for j, hole in enumerate(selected):
+        if hole not in ids:
+            hint = did_you_mean(hole, ids) or f"holes of part {part_name!r}: {', '.join(ids)}"
+            issues.append(source.issue((*at, j), f"no hole {hole!r} in part {part_name!r}", hint))
+        elif hole in first:
+            issues.append(
+                source.issue((*at, j), f"hole {hole!r} is listed twice (also holes[{first[hole]}])")
+            )
+        else:
+            first[hole] = j
+    return issues
+
+
+# --- JSON Schema -------------------------------------------------------------------------------
+
+
+def recipe_json_schema() -> dict[str, Any]:
+    """The JSON Schema of recipes (for editors and ``dpc schema``). Plugin configs are
+    free-form objects here: their schemas come from the plugins."""
+    schema = Recipe.model_json_schema()
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": f"dpc recipe (schema version {SCHEMA_VERSION})",
+        **{k: v for k, v in schema.items() if k != "title"},
+    }
+
+
+__all__ = [
+    "LineLoader",
+    "LoadedRecipe",
+    "RecipeError",
+    "check_recipe",
+    "load_model_file",
+    "load_recipe",
+    "parse_yaml",
+    "read_yaml",
+    "recipe_json_schema",
+    "validate_model",
+]

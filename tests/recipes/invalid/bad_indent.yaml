@@ -1,0 +1,4 @@
+schema_version: 1
+devices:
+  tracker: {plugin: sim}
+ robot: {plugin: sim}

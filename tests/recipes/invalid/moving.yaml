@@ -1,0 +1,5 @@
+# schema_version forgotten
+name: moving
+devices:
+  tracker: {plugin: sim}
+  robot: {plugin: sim}

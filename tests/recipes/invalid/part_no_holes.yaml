@@ -1,0 +1,10 @@
+schema_version: 1
+name: t
+devices:
+  tracker: {plugin: sim}
+  robot: {plugin: sim}
+part:
+  name: blank
+  holes: []
+steps:
+  - teach_uframe: {origin: [100, 100, 350, 180, 0, 0]}

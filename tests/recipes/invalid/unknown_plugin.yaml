@@ -1,0 +1,10 @@
+schema_version: 1
+name: t
+devices:
+  tracker: {plugin: sim}
+  robot:
+    plugin: fanuk
+controller: {plugin: pdi}
+part: thesis_cube.part.yaml
+steps:
+  - teach_uframe: {origin: [100, 100, 350, 180, 0, 0]}

@@ -1,0 +1,12 @@
+schema_version: 1
+name: t
+devices:
+  tracker: {plugin: sim}
+  robot: {plugin: sim}
+part: thesis_cube.part.yaml
+steps:
+  - teach_uframe: {origin: [100, 100, 350, 180, 0, 0]}
+  - bogus: {}
+  - isnert: {depth_mm: 20}
+  - insert:
+    depth_mm: 20
