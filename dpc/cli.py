@@ -19,10 +19,11 @@ from dpc import __version__
 from dpc.errors import DpcError
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dpc",
         description="Dynamic pose correction of industrial robots: run YAML recipes on real or simulated cells.",
+        epilog=None if with_plugins else "Plugins add more commands: see `dpc plugins` (e.g. `dpc fk --help`).",
     )
     p.add_argument("--version", action="version", version=f"dpc {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -47,7 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="print the summary table of a run")
     rep.add_argument("directory", type=Path)
 
-    _plugin_commands(sub)
+    if with_plugins:
+        _plugin_commands(sub)
     return p
 
 
@@ -62,7 +64,10 @@ def _plugin_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    # built-in commands (and bare --help) answer without importing any plugin
+    parser = _parser(with_plugins=first is not None and first not in _COMMANDS)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()

@@ -153,8 +153,9 @@ class Robot(Protocol):
         """The part of the queued offsets not yet executed."""
         ...
 
-    def stop_tracking(self) -> None:
-        """Send the sync signal: tracking ends, the program goes on."""
+    def stop_tracking(self, *, force: bool = False) -> None:
+        """Send the sync signal: tracking ends, the program goes on. Refuses
+        (DeviceError) while offsets are pending unless ``force`` discards them."""
         ...
 
     def io(self, signal: str) -> bool:

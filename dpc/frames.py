@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from dpc.spatial import check_transform, invert, make_transform
 
@@ -296,3 +297,38 @@ def circle_from_points(
         rms_mm=float(np.sqrt(np.mean(residuals**2))),
         planarity_mm=float(np.sqrt(np.mean(out_of_plane**2))),
     )
+
+
+@dataclass(frozen=True)
+class RigidFitResult:
+    """Least-squares rigid transform between corresponding point sets."""
+
+    model2measured: np.ndarray
+    """4×4 transform taking model points onto the measured points (mm)."""
+    residuals_mm: np.ndarray
+    """Distance of each transformed model point from its measured point (mm)."""
+    rms_mm: float
+
+
+def rigid_fit(model_points: np.ndarray, measured_points: np.ndarray) -> RigidFitResult:
+    """Rigid transform (Kabsch, via scipy ``Rotation.align_vectors``) mapping ≥ 3
+    non-collinear model points onto their measured counterparts (thesis eq. 3.31–3.32
+    solved in the least-squares sense). Units mm, frames as the arguments."""
+    P = np.asarray(model_points, dtype=float)
+    Q = np.asarray(measured_points, dtype=float)
+    if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"rigid_fit: expected two (N, 3) arrays of equal shape, got {P.shape} and {Q.shape}")
+    if len(P) < 3:
+        raise ValueError(f"rigid_fit: needs at least 3 point pairs, got {len(P)}")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
+        raise ValueError("rigid_fit: points contain NaN or infinity")
+    pc, qc = P.mean(axis=0), Q.mean(axis=0)
+    if np.linalg.matrix_rank(P - pc, tol=1e-6) < 2:
+        raise ValueError("rigid_fit: the model points are collinear; the rotation is undetermined")
+    rot, _ = Rotation.align_vectors(Q - qc, P - pc)
+    R = rot.as_matrix()
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = qc - R @ pc
+    res = np.linalg.norm((P @ R.T + T[:3, 3]) - Q, axis=1)
+    return RigidFitResult(T, res, float(np.sqrt(np.mean(res**2))))

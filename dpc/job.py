@@ -255,8 +255,12 @@ class Job:
             self.robot.move_to(pose)
             points.append(self.measure([tool], p.samples)[tool][:3, 3])
         res = frames.uframe_from_points(*points)
-        self.uframe2sensor = res.uframe2sensor
-        info = {"uframe2sensor": xyzwpr_from_pose(res.uframe2sensor).round(4).tolist(),
+        # The taught frame has its origin at B and (ideally) the axes of the robot's
+        # uframe; the same construction on the commanded points gives taught2uframe,
+        # so uframe2sensor = taught2sensor · inv(taught2uframe) carries the robot's origin.
+        commanded = frames.uframe_from_points(A[:3, 3], B[:3, 3], C[:3, 3])
+        self.uframe2sensor = res.uframe2sensor @ invert(commanded.uframe2sensor)
+        info = {"uframe2sensor": xyzwpr_from_pose(self.uframe2sensor).round(4).tolist(),
                 "angle_deg": round(float(res.angle_deg), 4)}
         self.teach_info["uframe"] = info
         self.progress.message(f"user frame taught: angle BA–BC {res.angle_deg:.3f}°")
@@ -286,11 +290,11 @@ class Job:
     def _step_probe_holes(self, p: ProbeHolesParams, index: int) -> dict[str, Any]:
         if not isinstance(self.tracker, Prober):
             raise DpcError(f"tracker {self.recipe.devices.tracker.plugin!r} has no probe", hint="use teach_approach instead")
-        out = {}
-        for hole_id in self._holes(p.holes):
+        holes = self._holes(p.holes)
+        circles = {}
+        for hole_id in holes:
             hole = self.part.hole(hole_id)
-            pts = self.tracker.probe(f"{self.part.name}/{hole_id}", p.points)
-            circle = frames.circle_from_points(pts)
+            circle = frames.circle_from_points(self.tracker.probe(f"{self.part.name}/{hole_id}", p.points))
             if circle.rms_mm > p.max_rms_mm:
                 raise DpcError(f"hole {hole_id}: circle fit rms {circle.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g}")
             if abs(2 * circle.radius_mm - hole.diameter) > 0.5:
@@ -298,18 +302,46 @@ class Job:
                     f"hole {hole_id}: probed diameter {2 * circle.radius_mm:.3f} mm, the part says {hole.diameter} mm",
                     hint="probe the rim of the right hole",
                 )
-            z = np.asarray(circle.normal, dtype=float)
+            circles[hole_id] = circle
+        axes = self._probed_axes(holes, circles)
+        out = {}
+        for hole_id in holes:
+            circle, z = circles[hole_id], axes[hole_id]
             desired = make_transform(frame_from_z(z), np.asarray(circle.center) - z * p.standoff_mm)
-            part_name = self.part.name
             approach2part = self.part.approach2part(hole_id, p.standoff_mm)
+            name = self.part.name
 
-            def truth(t: dict[str, np.ndarray], a2p: np.ndarray = approach2part, name: str = part_name) -> np.ndarray | None:
+            def truth(t: dict[str, np.ndarray], a2p: np.ndarray = approach2part, name: str = name) -> np.ndarray | None:
                 return t[name] @ a2p if name in t else None
 
             self.targets[hole_id] = FixedTarget(desired, truth=truth)
             out[hole_id] = {"center": np.round(circle.center, 4).tolist(), "rms_mm": round(float(circle.rms_mm), 5)}
         self.teach_info.setdefault("probed", {}).update(out)
         return out
+
+    def _probed_axes(self, holes: list[str], circles: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Insertion axis of each probed hole: the circle normal, its sign (which a
+        circle cannot tell) taken from the part description registered to the probed
+        centres (≥ 3 holes), else pointing away from the sensor."""
+        normals = {h: np.asarray(circles[h].normal, dtype=float) for h in holes}
+        if len(holes) >= 3:
+            model = np.array([self.part.hole(h).center for h in holes])
+            probed = np.array([circles[h].center for h in holes])
+            fit = frames.rigid_fit(model, probed)
+            if fit.rms_mm > 1.0:
+                raise DpcError(
+                    f"the probed hole centres do not match the part description (rms {fit.rms_mm:.2f} mm)",
+                    hint="check the hole ids and that each rim was probed on the right hole",
+                )
+            R = fit.model2measured[:3, :3]
+            for h in holes:
+                predicted = R @ np.asarray(self.part.hole(h).axis)
+                if np.dot(predicted, normals[h]) < 0:
+                    normals[h] = -normals[h]
+            self.teach_info["probed_part_fit_rms_mm"] = round(fit.rms_mm, 4)
+        elif self.report is not None:
+            self.report.warn("fewer than 3 probed holes: insertion axes assumed to point away from the sensor")
+        return normals
 
     def _step_teach_approach(self, p: TeachApproachParams, index: int) -> dict[str, Any]:
         assert self.robot is not None
@@ -365,12 +397,16 @@ class Job:
         return results
 
     def _stop_tracking(self, force: bool = False) -> None:
+        """Send the sync signal. Normally waits (bounded) for the offsets still
+        pending; ``force`` discards them (after an abort)."""
         assert self.robot is not None
-        try:
-            self.robot.stop_tracking()
-        except DpcError:
-            if not force:
-                raise
+        if not force:
+            deadline = self.clock.now() + self.recipe.wait.consume_timeout_s
+            while self.robot.pending().position_mm > 1e-6 or self.robot.pending().orientation_deg > 1e-6:
+                if self.clock.now() > deadline:
+                    raise AbortError("offsets still pending at the end of tracking")
+                self.clock.sleep(self.robot.itp_s)
+        self.robot.stop_tracking(force=force)
 
     def _hole_result(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> HoleResult:
         assert self.robot is not None

@@ -12,11 +12,17 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from dpc.records import Correction, PoseError
 
 _GIMBAL_EPS = 1e-9
+
+
+def _rotation():
+    """scipy's Rotation, imported on first use (keeps ``import dpc`` fast for the CLI)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def make_transform(rotation: np.ndarray | None = None, translation_mm: Sequence[float] | None = None) -> np.ndarray:
@@ -102,7 +108,7 @@ def angle_axis(R: np.ndarray) -> tuple[float, np.ndarray]:
     Computed through the quaternion, so it stays accurate near 0° and 180° where
     eq. 5.8 divides by sin θ. At 0° the axis is arbitrary and returned as +Z.
     """
-    rotvec = Rotation.from_matrix(R).as_rotvec()
+    rotvec = _rotation().from_matrix(R).as_rotvec()
     angle = float(np.linalg.norm(rotvec))
     if angle < 1e-15:
         return 0.0, np.array([0.0, 0.0, 1.0])
@@ -115,7 +121,7 @@ def matrix_from_angle_axis(angle_deg: float, axis: Sequence[float]) -> np.ndarra
     n = np.linalg.norm(k)
     if n == 0.0:
         raise ValueError("angle-axis: the axis must not be the zero vector")
-    return Rotation.from_rotvec(k / n * math.radians(angle_deg)).as_matrix()
+    return _rotation().from_rotvec(k / n * math.radians(angle_deg)).as_matrix()
 
 
 def rotation_angle_deg(R: np.ndarray) -> float:
@@ -166,5 +172,5 @@ def mean_pose(poses: Sequence[np.ndarray] | np.ndarray, weights: Sequence[float]
         raise ValueError(f"mean_pose: expected a non-empty (N, 4, 4) stack, got shape {stack.shape}")
     wts = None if weights is None else np.asarray(weights, dtype=float)
     t = np.average(stack[:, :3, 3], axis=0, weights=wts)
-    R = Rotation.from_matrix(stack[:, :3, :3]).mean(weights=wts).as_matrix()
+    R = _rotation().from_matrix(stack[:, :3, :3]).mean(weights=wts).as_matrix()
     return make_transform(R, t)

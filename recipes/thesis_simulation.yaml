@@ -22,7 +22,9 @@ devices:
       max_mm_per_itp: 50.0               # an ideal joint loop, as in the Simulink model
       max_deg_per_itp: 10.0
 
-controller: {plugin: pid}
+controller:
+  plugin: pid
+  config: {interval: measured}   # Ts = Tc: the offset rate is integrated over the 34.48 ms frame
 models: {tool: tool, part: cube}
 part: parts/thesis_cube.yaml
 filter: {kind: mean, window: 1}
@@ -39,6 +41,7 @@ steps:
       controller:
         plugin: pid
         config:
+          interval: measured
           gains:
             x: {kp: 1.0, ki: 0.0, kd: 0.0}
             y: {kp: 1.0, ki: 0.0, kd: 0.0}

@@ -11,7 +11,7 @@ import argparse
 
 from dpc.plugin import RobotType, TrackerType, hookimpl
 
-from .config import SimRobotConfig
+from .robot import SimRobotConfig
 from .tracker import SimTrackerConfig
 
 

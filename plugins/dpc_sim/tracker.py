@@ -12,7 +12,6 @@ from collections import deque
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial.transform import Rotation
 
 from dpc.clock import SimClock
 from dpc.devices import DeviceContext
@@ -61,6 +60,9 @@ class SimTracker:
     """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober`` and ``GroundTruth``."""
 
     def __init__(self, config: SimTrackerConfig, world, clock: SimClock, rng: np.random.Generator) -> None:
+        from scipy.spatial.transform import Rotation
+
+        self._Rotation = Rotation
         self.config = config
         self.world = world
         self.clock = clock
@@ -185,7 +187,7 @@ class SimTracker:
     def _noisy(self, T: np.ndarray) -> np.ndarray:
         if not np.any(self._sigma_mm) and not self._sigma_rad:
             return T.copy()
-        dR = Rotation.from_rotvec(self._rng.normal(0.0, self._sigma_rad, 3)).as_matrix()
+        dR = self._Rotation.from_rotvec(self._rng.normal(0.0, self._sigma_rad, 3)).as_matrix()
         out = T.copy()
         out[:3, :3] = dR @ T[:3, :3]
         out[:3, 3] = T[:3, 3] + self._rng.normal(0.0, 1.0, 3) * self._sigma_mm
