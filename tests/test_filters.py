@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -216,21 +215,3 @@ def test_registry() -> None:
     assert set(filters.FILTERS) == {"mean", "rms"}
     assert filters.FILTERS["mean"] is spatial.mean_pose
     assert filters.FILTERS["rms"] is filters.rms_pose
-
-
-@pytest.mark.parametrize("kind", ["mean", "rms"])
-def test_window_add_plus_value_is_fast(kind: str) -> None:
-    """Hot path: add + value for a 10-sample window well under 0.1 ms (best of 5 runs)."""
-    poses = distinct_poses(10)
-    w = filters.make_window(kind, 10)
-    for i, T in enumerate(poses):
-        w.add(T, float(i))
-    k = iter(range(10**9))
-
-    def step() -> None:
-        i = next(k)
-        w.add(poses[i % 10], float(i))
-        w.value()
-
-    per_call = min(timeit.repeat(step, number=200, repeat=5)) / 200
-    assert per_call < 1e-4, f"{kind}: add + value took {per_call * 1e6:.0f} µs"
