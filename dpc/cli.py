@@ -42,6 +42,7 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
 
     sch = sub.add_parser("schema", help="print the recipe JSON Schema (for editors)")
     sch.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
+    sch.add_argument("--markdown", action="store_true", help="the recipe reference as Markdown (docs/recipes.md)")
 
     sub.add_parser("plugins", help="list installed plugins and what they provide")
 
@@ -134,9 +135,14 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
-    from dpc.recipe.loader import recipe_json_schema
+    if args.markdown:
+        from dpc.recipe.reference import recipe_reference_markdown
 
-    text = json.dumps(recipe_json_schema(), indent=2)
+        text = recipe_reference_markdown().rstrip("\n")
+    else:
+        from dpc.recipe.loader import recipe_json_schema
+
+        text = json.dumps(recipe_json_schema(), indent=2)
     if args.out:
         args.out.write_text(text + "\n")
         print(f"wrote {args.out}")

@@ -1,0 +1,101 @@
+"""The recipe reference (``docs/recipes.md``), generated from the schema so it
+cannot drift: ``dpc schema --markdown`` prints it, and a test checks that the
+committed file is current."""
+
+from __future__ import annotations
+
+import json
+import types
+from typing import Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel
+from pydantic_core import PydanticUndefined
+
+from dpc.part import HoleSpec, PartSpec
+from dpc.recipe import schema as s
+
+_SECTIONS: list[tuple[str, type[BaseModel]]] = [
+    ("Recipe (top level)", s.Recipe),
+    ("devices", s.Devices),
+    ("devices.tracker / devices.robot / controller (a plugin reference)", s.PluginRef),
+    ("models", s.Models),
+    ("part (inline, or a path to a part file)", PartSpec),
+    ("part → holes[]", HoleSpec),
+    ("filter", s.FilterSpec),
+    ("wait", s.WaitSpec),
+    ("tolerance", s.Tolerance),
+    ("safety", s.Safety),
+    ("step teach_uframe", s.TeachUFrameParams),
+    ("step teach_tcp", s.TeachTcpParams),
+    ("step probe_holes", s.ProbeHolesParams),
+    ("step teach_approach", s.TeachApproachParams),
+    ("step insert", s.InsertParams),
+    ("step servo", s.ServoParams),
+]
+
+_HEADER = """# Recipe reference (schema version 1)
+
+Generated from `dpc/recipe/schema.py` by `dpc schema --markdown`; do not edit by
+hand. Units are millimetres and degrees everywhere. Unknown keys are errors.
+Steps are single-key mappings naming their kind, e.g. `- insert: {depth_mm: 20}`;
+in rounds after the first only `insert` and `servo` steps run again. A plugin's
+`config` is validated by the schema that plugin registers (see `dpc plugins`).
+"""
+
+
+def _type_name(annotation: Any) -> str:
+    origin = get_origin(annotation)
+    if origin is Literal:
+        return " \\| ".join(json.dumps(a) for a in get_args(annotation))
+    if origin in (Union, types.UnionType):
+        return " \\| ".join(_type_name(a) for a in get_args(annotation))
+    if origin is tuple:
+        args = get_args(annotation)
+        return f"[{len(args)} numbers]" if all(a is float for a in args) else "tuple"
+    if origin is list:
+        (arg,) = get_args(annotation) or (Any,)
+        return f"list of {_type_name(arg)}"
+    if origin is dict:
+        return "mapping"
+    if annotation is type(None):
+        return "null"
+    if isinstance(annotation, type):
+        return {"str": "string", "int": "integer", "float": "number", "bool": "boolean"}.get(
+            annotation.__name__, annotation.__name__
+        )
+    if getattr(annotation, "__metadata__", None) is not None:  # Annotated
+        return _type_name(get_args(annotation)[0])
+    return str(annotation).replace("typing.", "")
+
+
+def _default(field: Any) -> str:
+    if field.default is PydanticUndefined and field.default_factory is None:
+        return "**required**"
+    if field.default_factory is not None:
+        try:
+            value = field.default_factory()
+        except TypeError:
+            return "(computed)"
+        if isinstance(value, BaseModel):
+            return "(defaults below)" if value.model_dump() else "{}"
+        return json.dumps(value)
+    value = field.default
+    if isinstance(value, BaseModel):
+        return "(defaults below)"
+    return json.dumps(value)
+
+
+def recipe_reference_markdown() -> str:
+    """The recipe reference as Markdown."""
+    out = [_HEADER]
+    for title, model in _SECTIONS:
+        out.append(f"\n## {title}\n")
+        doc = (model.__doc__ or "").strip()
+        if doc:
+            out.append(" ".join(doc.split()) + "\n")
+        out.append("| key | type | default | description |\n|---|---|---|---|")
+        for name, field in model.model_fields.items():
+            desc = (field.description or "").replace("|", "\\|").replace("\n", " ")
+            out.append(f"| `{name}` | {_type_name(field.annotation)} | {_default(field)} | {desc} |")
+    out.append("")
+    return "\n".join(out)
