@@ -1,5 +1,5 @@
 """Teaching: user frame from three points, TCP from flange poses, the approach pose,
-and a hole circle from probed points.
+a hole circle from probed points, and a rigid fit of corresponding point sets.
 
 Every function takes and returns mm (and degrees where an angle is reported) and
 names its frames (``a2b`` maps frame-a coordinates into frame b, DESIGN §4). Each
@@ -15,18 +15,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from dpc.spatial import check_transform, invert, make_transform
 
 __all__ = [
     "CircleResult",
+    "RigidFitResult",
     "TcpResult",
     "UFrameResult",
     "approach_from_measurement",
     "circle_from_points",
     "desired_from_approach",
+    "rigid_fit",
     "tcp_from_flange_poses",
     "uframe_from_points",
 ]
@@ -275,6 +275,8 @@ def circle_from_points(
     c0 = np.array([-d / 2.0, -e / 2.0])
     r0_sq = float(c0 @ c0 - f)
     r0 = math.sqrt(r0_sq) if r0_sq > 0 else float(np.linalg.norm(uv - c0, axis=1).mean())
+    from scipy.optimize import least_squares  # imported on use: keeps `import dpc` fast
+
     fit = least_squares(
         _circle_residuals, np.array([c0[0], c0[1], r0]), jac=_circle_jacobian, args=(uv,)
     )
@@ -317,7 +319,9 @@ def rigid_fit(model_points: np.ndarray, measured_points: np.ndarray) -> RigidFit
     P = np.asarray(model_points, dtype=float)
     Q = np.asarray(measured_points, dtype=float)
     if P.shape != Q.shape or P.ndim != 2 or P.shape[1] != 3:
-        raise ValueError(f"rigid_fit: expected two (N, 3) arrays of equal shape, got {P.shape} and {Q.shape}")
+        raise ValueError(
+            f"rigid_fit: expected two (N, 3) arrays of equal shape, got {P.shape} and {Q.shape}"
+        )
     if len(P) < 3:
         raise ValueError(f"rigid_fit: needs at least 3 point pairs, got {len(P)}")
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Q))):
@@ -325,6 +329,8 @@ def rigid_fit(model_points: np.ndarray, measured_points: np.ndarray) -> RigidFit
     pc, qc = P.mean(axis=0), Q.mean(axis=0)
     if np.linalg.matrix_rank(P - pc, tol=1e-6) < 2:
         raise ValueError("rigid_fit: the model points are collinear; the rotation is undetermined")
+    from scipy.spatial.transform import Rotation
+
     rot, _ = Rotation.align_vectors(Q - qc, P - pc)
     R = rot.as_matrix()
     T = np.eye(4)

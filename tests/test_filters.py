@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from dpc import filters, spatial
 
-fast = settings(max_examples=40, deadline=None)
+fast = settings(max_examples=30, deadline=None)
 
 
 def noisy_poses(

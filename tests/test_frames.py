@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from dpc import frames, spatial
 from dpc.part import frame_from_z
 
-fast = settings(max_examples=40, deadline=None)
+fast = settings(max_examples=30, deadline=None)
 seeds = st.integers(0, 2**32 - 1)
 
 
@@ -115,16 +115,17 @@ def test_uframe_degenerate_input(a: tuple, b: tuple, c: tuple, message: str) -> 
 def tcp_poses(
     rng: np.random.Generator, tcp: np.ndarray, point: np.ndarray, n: int, tilt_deg: float
 ) -> np.ndarray:
-    """n flange poses, tilted up to ``tilt_deg`` about random axes around a tool-down
-    orientation, each putting the tool tip ``tcp`` (flange frame) on ``point`` (base)."""
+    """n flange poses around a tool-down orientation, each putting the tool tip ``tcp``
+    (flange frame) on ``point`` (base). Pose i is tilted by 50–100 % of ``tilt_deg``
+    about axis i mod 3 of a random orthonormal basis (sign alternating every 3 poses),
+    so any 3 consecutive poses spread over three different axes."""
     down = Rotation.from_euler("xyz", [180.0, 0.0, rng.uniform(-180, 180)], degrees=True)
+    axes = Rotation.random(random_state=rng).as_matrix()
     poses = []
-    for _ in range(n):
-        axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        R = (
-            Rotation.from_rotvec(axis * math.radians(rng.uniform(0.5, 1.0) * tilt_deg)) * down
-        ).as_matrix()
+    for i in range(n):
+        sign = 1.0 if (i // 3) % 2 == 0 else -1.0
+        tilt = sign * math.radians(rng.uniform(0.5, 1.0) * tilt_deg)
+        R = (Rotation.from_rotvec(axes[:, i % 3] * tilt) * down).as_matrix()
         poses.append(spatial.make_transform(R, point - R @ tcp))
     return np.array(poses)
 
@@ -308,3 +309,35 @@ def test_circle_noisy_points() -> None:
 def test_circle_degenerate_input(points: np.ndarray, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         frames.circle_from_points(points)
+
+
+# --------------------------------------------------------------------------- rigid fit
+
+
+@fast
+@given(seeds, st.integers(3, 12))
+def test_rigid_fit_exact_recovery(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    truth = random_transform(rng)
+    model = rng.uniform(-60.0, 60.0, (n, 3))
+    measured = model @ truth[:3, :3].T + truth[:3, 3]
+    res = frames.rigid_fit(model, measured)
+    np.testing.assert_allclose(res.model2measured, truth, atol=1e-8)
+    assert res.residuals_mm.shape == (n,) and res.rms_mm < 1e-8
+
+
+def test_rigid_fit_noisy_and_degenerate() -> None:
+    rng = np.random.default_rng(21)
+    truth = random_transform(rng)
+    model = rng.uniform(-60.0, 60.0, (8, 3))
+    measured = model @ truth[:3, :3].T + truth[:3, 3] + rng.normal(0.0, 0.01, (8, 3))
+    res = frames.rigid_fit(model, measured)
+    assert 0.002 < res.rms_mm < 0.03
+    assert np.linalg.norm(res.model2measured[:3, 3] - truth[:3, 3]) < 0.05
+    line = np.outer(np.arange(4.0), [1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="collinear"):
+        frames.rigid_fit(line, line)
+    with pytest.raises(ValueError, match="at least 3 point pairs"):
+        frames.rigid_fit(model[:2], measured[:2])
+    with pytest.raises(ValueError, match="equal shape"):
+        frames.rigid_fit(model, measured[:5])

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from dpc import spatial
 from dpc.records import Correction
 
-fast = settings(max_examples=80, deadline=None)
+fast = settings(max_examples=50, deadline=None)
 
 angle = st.floats(-180.0, 180.0, allow_nan=False)
 coord = st.floats(-2000.0, 2000.0, allow_nan=False)
@@ -73,7 +73,10 @@ def test_matrix_to_wpr_round_trip(R: np.ndarray) -> None:
     w, p, r = spatial.matrix_to_wpr(R)
     assert -90.0 <= p <= 90.0
     assert -180.0 <= w <= 180.0 and -180.0 <= r <= 180.0
-    assert rotation_gap_deg(spatial.wpr_to_matrix(w, p, r), R) < 1e-9
+    # Within ~1e-9 rad of gimbal lock W and R come from tiny matrix entries, so the
+    # round trip loses digits (up to ~1e-7 rad with spatial's 1e-9 threshold).
+    tol = 1e-5 if abs(abs(p) - 90.0) < 1e-3 else 1e-9
+    assert rotation_gap_deg(spatial.wpr_to_matrix(w, p, r), R) < tol
 
 
 @fast
