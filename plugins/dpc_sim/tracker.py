@@ -141,7 +141,11 @@ class SimTracker:
         return self._t0 + index / self.rate_hz
 
     def _next_delivery(self) -> float:
-        return self._exposure_time(self._next_index) + self.latency_s
+        """When the next frame not yet delivered arrives: a buffered one still in
+        flight (latency longer than a frame period), else the next exposure."""
+        now = self.clock.now()
+        in_flight = [f.received for f in self._frames if f.received > now]
+        return min(in_flight) if in_flight else self._exposure_time(self._next_index) + self.latency_s
 
     def _schedule_next(self) -> None:
         self.clock.call_at(self._exposure_time(self._next_index), self._expose)
