@@ -1,0 +1,1 @@
+"""Hook implementations of dpc_ctrack (in progress: registers nothing yet)."""

@@ -1,0 +1,1 @@
+"""dpc plugin package dpc_fanuc (in progress)."""

@@ -1,0 +1,1 @@
+"""Hook implementations of dpc_fanuc (in progress: registers nothing yet)."""

@@ -1,0 +1,1 @@
+"""Hook implementations of dpc_stereo (in progress: registers nothing yet)."""
