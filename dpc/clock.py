@@ -26,6 +26,10 @@ class Clock(Protocol):
         """Let ``dt_s`` seconds pass (no-op for dt ≤ 0)."""
         ...
 
+    def sleep_until(self, t_s: float) -> None:
+        """Let time pass until ``now() >= t_s`` (no-op if already past)."""
+        ...
+
 
 class RealClock:
     """Wall-clock time (``time.monotonic``) with real sleeps."""

@@ -85,7 +85,14 @@ class SimTracker:
             self._connected = True
             self._t0 = self.clock.now()
             self._next_index = 0
-            self._schedule_next()
+            if self._event_driven:
+                self._schedule_next()
+
+    @property
+    def _event_driven(self) -> bool:
+        """With a :class:`SimClock` frames are exposed by clock events; with a real
+        clock (emulators, loopback tests) they are exposed when read."""
+        return isinstance(self.clock, SimClock)
 
     def read(self, timeout_s: float) -> Measurement:
         """The newest frame delivered since the last read; waits for the next one if
@@ -104,6 +111,12 @@ class SimTracker:
             if t_next > deadline:
                 self.clock.sleep_until(deadline)
                 raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
+            if not self._event_driven:  # real time: expose the next frame when its time comes
+                index = max(self._next_index, int(np.ceil((self.clock.now() - self._t0) * self.rate_hz)))
+                self._next_index = index
+                self.clock.sleep_until(self._exposure_time(index))
+                self._expose()
+                continue
             self.clock.sleep_until(t_next)
 
     def close(self) -> None:
@@ -155,7 +168,8 @@ class SimTracker:
             return
         t = self._exposure_time(self._next_index)
         self._next_index += 1
-        self._schedule_next()
+        if self._event_driven:
+            self._schedule_next()
         truth = self._true_poses()
         poses: dict[str, np.ndarray] = {}
         for name, T in truth.items():
@@ -202,10 +216,6 @@ def make_sim_tracker(config: SimTrackerConfig, context: DeviceContext) -> SimTra
     """Factory of the ``sim`` tracker: joins (or creates) the simulated world of the job."""
     from .world import SimWorld, default_sensor2world
 
-    if not isinstance(context.clock, SimClock):
-        raise ConfigError(
-            "the simulated tracker needs simulated time", hint="set `clock: simulated` in the recipe"
-        )
     if context.part is None:
         raise ConfigError("the simulated tracker needs the recipe's part description")
     world = context.shared("dpc_sim.world", lambda: SimWorld(clock=context.clock))
