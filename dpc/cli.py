@@ -35,6 +35,7 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
                      help="override a recipe value, e.g. --set controller.config.gain=0.9 (repeatable)")
     run.add_argument("--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)")
     run.add_argument("--quiet", action="store_true", help="no progress display")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
 
     val = sub.add_parser("validate", help="check a recipe without running it")
     val.add_argument("recipe", type=Path)
@@ -96,7 +97,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     progress = Progress(enabled=None if not args.quiet else False)
     seed = args.seed if args.seed is not None else loaded.recipe.seed
     print(f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}", file=sys.stderr)
-    job = Job(loaded, out, seed=args.seed, progress=progress)
+    job = Job(loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots)
     try:
         outcome = job.run()
     except Exception as exc:
@@ -108,8 +109,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     report = out / "report.json"
     print(f"report: {report}")
     print(f"log:    {out / 'log.csv'}")
-    plots = outcome.paths.get("plots_dir") or (out / "plots")
-    print(f"plots:  {plots}")
+    if not args.no_plots:
+        print(f"plots:  {out / 'plots'}")
     if outcome.error:
         print(f"dpc: {outcome.status}: {outcome.error}", file=sys.stderr)
     from dpc.report.summary import format_summary, load_report

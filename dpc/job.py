@@ -70,8 +70,10 @@ class Job:
         seed: int | None = None,
         manager: PluginManager | None = None,
         progress: Progress | None = None,
+        plots: bool = True,
     ) -> None:
         self.loaded = loaded
+        self.plots = plots
         self.recipe = loaded.recipe
         self.part: PartSpec = loaded.part
         self.seed = seed if seed is not None else self.recipe.seed
@@ -134,6 +136,7 @@ class Job:
             tolerance=(tol.position_mm, tol.orientation_deg),
             meta={"recipe_path": str(self.loaded.path), "controller": self.recipe.controller.plugin,
                   "robot": self.recipe.devices.robot.plugin, "tracker": self.recipe.devices.tracker.plugin},
+            plots=self.plots,
         )
         status, error, exit_code = "completed", None, 0
         try:
