@@ -23,17 +23,29 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dpc",
         description="Dynamic pose correction of industrial robots: run YAML recipes on real or simulated cells.",
-        epilog=None if with_plugins else "Plugins add more commands: see `dpc plugins` (e.g. `dpc fk --help`).",
+        epilog=None
+        if with_plugins
+        else "Plugins add more commands: see `dpc plugins` (e.g. `dpc fk --help`).",
     )
     p.add_argument("--version", action="version", version=f"dpc {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     run = sub.add_parser("run", help="run a recipe and write a report")
     run.add_argument("recipe", type=Path, help="recipe YAML file")
-    run.add_argument("--seed", type=int, default=None, help="simulation seed (overrides the recipe's)")
-    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
-                     help="override a recipe value, e.g. --set controller.config.gain=0.9 (repeatable)")
-    run.add_argument("--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)")
+    run.add_argument(
+        "--seed", type=int, default=None, help="simulation seed (overrides the recipe's)"
+    )
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="override a recipe value, e.g. --set controller.config.gain=0.9 (repeatable)",
+    )
+    run.add_argument(
+        "--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)"
+    )
     run.add_argument("--quiet", action="store_true", help="no progress display")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
 
@@ -43,7 +55,9 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
 
     sch = sub.add_parser("schema", help="print the recipe JSON Schema (for editors)")
     sch.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
-    sch.add_argument("--markdown", action="store_true", help="the recipe reference as Markdown (docs/recipes.md)")
+    sch.add_argument(
+        "--markdown", action="store_true", help="the recipe reference as Markdown (docs/recipes.md)"
+    )
 
     sub.add_parser("plugins", help="list installed plugins and what they provide")
 
@@ -160,7 +174,9 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
     for kind in KINDS:
         for name, reg in sorted(manager.types(kind).items()):
             rows.append((kind, name, str(reg.provider), reg.type.description))
-    width = [max([len(r[i]) for r in rows] + [len(h)]) for i, h in enumerate(("KIND", "NAME", "FROM"))]
+    width = [
+        max([len(r[i]) for r in rows] + [len(h)]) for i, h in enumerate(("KIND", "NAME", "FROM"))
+    ]
     print(f"{'KIND':<{width[0]}}  {'NAME':<{width[1]}}  {'FROM':<{width[2]}}  DESCRIPTION")
     for kind, name, prov, desc in rows:
         print(f"{kind:<{width[0]}}  {name:<{width[1]}}  {prov:<{width[2]}}  {desc}")

@@ -153,7 +153,9 @@ class CorrectionLoop:
 
     # -- public -------------------------------------------------------------------
 
-    def run(self, target: Target, hole: str, round_: int, duration_s: float | None = None) -> LoopResult:
+    def run(
+        self, target: Target, hole: str, round_: int, duration_s: float | None = None
+    ) -> LoopResult:
         """Correct until on target or aborted. The robot must be at the FINE point;
         stationary tracking is started here and stopped by the caller. With
         ``duration_s`` the loop servos for that long instead of stopping on target
@@ -169,7 +171,11 @@ class CorrectionLoop:
         result = LoopResult("aborted", None, 0, None, None, None, None, None, None)
         window_n = s.filter.window
         tool_w = make_window(s.filter.kind, window_n)
-        part_w = make_window(s.filter.kind, s.filter.part_window or window_n) if target.needs_part else None
+        part_w = (
+            make_window(s.filter.kind, s.filter.part_window or window_n)
+            if target.needs_part
+            else None
+        )
         acc = np.zeros(6)
         last_update: float | None = None
         last_good = self._t0
@@ -186,7 +192,9 @@ class CorrectionLoop:
                         result.status = "completed"
                         break
                 elif elapsed > s.safety.hole_timeout_s:
-                    raise _Abort(f"not on target after {s.safety.hole_timeout_s:g} s (hole_timeout_s)")
+                    raise _Abort(
+                        f"not on target after {s.safety.hole_timeout_s:g} s (hole_timeout_s)"
+                    )
                 try:
                     frame = self.tracker.read(timeout_s=s.safety.tracking_timeout_s)
                 except TrackingLost as exc:
@@ -214,7 +222,11 @@ class CorrectionLoop:
                 frames_since += 1
                 if not tool_w.full:
                     continue
-                if s.wait.strategy == "fixed" and last_update is not None and frames_since < s.wait.fixed_frames:
+                if (
+                    s.wait.strategy == "fixed"
+                    and last_update is not None
+                    and frames_since < s.wait.fixed_frames
+                ):
                     continue
 
                 # -- one estimate: the compute the engine owns (timed) --
@@ -230,7 +242,10 @@ class CorrectionLoop:
                 margin = self._noise_margin(tool_w, part_w)
                 in_tol = self._within(err_vec, tol.position_mm, tol.orientation_deg, margin)
                 in_goal = self._within(
-                    err_vec, tol.goal_position_mm or tol.position_mm, tol.goal_orientation_deg or tol.orientation_deg, margin
+                    err_vec,
+                    tol.goal_position_mm or tol.position_mm,
+                    tol.goal_orientation_deg or tol.orientation_deg,
+                    margin,
                 )
                 compute = time.perf_counter() - c0
 
@@ -249,7 +264,11 @@ class CorrectionLoop:
                 result.final_error_measured, result.final_error_true = err, true_err
                 if in_tol and result.time_to_tolerance_s is None:
                     result.time_to_tolerance_s = t_rel
-                if duration_s is None and in_tol and (in_goal or goal_cycles >= tol.max_goal_cycles):
+                if (
+                    duration_s is None
+                    and in_tol
+                    and (in_goal or goal_cycles >= tol.max_goal_cycles)
+                ):
                     result.time_to_goal_s = t_rel
                     result.status = "converged"
                     result.compute_s.append(compute)
@@ -285,7 +304,14 @@ class CorrectionLoop:
                     tool_w.clear()
         except _Abort as exc:
             result.status, result.reason = "aborted", exc.reason
-            self._emit("aborted", result.final_error_measured, result.final_error_true, None, 0, note=exc.reason)
+            self._emit(
+                "aborted",
+                result.final_error_measured,
+                result.final_error_true,
+                None,
+                0,
+                note=exc.reason,
+            )
         result.accumulated = Correction.from_array(acc)
         if self.truth is not None:
             result.final_truth = self.truth.true_poses()
@@ -311,7 +337,11 @@ class CorrectionLoop:
         return None
 
     def _add_part(self, window, pose: np.ndarray, t: float) -> None:
-        if window.count and np.linalg.norm(pose[:3, 3] - window.value()[:3, 3]) > self.settings.filter.part_jump_mm:
+        if (
+            window.count
+            and np.linalg.norm(pose[:3, 3] - window.value()[:3, 3])
+            > self.settings.filter.part_jump_mm
+        ):
             window.clear()
         window.add(pose, t)
 
@@ -337,16 +367,22 @@ class CorrectionLoop:
         step_mm = float(np.linalg.norm(corr[:3]))
         step_deg = float(np.max(np.abs(corr[3:])))
         if step_mm > sf.max_step_mm:
-            raise _Abort(f"correction of {step_mm:.3f} mm exceeds max_step_mm {sf.max_step_mm:g} mm")
+            raise _Abort(
+                f"correction of {step_mm:.3f} mm exceeds max_step_mm {sf.max_step_mm:g} mm"
+            )
         if step_deg > sf.max_step_deg:
             raise _Abort(f"correction of {step_deg:.3f}° exceeds max_step_deg {sf.max_step_deg:g}°")
         total = acc + corr
         total_mm = float(np.linalg.norm(total[:3]))
         total_deg = float(np.max(np.abs(total[3:])))
         if total_mm > sf.max_total_mm:
-            raise _Abort(f"accumulated correction of {total_mm:.3f} mm would exceed max_total_mm {sf.max_total_mm:g} mm")
+            raise _Abort(
+                f"accumulated correction of {total_mm:.3f} mm would exceed max_total_mm {sf.max_total_mm:g} mm"
+            )
         if total_deg > sf.max_total_deg:
-            raise _Abort(f"accumulated correction of {total_deg:.3f}° would exceed max_total_deg {sf.max_total_deg:g}°")
+            raise _Abort(
+                f"accumulated correction of {total_deg:.3f}° would exceed max_total_deg {sf.max_total_deg:g}°"
+            )
 
     def _wait_consumed(self, timeout_s: float) -> None:
         deadline = self.clock.now() + timeout_s

@@ -18,7 +18,14 @@ import numpy as np
 
 from dpc import frames
 from dpc.clock import RealClock, SimClock
-from dpc.correction import CorrectionLoop, FixedTarget, LoopResult, LoopSettings, PartRelativeTarget, Target
+from dpc.correction import (
+    CorrectionLoop,
+    FixedTarget,
+    LoopResult,
+    LoopSettings,
+    PartRelativeTarget,
+    Target,
+)
 from dpc.devices import Controller, DeviceContext, GroundTruth, JogTarget, Prober, Robot, Tracker
 from dpc.errors import AbortError, DeviceError, DpcError, TrackingLost
 from dpc.manager import PluginManager, get_manager
@@ -26,8 +33,8 @@ from dpc.part import PartSpec, frame_from_z
 from dpc.recipe.loader import LoadedRecipe
 from dpc.recipe.schema import (
     InsertParams,
-    ProbeHolesParams,
     PluginRef,
+    ProbeHolesParams,
     ServoParams,
     TeachApproachParams,
     TeachTcpParams,
@@ -39,7 +46,6 @@ from dpc.records import AXES, Correction, PoseError
 from dpc.report import HoleResult, Progress, RunReport
 from dpc.report.metrics import ise, overshoot_pct
 from dpc.spatial import (
-    angle_axis,
     apply_correction,
     invert,
     make_transform,
@@ -47,6 +53,7 @@ from dpc.spatial import (
     pose_from_xyzwpr,
     xyzwpr_from_pose,
 )
+
 
 @dataclass
 class JobOutcome:
@@ -114,10 +121,15 @@ class Job:
         self.robot = self._build("robot", self.recipe.devices.robot, cfg["robot"])
         self.tracker = self._build("tracker", self.recipe.devices.tracker, cfg["tracker"])
         self.controller = self._build("controller", self.recipe.controller, cfg["controller"])
-        for kind, obj, proto in (("robot", self.robot, Robot), ("tracker", self.tracker, Tracker),
-                                 ("controller", self.controller, Controller)):
+        for kind, obj, proto in (
+            ("robot", self.robot, Robot),
+            ("tracker", self.tracker, Tracker),
+            ("controller", self.controller, Controller),
+        ):
             if not isinstance(obj, proto):
-                raise DeviceError(f"{kind} plugin returned {type(obj).__name__}, which does not satisfy dpc.devices.{proto.__name__}")
+                raise DeviceError(
+                    f"{kind} plugin returned {type(obj).__name__}, which does not satisfy dpc.devices.{proto.__name__}"
+                )
         self.robot.connect()
         self.tracker.connect()
         if self.recipe.tcp is not None:
@@ -134,14 +146,19 @@ class Job:
             recipe=self.recipe.name,
             seed=self.seed,
             tolerance=(tol.position_mm, tol.orientation_deg),
-            meta={"recipe_path": str(self.loaded.path), "controller": self.recipe.controller.plugin,
-                  "robot": self.recipe.devices.robot.plugin, "tracker": self.recipe.devices.tracker.plugin},
+            meta={
+                "recipe_path": str(self.loaded.path),
+                "controller": self.recipe.controller.plugin,
+                "robot": self.recipe.devices.robot.plugin,
+                "tracker": self.recipe.devices.tracker.plugin,
+            },
             plots=self.plots,
         )
         status, error, exit_code = "completed", None, 0
         try:
             self._build_devices()
-            for self.round in range(1, self.recipe.rounds + 1):
+            for round_ in range(1, self.recipe.rounds + 1):
+                self.round = round_
                 for index, step in enumerate(self.recipe.steps):
                     kind = step_kind(step)
                     if self.round > 1 and kind not in ("insert", "servo"):
@@ -173,7 +190,9 @@ class Job:
         if self.compute_s:
             c = np.asarray(self.compute_s) * 1e3
             self.report.meta["engine_compute_ms"] = {
-                "median": float(np.median(c)), "p95": float(np.percentile(c, 95)), "n": len(c)
+                "median": float(np.median(c)),
+                "p95": float(np.percentile(c, 95)),
+                "n": len(c),
             }
         sim = self.clock.now() if isinstance(self.clock, SimClock) else None
         report_status = status if status != "completed_with_failures" else "completed"
@@ -222,7 +241,9 @@ class Job:
             try:
                 frame = self.tracker.read(timeout_s=timeout)
             except TrackingLost as exc:
-                raise AbortError(f"tracking lost while measuring {', '.join(models)}: {exc}") from None
+                raise AbortError(
+                    f"tracking lost while measuring {', '.join(models)}: {exc}"
+                ) from None
             ok = not frame.stale and all(
                 frame.visible(m) and np.all(np.isfinite(frame.pose(m))) for m in models
             )
@@ -232,7 +253,9 @@ class Job:
             elif self.clock.now() - last_good > timeout:
                 missing = [m for m in models if not frame.visible(m)]
                 what = f"model(s) {', '.join(missing)} not visible" if missing else "invalid frames"
-                raise AbortError(f"tracking lost while measuring: {what} for more than {timeout:g} s")
+                raise AbortError(
+                    f"tracking lost while measuring: {what} for more than {timeout:g} s"
+                )
         return {m: mean_pose([g[m] for g in got]) for m in models}
 
     def _truth(self) -> dict[str, np.ndarray] | None:
@@ -240,7 +263,9 @@ class Job:
 
     def _need_uframe(self) -> np.ndarray:
         if self.uframe2sensor is None:
-            raise DpcError("the user frame is not known", hint="add a teach_uframe step first or give `uframe`")
+            raise DpcError(
+                "the user frame is not known", hint="add a teach_uframe step first or give `uframe`"
+            )
         return self.uframe2sensor
 
     # -- steps ------------------------------------------------------------------------
@@ -263,8 +288,10 @@ class Job:
         # so uframe2sensor = taught2sensor · inv(taught2uframe) carries the robot's origin.
         commanded = frames.uframe_from_points(A[:3, 3], B[:3, 3], C[:3, 3])
         self.uframe2sensor = res.uframe2sensor @ invert(commanded.uframe2sensor)
-        info = {"uframe2sensor": xyzwpr_from_pose(self.uframe2sensor).round(4).tolist(),
-                "angle_deg": round(float(res.angle_deg), 4)}
+        info = {
+            "uframe2sensor": xyzwpr_from_pose(self.uframe2sensor).round(4).tolist(),
+            "angle_deg": round(float(res.angle_deg), 4),
+        }
         self.teach_info["uframe"] = info
         self.progress.message(f"user frame taught: angle BA–BC {res.angle_deg:.3f}°")
         return info
@@ -273,8 +300,14 @@ class Job:
         assert self.robot is not None
         flanges = []
         for wpr in p.orientations:
-            self.robot.jog(JogTarget(kind="tip_on_point", description=f"touch the fixed point with the tool tip at W,P,R {list(wpr)}",
-                                     point_uframe=tuple(p.point), wpr_deg=tuple(wpr)))
+            self.robot.jog(
+                JogTarget(
+                    kind="tip_on_point",
+                    description=f"touch the fixed point with the tool tip at W,P,R {list(wpr)}",
+                    point_uframe=tuple(p.point),
+                    wpr_deg=tuple(wpr),
+                )
+            )
             flanges.append(self.robot.flange_pose())
         res = frames.tcp_from_flange_poses(flanges)
         if res.rms_mm > p.max_rms_mm:
@@ -283,7 +316,10 @@ class Job:
                 hint="re-touch the point more carefully or use more different orientations",
             )
         self.robot.set_tcp(res.tool2flange)
-        info = {"tool2flange": xyzwpr_from_pose(res.tool2flange).round(4).tolist(), "rms_mm": round(float(res.rms_mm), 5)}
+        info = {
+            "tool2flange": xyzwpr_from_pose(res.tool2flange).round(4).tolist(),
+            "rms_mm": round(float(res.rms_mm), 5),
+        }
         self.teach_info["tcp"] = info
         return info
 
@@ -292,14 +328,21 @@ class Job:
 
     def _step_probe_holes(self, p: ProbeHolesParams, index: int) -> dict[str, Any]:
         if not isinstance(self.tracker, Prober):
-            raise DpcError(f"tracker {self.recipe.devices.tracker.plugin!r} has no probe", hint="use teach_approach instead")
+            raise DpcError(
+                f"tracker {self.recipe.devices.tracker.plugin!r} has no probe",
+                hint="use teach_approach instead",
+            )
         holes = self._holes(p.holes)
         circles = {}
         for hole_id in holes:
             hole = self.part.hole(hole_id)
-            circle = frames.circle_from_points(self.tracker.probe(f"{self.part.name}/{hole_id}", p.points))
+            circle = frames.circle_from_points(
+                self.tracker.probe(f"{self.part.name}/{hole_id}", p.points)
+            )
             if circle.rms_mm > p.max_rms_mm:
-                raise DpcError(f"hole {hole_id}: circle fit rms {circle.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g}")
+                raise DpcError(
+                    f"hole {hole_id}: circle fit rms {circle.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g}"
+                )
             if abs(2 * circle.radius_mm - hole.diameter) > 0.5:
                 raise DpcError(
                     f"hole {hole_id}: probed diameter {2 * circle.radius_mm:.3f} mm, the part says {hole.diameter} mm",
@@ -314,11 +357,16 @@ class Job:
             approach2part = self.part.approach2part(hole_id, p.standoff_mm)
             name = self.part.name
 
-            def truth(t: dict[str, np.ndarray], a2p: np.ndarray = approach2part, name: str = name) -> np.ndarray | None:
+            def truth(
+                t: dict[str, np.ndarray], a2p: np.ndarray = approach2part, name: str = name
+            ) -> np.ndarray | None:
                 return t[name] @ a2p if name in t else None
 
             self.targets[hole_id] = FixedTarget(desired, truth=truth)
-            out[hole_id] = {"center": np.round(circle.center, 4).tolist(), "rms_mm": round(float(circle.rms_mm), 5)}
+            out[hole_id] = {
+                "center": np.round(circle.center, 4).tolist(),
+                "rms_mm": round(float(circle.rms_mm), 5),
+            }
         self.teach_info.setdefault("probed", {}).update(out)
         return out
 
@@ -343,7 +391,9 @@ class Job:
                     normals[h] = -normals[h]
             self.teach_info["probed_part_fit_rms_mm"] = round(fit.rms_mm, 4)
         elif self.report is not None:
-            self.report.warn("fewer than 3 probed holes: insertion axes assumed to point away from the sensor")
+            self.report.warn(
+                "fewer than 3 probed holes: insertion axes assumed to point away from the sensor"
+            )
         return normals
 
     def _step_teach_approach(self, p: TeachApproachParams, index: int) -> dict[str, Any]:
@@ -353,8 +403,15 @@ class Job:
             raise DpcError("teach_approach needs a tracked part model", hint="set models.part")
         out = {}
         for hole_id in self._holes(p.holes):
-            self.robot.jog(JogTarget(kind="hole_approach", description=f"jog the tool over hole {hole_id}, Z into the hole, {p.standoff_mm:g} mm above",
-                                     part=self.part.name, hole=hole_id, standoff_mm=p.standoff_mm))
+            self.robot.jog(
+                JogTarget(
+                    kind="hole_approach",
+                    description=f"jog the tool over hole {hole_id}, Z into the hole, {p.standoff_mm:g} mm above",
+                    part=self.part.name,
+                    hole=hole_id,
+                    standoff_mm=p.standoff_mm,
+                )
+            )
             m = self.measure([tool, part_model], p.samples)
             approach2part = frames.approach_from_measurement(m[tool], m[part_model])
             truth = self._truth()
@@ -368,23 +425,37 @@ class Job:
 
     def _settings(self, position_only: bool) -> LoopSettings:
         r = self.recipe
-        return LoopSettings(r.models.tool, r.models.part, r.filter, r.wait, r.tolerance, r.safety, position_only)
+        return LoopSettings(
+            r.models.tool, r.models.part, r.filter, r.wait, r.tolerance, r.safety, position_only
+        )
 
     def _step_insert(self, p: InsertParams, index: int) -> list[HoleResult]:
         assert self.robot is not None and self.tracker is not None and self.controller is not None
         uframe2sensor = self._need_uframe()
-        loop = CorrectionLoop(self.tracker, self.robot, self.controller, uframe2sensor,
-                              self._settings(p.control == "position"), self.clock, self._on_cycle)
+        loop = CorrectionLoop(
+            self.tracker,
+            self.robot,
+            self.controller,
+            uframe2sensor,
+            self._settings(p.control == "position"),
+            self.clock,
+            self._on_cycle,
+        )
         results = []
         for hole_id in self._holes(p.holes):
             target = self.targets.get(hole_id)
             if target is None:
-                raise DpcError(f"hole {hole_id} has no target", hint="add a teach_approach or probe_holes step for it")
+                raise DpcError(
+                    f"hole {hole_id} has no target",
+                    hint="add a teach_approach or probe_holes step for it",
+                )
             part_pose = None
             if target.needs_part:
                 part_model = self.recipe.models.part
                 assert part_model is not None
-                part_pose = self.measure([part_model], max(3, self.recipe.filter.window))[part_model]
+                part_pose = self.measure([part_model], max(3, self.recipe.filter.window))[
+                    part_model
+                ]
             start = invert(uframe2sensor) @ target.desired2sensor(part_pose)
             self.robot.move_to(start)
             outcome = loop.run(target, hole_id, self.round)
@@ -405,7 +476,10 @@ class Job:
         assert self.robot is not None
         if not force:
             deadline = self.clock.now() + self.recipe.wait.consume_timeout_s
-            while self.robot.pending().position_mm > 1e-6 or self.robot.pending().orientation_deg > 1e-6:
+            while (
+                self.robot.pending().position_mm > 1e-6
+                or self.robot.pending().orientation_deg > 1e-6
+            ):
                 if self.clock.now() > deadline:
                     raise AbortError("offsets still pending at the end of tracking")
                 self.clock.sleep(self.robot.itp_s)
@@ -414,19 +488,24 @@ class Job:
     def _hole_result(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> HoleResult:
         assert self.robot is not None
         tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
-        errors = np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
+        errors = (
+            np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
+        )
         status, reason, insertion = "aborted", outcome.reason, None
         if outcome.status == "converged":
             insertion = self._judge_insertion(hole_id, outcome, p)
             self._stop_tracking()
-            travel = (self._standoff(hole_id) + p.depth_mm)
+            travel = self._standoff(hole_id) + p.depth_mm
             self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, travel)))
             if p.retract:
                 self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, -travel)))
             if insertion is not None and not insertion["clear"]:
-                status, reason = "failed", (
-                    f"collision: pin {insertion['lateral_mm']:.3f} mm off the hole axis, tilted "
-                    f"{insertion['angle_deg']:.3f}° (clearance {insertion['clearance_mm']:.3f} mm)"
+                status, reason = (
+                    "failed",
+                    (
+                        f"collision: pin {insertion['lateral_mm']:.3f} mm off the hole axis, tilted "
+                        f"{insertion['angle_deg']:.3f}° (clearance {insertion['clearance_mm']:.3f} mm)"
+                    ),
                 )
             else:
                 status, reason = "inserted", None
@@ -439,9 +518,15 @@ class Job:
             cycles=outcome.cycles,
             overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
             final_error_measured=_as_dict(outcome.final_error_measured),
-            final_error_true=_as_dict(outcome.final_error_true) if outcome.final_error_true else None,
-            initial_error_measured=_as_dict(outcome.initial_error_measured) if outcome.initial_error_measured else None,
-            initial_error_true=_as_dict(outcome.initial_error_true) if outcome.initial_error_true else None,
+            final_error_true=_as_dict(outcome.final_error_true)
+            if outcome.final_error_true
+            else None,
+            initial_error_measured=_as_dict(outcome.initial_error_measured)
+            if outcome.initial_error_measured
+            else None,
+            initial_error_true=_as_dict(outcome.initial_error_true)
+            if outcome.initial_error_true
+            else None,
             insertion=insertion,
         )
 
@@ -454,7 +539,9 @@ class Job:
                     return float(params.standoff_mm)  # type: ignore[attr-defined]
         return 0.0
 
-    def _judge_insertion(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> dict[str, Any] | None:
+    def _judge_insertion(
+        self, hole_id: str, outcome: LoopResult, p: InsertParams
+    ) -> dict[str, Any] | None:
         """With ground truth: would the pin enter the hole without touching it?"""
         truth = outcome.final_truth
         part_name = self.part.name
@@ -473,37 +560,62 @@ class Job:
         lateral = float(np.hypot(at_mouth[0], at_mouth[1]))
         tilt = p.depth_mm * math.tan(math.radians(angle))
         clearance = (hole.diameter - p.pin_diameter_mm) / 2.0
-        return {"lateral_mm": round(lateral, 5), "angle_deg": round(angle, 5), "clearance_mm": round(clearance, 4),
-                "clear": bool(lateral + tilt <= clearance)}
+        return {
+            "lateral_mm": round(lateral, 5),
+            "angle_deg": round(angle, 5),
+            "clearance_mm": round(clearance, 4),
+            "clear": bool(lateral + tilt <= clearance),
+        }
 
     def _step_servo(self, p: ServoParams, index: int) -> dict[str, Any]:
         assert self.robot is not None and self.tracker is not None
         uframe2sensor = self._need_uframe()
         controller = self.controller
         if p.controller is not None:
-            controller = self._build("controller", p.controller, self.loaded.configs[f"steps[{index}].controller"])
+            controller = self._build(
+                "controller", p.controller, self.loaded.configs[f"steps[{index}].controller"]
+            )
         target_u = pose_from_xyzwpr(p.target)
         start = apply_correction(target_u, Correction(*p.start_offset))
         desired = uframe2sensor @ target_u
         # the target is a fixed pose in the sensor frame: its truth is itself
         target = FixedTarget(desired, truth=lambda _truth: desired)
         self.robot.move_to(start)
-        loop = CorrectionLoop(self.tracker, self.robot, controller, uframe2sensor,
-                              self._settings(False), self.clock, self._on_cycle)
+        loop = CorrectionLoop(
+            self.tracker,
+            self.robot,
+            controller,
+            uframe2sensor,
+            self._settings(False),
+            self.clock,
+            self._on_cycle,
+        )
         outcome = loop.run(target, p.label, self.round, duration_s=p.duration_s)
         self._stop_tracking(force=True)
-        errors = np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
+        errors = (
+            np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
+        )
         result_ise = ise(outcome.times_s, errors) if len(errors) > 1 else dict.fromkeys(AXES, 0.0)
         tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
         res = HoleResult(
-            round=self.round, id=p.label, status="inserted" if outcome.time_to_tolerance_s is not None else "failed",
+            round=self.round,
+            id=p.label,
+            status="inserted" if outcome.time_to_tolerance_s is not None else "failed",
             reason=None if outcome.time_to_tolerance_s is not None else "never within tolerance",
-            time_to_tolerance_s=outcome.time_to_tolerance_s, cycles=outcome.cycles,
+            time_to_tolerance_s=outcome.time_to_tolerance_s,
+            cycles=outcome.cycles,
             overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
             final_error_measured=_as_dict(outcome.final_error_measured),
-            final_error_true=_as_dict(outcome.final_error_true) if outcome.final_error_true else None,
-            initial_error_measured=_as_dict(outcome.initial_error_measured) if outcome.initial_error_measured else None,
-            insertion={"ise": result_ise, "controller": (p.controller or self.recipe.controller).plugin},
+            final_error_true=_as_dict(outcome.final_error_true)
+            if outcome.final_error_true
+            else None,
+            initial_error_measured=_as_dict(outcome.initial_error_measured)
+            if outcome.initial_error_measured
+            else None,
+            insertion={
+                "ise": result_ise,
+                "controller": (p.controller or self.recipe.controller).plugin,
+            },
         )
         self.results.append(res)
         self.report.add_hole(res)  # type: ignore[union-attr]

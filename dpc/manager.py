@@ -93,8 +93,14 @@ class PluginManager:
     def load_entrypoints(self) -> None:
         """Load every plugin of the ``dpc`` entry-point group, honouring
         ``DPC_DISABLED_PLUGINS`` and ``DPC_PLUGIN_AUTOLOAD``."""
-        disabled = {n.strip() for n in os.environ.get("DPC_DISABLED_PLUGINS", "").split(",") if n.strip()}
-        autoload = os.environ.get("DPC_PLUGIN_AUTOLOAD", "1").strip().lower() not in {"0", "false", "no"}
+        disabled = {
+            n.strip() for n in os.environ.get("DPC_DISABLED_PLUGINS", "").split(",") if n.strip()
+        }
+        autoload = os.environ.get("DPC_PLUGIN_AUTOLOAD", "1").strip().lower() not in {
+            "0",
+            "false",
+            "no",
+        }
         for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
             dist = ep.dist.name if ep.dist is not None else "?"
             version = ep.dist.version if ep.dist is not None else "?"
@@ -133,8 +139,12 @@ class PluginManager:
         if name in known:
             return known[name]
         close = difflib.get_close_matches(name, list(known), n=3)
-        hint = f"did you mean {' or '.join(repr(c) for c in close)}?" if close else (
-            f"installed {kind}s: {', '.join(sorted(known)) or 'none'}; `dpc plugins` lists them"
+        hint = (
+            f"did you mean {' or '.join(repr(c) for c in close)}?"
+            if close
+            else (
+                f"installed {kind}s: {', '.join(sorted(known)) or 'none'}; `dpc plugins` lists them"
+            )
         )
         raise PluginError(f"unknown {kind} plugin {name!r}", hint=hint)
 
@@ -143,7 +153,9 @@ class PluginManager:
         for kind, (hook_name, record_type) in KINDS.items():
             caller = getattr(self.pm.hook, hook_name)
             for impl in caller.get_hookimpls():
-                provider = self.providers.get(impl.plugin_name) or Provider(impl.plugin_name, "?", "?", "?")
+                provider = self.providers.get(impl.plugin_name) or Provider(
+                    impl.plugin_name, "?", "?", "?"
+                )
                 try:
                     records = impl.function()
                 except Exception as exc:

@@ -26,9 +26,15 @@ class HoleSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     id: str = Field(description="hole identifier used in recipes and reports, e.g. 'H1'")
-    center: tuple[float, float, float] = Field(description="centre of the hole mouth on a face (mm, part frame)")
-    axis: tuple[float, float, float] = Field(description="insertion direction into the part (unit vector, part frame)")
-    diameter: float = Field(15.748, gt=0, description="hole diameter (mm); the thesis cube: 0.620 in = 15.748 mm")
+    center: tuple[float, float, float] = Field(
+        description="centre of the hole mouth on a face (mm, part frame)"
+    )
+    axis: tuple[float, float, float] = Field(
+        description="insertion direction into the part (unit vector, part frame)"
+    )
+    diameter: float = Field(
+        15.748, gt=0, description="hole diameter (mm); the thesis cube: 0.620 in = 15.748 mm"
+    )
     depth: float = Field(25.0, gt=0, description="hole depth (mm)")
 
     @field_validator("axis")
@@ -45,14 +51,17 @@ class PartSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field("cube", description="part name; also the tracker model name of the part by default")
+    name: str = Field(
+        "cube", description="part name; also the tracker model name of the part by default"
+    )
     units: str = Field("mm", pattern="^mm$", description="length unit; only 'mm' is accepted")
     size: tuple[float, float, float] = Field(
         (101.6, 101.6, 101.6), description="box edge lengths along the part x, y, z axes (mm)"
     )
     holes: list[HoleSpec] = Field(description="the holes; at least one")
     targets: list[tuple[float, float, float]] | None = Field(
-        None, description="retro-reflective target positions of the part model (mm, part frame), if any"
+        None,
+        description="retro-reflective target positions of the part model (mm, part frame), if any",
     )
 
     @field_validator("size")
@@ -89,7 +98,9 @@ class PartSpec(BaseModel):
                     f"(expected {normal_in.tolist()} into the part, off by {angle:.2f}°)"
                 )
             if hole.depth > self.size[axis_idx]:
-                raise ValueError(f"{where}: depth {hole.depth} mm exceeds the part size {self.size[axis_idx]} mm")
+                raise ValueError(
+                    f"{where}: depth {hole.depth} mm exceeds the part size {self.size[axis_idx]} mm"
+                )
         for i, a in enumerate(self.holes):
             for b in self.holes[i + 1 :]:
                 if np.allclose(a.axis, b.axis, atol=1e-6):
@@ -106,7 +117,9 @@ class PartSpec(BaseModel):
         for h in self.holes:
             if h.id == hole_id:
                 return h
-        raise KeyError(f"part {self.name!r} has no hole {hole_id!r} (holes: {', '.join(self.hole_ids())})")
+        raise KeyError(
+            f"part {self.name!r} has no hole {hole_id!r} (holes: {', '.join(self.hole_ids())})"
+        )
 
     def hole_ids(self) -> list[str]:
         return [h.id for h in self.holes]

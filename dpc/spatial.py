@@ -25,7 +25,9 @@ def _rotation():
     return Rotation
 
 
-def make_transform(rotation: np.ndarray | None = None, translation_mm: Sequence[float] | None = None) -> np.ndarray:
+def make_transform(
+    rotation: np.ndarray | None = None, translation_mm: Sequence[float] | None = None
+) -> np.ndarray:
     """A 4×4 transform from a 3×3 rotation and a translation (mm)."""
     T = np.eye(4)
     if rotation is not None:
@@ -63,7 +65,14 @@ def check_transform(T: np.ndarray, name: str = "transform", tol: float = 1e-6) -
 def wpr_to_matrix(w_deg: float, p_deg: float, r_deg: float) -> np.ndarray:
     """Rotation matrix of Fanuc W,P,R (degrees): ``Rz(r)·Ry(p)·Rx(w)`` (eq. 3.33)."""
     w, p, r = math.radians(w_deg), math.radians(p_deg), math.radians(r_deg)
-    cw, sw, cp, sp, cr, sr = math.cos(w), math.sin(w), math.cos(p), math.sin(p), math.cos(r), math.sin(r)
+    cw, sw, cp, sp, cr, sr = (
+        math.cos(w),
+        math.sin(w),
+        math.cos(p),
+        math.sin(p),
+        math.cos(r),
+        math.sin(r),
+    )
     return np.array(
         [
             [cr * cp, cr * sp * sw - sr * cw, cr * sp * cw + sr * sw],
@@ -164,12 +173,16 @@ def correction_between(start2uframe: np.ndarray, goal2uframe: np.ndarray) -> Cor
     return Correction(float(dp[0]), float(dp[1]), float(dp[2]), w, p, r)
 
 
-def mean_pose(poses: Sequence[np.ndarray] | np.ndarray, weights: Sequence[float] | None = None) -> np.ndarray:
+def mean_pose(
+    poses: Sequence[np.ndarray] | np.ndarray, weights: Sequence[float] | None = None
+) -> np.ndarray:
     """Mean of rigid transforms: arithmetic mean of translations plus the chordal L2
     rotation mean (scipy ``Rotation.mean``), optionally weighted."""
     stack = np.asarray(poses, dtype=float)
     if stack.ndim != 3 or stack.shape[1:] != (4, 4) or len(stack) == 0:
-        raise ValueError(f"mean_pose: expected a non-empty (N, 4, 4) stack, got shape {stack.shape}")
+        raise ValueError(
+            f"mean_pose: expected a non-empty (N, 4, 4) stack, got shape {stack.shape}"
+        )
     wts = None if weights is None else np.asarray(weights, dtype=float)
     t = np.average(stack[:, :3, 3], axis=0, weights=wts)
     R = _rotation().from_matrix(stack[:, :3, :3]).mean(weights=wts).as_matrix()

@@ -96,6 +96,8 @@ def recipe_reference_markdown() -> str:
         out.append("| key | type | default | description |\n|---|---|---|---|")
         for name, field in model.model_fields.items():
             desc = (field.description or "").replace("|", "\\|").replace("\n", " ")
-            out.append(f"| `{name}` | {_type_name(field.annotation)} | {_default(field)} | {desc} |")
+            out.append(
+                f"| `{name}` | {_type_name(field.annotation)} | {_default(field)} | {desc} |"
+            )
     out.append("")
     return "\n".join(out)

@@ -44,8 +44,11 @@ class PluginRef(Strict):
 
     plugin: str = Field(description="registered name (see `dpc plugins`), e.g. 'sim', 'pid'")
     config: Annotated[
-        dict[str, Any], BeforeValidator(_null_is_empty, json_schema_input_type=dict[str, Any] | None)
-    ] = Field(default_factory=dict, description="options validated by the schema the plugin registers")
+        dict[str, Any],
+        BeforeValidator(_null_is_empty, json_schema_input_type=dict[str, Any] | None),
+    ] = Field(
+        default_factory=dict, description="options validated by the schema the plugin registers"
+    )
 
 
 class Devices(Strict):
@@ -58,9 +61,12 @@ class Devices(Strict):
 class Models(Strict):
     """Names of the tracker models the job uses."""
 
-    tool: str = Field("tool", description="tracker model of the robot tool; its origin is at the TCP")
+    tool: str = Field(
+        "tool", description="tracker model of the robot tool; its origin is at the TCP"
+    )
     part: str | None = Field(
-        "cube", description="tracker model of the part; null when the part is not tracked (probed instead)"
+        "cube",
+        description="tracker model of the part; null when the part is not tracked (probed instead)",
     )
 
 
@@ -68,20 +74,29 @@ class FilterSpec(Strict):
     """How a window of tracker frames becomes one pose estimate."""
 
     kind: Literal["mean", "rms"] = Field(
-        "mean", description="'mean' (translation mean + rotation mean, unbiased) or 'rms' (thesis eq. 3.36, biased)"
+        "mean",
+        description="'mean' (translation mean + rotation mean, unbiased) or 'rms' (thesis eq. 3.36, biased)",
     )
     window: int = Field(10, ge=1, le=1000, description="frames per estimate (thesis: 10)")
     fine_window: int | None = Field(
-        None, ge=1, le=1000,
+        None,
+        ge=1,
+        le=1000,
         description="frames per estimate once the error is within twice the tolerance (null: same as window); "
         "a longer window near the target averages tracker noise down where it matters",
     )
     part_window: int | None = Field(
-        None, ge=1, le=1000,
+        None,
+        ge=1,
+        le=1000,
         description="frames averaged for the part pose (null: same as the tool); the part window restarts "
         "when the part jumps by more than part_jump_mm",
     )
-    part_jump_mm: float = Field(0.2, gt=0, description="a part sample this far from its window mean restarts the window (mm)")
+    part_jump_mm: float = Field(
+        0.2,
+        gt=0,
+        description="a part sample this far from its window mean restarts the window (mm)",
+    )
 
 
 class WaitSpec(Strict):
@@ -93,11 +108,17 @@ class WaitSpec(Strict):
         "(§6.2 second method); 'fixed': wait a fixed number of frames (§6.2 first method, 10·Ts); "
         "'none': control on every frame with a sliding window",
     )
-    fixed_frames: int = Field(10, ge=1, description="frames to wait with 'fixed' (10 ⇒ 10·Ts = 0.345 s)")
-    settle_frames: int = Field(
-        1, ge=0, description="frames discarded after the offset is consumed (covers tracker latency)"
+    fixed_frames: int = Field(
+        10, ge=1, description="frames to wait with 'fixed' (10 ⇒ 10·Ts = 0.345 s)"
     )
-    consume_timeout_s: float = Field(3.0, gt=0, description="abort if an offset is not consumed in this time (s)")
+    settle_frames: int = Field(
+        1,
+        ge=0,
+        description="frames discarded after the offset is consumed (covers tracker latency)",
+    )
+    consume_timeout_s: float = Field(
+        3.0, gt=0, description="abort if an offset is not consumed in this time (s)"
+    )
 
 
 class Tolerance(Strict):
@@ -106,14 +127,20 @@ class Tolerance(Strict):
     position_mm: float = Field(0.05, gt=0, description="±mm on each of X, Y, Z")
     orientation_deg: float = Field(0.05, gt=0, description="±deg on each of W, P, R")
     goal_position_mm: float | None = Field(
-        None, gt=0,
+        None,
+        gt=0,
         description="once inside the tolerance, keep trimming until within this (mm; null: stop at the tolerance, "
         "like the thesis)",
     )
-    goal_orientation_deg: float | None = Field(None, gt=0, description="as goal_position_mm, for W, P, R (deg)")
-    max_goal_cycles: int = Field(3, ge=0, description="trim cycles allowed inside the tolerance before inserting anyway")
+    goal_orientation_deg: float | None = Field(
+        None, gt=0, description="as goal_position_mm, for W, P, R (deg)"
+    )
+    max_goal_cycles: int = Field(
+        3, ge=0, description="trim cycles allowed inside the tolerance before inserting anyway"
+    )
     noise_margin_sigma: float = Field(
-        0.0, ge=0,
+        0.0,
+        ge=0,
         description="require |error| + k·σ ≤ tolerance, σ the standard error of the window mean from the "
         "frames' spread (0: trust the filtered value, like the thesis)",
     )
@@ -123,13 +150,21 @@ class Safety(Strict):
     """The safety envelope: any violation aborts the hole with a reason."""
 
     max_step_mm: float = Field(10.0, gt=0, description="largest single position correction (mm)")
-    max_step_deg: float = Field(2.0, gt=0, description="largest single orientation correction (deg)")
-    max_total_mm: float = Field(10.0, gt=0, description="largest accumulated position correction per hole (mm)")
-    max_total_deg: float = Field(2.0, gt=0, description="largest accumulated orientation correction per hole (deg)")
+    max_step_deg: float = Field(
+        2.0, gt=0, description="largest single orientation correction (deg)"
+    )
+    max_total_mm: float = Field(
+        10.0, gt=0, description="largest accumulated position correction per hole (mm)"
+    )
+    max_total_deg: float = Field(
+        2.0, gt=0, description="largest accumulated orientation correction per hole (deg)"
+    )
     tracking_timeout_s: float = Field(
         1.0, gt=0, description="tracking lost (no usable frame) for this long aborts the hole (s)"
     )
-    hole_timeout_s: float = Field(30.0, gt=0, description="a hole not on target after this time is aborted (s)")
+    hole_timeout_s: float = Field(
+        30.0, gt=0, description="a hole not on target after this time is aborted (s)"
+    )
 
 
 # --- steps --------------------------------------------------------------------------
@@ -150,8 +185,12 @@ class TeachTcpParams(Strict):
     three-point method generalised, least squares)."""
 
     point: XYZ = Field(description="approximate fixed point (mm, uframe) the tip is jogged to")
-    orientations: list[WPR] = Field(min_length=3, description="tool orientations [W, P, R] (deg), at least 3")
-    max_rms_mm: float = Field(0.5, gt=0, description="refuse the result if the fit residual rms exceeds this (mm)")
+    orientations: list[WPR] = Field(
+        min_length=3, description="tool orientations [W, P, R] (deg), at least 3"
+    )
+    max_rms_mm: float = Field(
+        0.5, gt=0, description="refuse the result if the fit residual rms exceeds this (mm)"
+    )
 
 
 class ProbeHolesParams(Strict):
@@ -169,7 +208,9 @@ class TeachApproachParams(Strict):
     the tool is jogged over the hole; tool and part are measured together."""
 
     holes: HoleSelection = "all"
-    standoff_mm: float = Field(5.0, ge=0, description="height of the approach pose above the mouth (mm)")
+    standoff_mm: float = Field(
+        5.0, ge=0, description="height of the approach pose above the mouth (mm)"
+    )
     samples: int = Field(20, ge=1, description="frames averaged for the taught pose")
 
 
@@ -179,11 +220,14 @@ class InsertParams(Strict):
     holes: HoleSelection = "all"
     depth_mm: float = Field(20.0, gt=0, description="insertion depth along the tool Z axis (mm)")
     control: Literal["pose", "position"] = Field(
-        "pose", description="'pose': position and orientation; 'position': X, Y, Z only (experiment 1)"
+        "pose",
+        description="'pose': position and orientation; 'position': X, Y, Z only (experiment 1)",
     )
     retract: bool = Field(True, description="move back out after inserting")
     pin_diameter_mm: float = Field(
-        15.24, gt=0, description="diameter of the pin on the tool (mm); with ground truth, judges the insertion"
+        15.24,
+        gt=0,
+        description="diameter of the pin on the tool (mm); with ground truth, judges the insertion",
     )
 
 
@@ -194,10 +238,13 @@ class ServoParams(Strict):
     label: str = Field(description="name of this run in the report")
     target: XYZWPR = Field(description="desired tool pose in uframe (mm, deg)")
     start_offset: XYZWPR = Field(
-        (0.0, 5.0, 5.0, 1.0, 1.0, 1.0), description="start pose = target + this offset in uframe (mm, deg)"
+        (0.0, 5.0, 5.0, 1.0, 1.0, 1.0),
+        description="start pose = target + this offset in uframe (mm, deg)",
     )
     duration_s: float = Field(5.0, gt=0, description="servo time (s)")
-    controller: PluginRef | None = Field(None, description="controller for this run (default: the recipe's)")
+    controller: PluginRef | None = Field(
+        None, description="controller for this run (default: the recipe's)"
+    )
 
 
 class TeachUFrameStep(Strict):
@@ -210,13 +257,15 @@ class TeachTcpStep(Strict):
 
 class ProbeHolesStep(Strict):
     probe_holes: Annotated[
-        ProbeHolesParams, BeforeValidator(_null_is_empty, json_schema_input_type=ProbeHolesParams | None)
+        ProbeHolesParams,
+        BeforeValidator(_null_is_empty, json_schema_input_type=ProbeHolesParams | None),
     ] = Field(default_factory=ProbeHolesParams)
 
 
 class TeachApproachStep(Strict):
     teach_approach: Annotated[
-        TeachApproachParams, BeforeValidator(_null_is_empty, json_schema_input_type=TeachApproachParams | None)
+        TeachApproachParams,
+        BeforeValidator(_null_is_empty, json_schema_input_type=TeachApproachParams | None),
     ] = Field(default_factory=TeachApproachParams)
 
 
@@ -278,7 +327,9 @@ def step_params(step: BaseModel) -> Strict:
 class Recipe(Strict):
     """A dpc recipe (schema version 1)."""
 
-    schema_version: Literal[1] = Field(description="recipe format version; must come first; this dpc reads 1")
+    schema_version: Literal[1] = Field(
+        description="recipe format version; must come first; this dpc reads 1"
+    )
     name: str = Field(description="recipe name, used in reports")
     description: str = Field("", description="free text")
     seed: int | None = Field(None, description="simulation seed (overridden by `dpc run --seed`)")
@@ -290,14 +341,24 @@ class Recipe(Strict):
         default_factory=lambda: PluginRef(plugin="deadbeat"), description="the feedback controller"
     )
     models: Models = Field(default_factory=Models)
-    part: PartSpec | str = Field(description="the part description, inline or a path relative to this file")
-    uframe: XYZWPR | None = Field(
-        None, description="uframe2sensor if already known (else a teach_uframe step must come first)"
+    part: PartSpec | str = Field(
+        description="the part description, inline or a path relative to this file"
     )
-    tcp: XYZWPR | None = Field(None, description="tool2flange to set on the robot at the start, if known")
+    uframe: XYZWPR | None = Field(
+        None,
+        description="uframe2sensor if already known (else a teach_uframe step must come first)",
+    )
+    tcp: XYZWPR | None = Field(
+        None, description="tool2flange to set on the robot at the start, if known"
+    )
     filter: FilterSpec = Field(default_factory=FilterSpec)
     wait: WaitSpec = Field(default_factory=WaitSpec)
     tolerance: Tolerance = Field(default_factory=Tolerance)
     safety: Safety = Field(default_factory=Safety)
-    rounds: int = Field(1, ge=1, le=100, description="how often the insert steps are repeated (teach steps run once)")
+    rounds: int = Field(
+        1,
+        ge=1,
+        le=100,
+        description="how often the insert steps are repeated (teach steps run once)",
+    )
     steps: list[Step] = Field(min_length=1, description="what the job does, in order")

@@ -28,10 +28,14 @@ class PartMotionConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     step_between_holes_mm: float = Field(
-        0.0, ge=0, description="random step of this size (mm, random direction in the table plane) at every gross robot move"
+        0.0,
+        ge=0,
+        description="random step of this size (mm, random direction in the table plane) at every gross robot move",
     )
     step_between_holes_deg: float = Field(
-        0.0, ge=0, description="random rotation of this size (deg, about the vertical) at every gross robot move"
+        0.0,
+        ge=0,
+        description="random rotation of this size (deg, about the vertical) at every gross robot move",
     )
     steps: list[TimedStep] = Field(default_factory=list, description="explicit timed steps")
     drift_mm_s: tuple[float, float, float] = Field(
@@ -43,7 +47,9 @@ class PartMotionConfig(BaseModel):
 class PartMotion:
     """The true ``part2world`` over time."""
 
-    def __init__(self, config: PartMotionConfig, part2world_start: np.ndarray, rng: np.random.Generator) -> None:
+    def __init__(
+        self, config: PartMotionConfig, part2world_start: np.ndarray, rng: np.random.Generator
+    ) -> None:
         self.config = config
         self._base = part2world_start.copy()
         self._rng = rng

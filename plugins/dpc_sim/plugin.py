@@ -53,7 +53,9 @@ def dpc_trackers() -> list[TrackerType]:
 
 @hookimpl
 def dpc_cli_commands(subparsers) -> None:
-    fk = subparsers.add_parser("fk", help="nominal Fanuc M-20iA flange pose for joint angles J1..J6 (deg)")
+    fk = subparsers.add_parser(
+        "fk", help="nominal Fanuc M-20iA flange pose for joint angles J1..J6 (deg)"
+    )
     fk.add_argument("joints", type=float, nargs=6, metavar="J")
     fk.set_defaults(handler=_cmd_fk)
 
@@ -64,5 +66,9 @@ def _cmd_fk(args: argparse.Namespace) -> int:
     from .kinematics import m20ia_flange_pose
 
     pose = xyzwpr_from_pose(m20ia_flange_pose(args.joints))
-    print("X {:.3f}  Y {:.3f}  Z {:.3f}  W {:.3f}  P {:.3f}  R {:.3f}  (mm, deg; Fanuc world, flange)".format(*pose))
+    print(
+        "X {:.3f}  Y {:.3f}  Z {:.3f}  W {:.3f}  P {:.3f}  R {:.3f}  (mm, deg; Fanuc world, flange)".format(
+            *pose
+        )
+    )
     return 0

@@ -29,29 +29,45 @@ class SimTrackerConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    rate_hz: float = Field(29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz")
+    rate_hz: float = Field(
+        29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz"
+    )
     latency_s: float = Field(0.015, ge=0, le=1.0, description="delay from exposure to delivery (s)")
     noise_mm: tuple[float, float, float] = Field(
         (0.011, 0.009, 0.021),
         description="σ of the position noise along the sensor X, Y, Z axes (mm); §3.4 p-p 0.06/0.05/0.12",
     )
-    noise_deg: float = Field(0.003, ge=0, description="σ of the orientation noise about each axis (deg)")
+    noise_deg: float = Field(
+        0.003, ge=0, description="σ of the orientation noise about each axis (deg)"
+    )
     noise_scale: float = Field(1.0, ge=0, description="multiplies all noise (0: a perfect tracker)")
     dropout_prob: float = Field(
         0.002, ge=0, le=1, description="probability per frame and model that an occlusion starts"
     )
     dropout_frames: int = Field(3, ge=1, description="mean length of an occlusion (frames)")
-    never_sees: list[str] = Field(default_factory=list, description="models that are never visible (fault injection)")
-    nan_every: int = Field(0, ge=0, description="every N-th frame carries NaN in the tool pose (fault injection; 0: off)")
+    never_sees: list[str] = Field(
+        default_factory=list, description="models that are never visible (fault injection)"
+    )
+    nan_every: int = Field(
+        0,
+        ge=0,
+        description="every N-th frame carries NaN in the tool pose (fault injection; 0: off)",
+    )
     tool_model: str = Field("tool", description="model name of the tool (origin at the true TCP)")
-    part_model: str = Field("cube", description="model name of the part (origin at the part centre)")
+    part_model: str = Field(
+        "cube", description="model name of the part (origin at the part centre)"
+    )
     sensor_pose: XYZWPR | None = Field(
-        None, description="sensor2world [X,Y,Z,W,P,R] (mm, deg); default: 2.5 m in front of the robot, facing it"
+        None,
+        description="sensor2world [X,Y,Z,W,P,R] (mm, deg); default: 2.5 m in front of the robot, facing it",
     )
     part_pose: XYZWPR = Field(
-        (1100.0, 0.0, -250.0, 0.0, 0.0, 0.0), description="initial part2world [X,Y,Z,W,P,R] (mm, deg)"
+        (1100.0, 0.0, -250.0, 0.0, 0.0, 0.0),
+        description="initial part2world [X,Y,Z,W,P,R] (mm, deg)",
     )
-    part_motion: PartMotionConfig = Field(default_factory=PartMotionConfig, description="how the part moves")
+    part_motion: PartMotionConfig = Field(
+        default_factory=PartMotionConfig, description="how the part moves"
+    )
     probe_noise_mm: float = Field(0.01, ge=0, description="σ of a probed point (mm)")
     probe_time_s: float = Field(0.5, ge=0, description="operator time per probed point (s)")
 
@@ -59,7 +75,9 @@ class SimTrackerConfig(BaseModel):
 class SimTracker:
     """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober`` and ``GroundTruth``."""
 
-    def __init__(self, config: SimTrackerConfig, world, clock: SimClock, rng: np.random.Generator) -> None:
+    def __init__(
+        self, config: SimTrackerConfig, world, clock: SimClock, rng: np.random.Generator
+    ) -> None:
         from scipy.spatial.transform import Rotation
 
         self._Rotation = Rotation
@@ -112,7 +130,9 @@ class SimTracker:
                 self.clock.sleep_until(deadline)
                 raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
             if not self._event_driven:  # real time: expose the next frame when its time comes
-                index = max(self._next_index, int(np.ceil((self.clock.now() - self._t0) * self.rate_hz)))
+                index = max(
+                    self._next_index, int(np.ceil((self.clock.now() - self._t0) * self.rate_hz))
+                )
                 self._next_index = index
                 self.clock.sleep_until(self._exposure_time(index))
                 self._expose()
@@ -135,18 +155,27 @@ class SimTracker:
         ``"<part model>/<hole id>"``."""
         model, _, hole_id = feature.partition("/")
         if model != self.config.part_model or not hole_id:
-            raise ConfigError(f"simulated probe: unknown feature {feature!r}", hint=f"use '{self.config.part_model}/<hole id>'")
+            raise ConfigError(
+                f"simulated probe: unknown feature {feature!r}",
+                hint=f"use '{self.config.part_model}/<hole id>'",
+            )
         part = self.world.part_spec
         hole = part.hole(hole_id)
         hole2part = part.hole2part(hole_id)
         radius = hole.diameter / 2.0
-        angles = np.linspace(0.0, 2 * np.pi, count, endpoint=False) + self._rng.uniform(0, 2 * np.pi)
+        angles = np.linspace(0.0, 2 * np.pi, count, endpoint=False) + self._rng.uniform(
+            0, 2 * np.pi
+        )
         angles = angles + self._rng.normal(0.0, 0.05, count)
-        local = np.column_stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(count), np.ones(count)])
+        local = np.column_stack(
+            [radius * np.cos(angles), radius * np.sin(angles), np.zeros(count), np.ones(count)]
+        )
         self.clock.sleep(self.config.probe_time_s * count)
         part2sensor = invert(self.world.sensor2world) @ self.world.part2world(self.clock.now())
         pts = (part2sensor @ hole2part @ local.T).T[:, :3]
-        return pts + self._rng.normal(0.0, self.config.probe_noise_mm * self.config.noise_scale, pts.shape)
+        return pts + self._rng.normal(
+            0.0, self.config.probe_noise_mm * self.config.noise_scale, pts.shape
+        )
 
     # -- internals -----------------------------------------------------------------
 
@@ -158,7 +187,9 @@ class SimTracker:
         flight (latency longer than a frame period), else the next exposure."""
         now = self.clock.now()
         in_flight = [f.received for f in self._frames if f.received > now]
-        return min(in_flight) if in_flight else self._exposure_time(self._next_index) + self.latency_s
+        return (
+            min(in_flight) if in_flight else self._exposure_time(self._next_index) + self.latency_s
+        )
 
     def _schedule_next(self) -> None:
         self.clock.call_at(self._exposure_time(self._next_index), self._expose)
@@ -219,15 +250,21 @@ def make_sim_tracker(config: SimTrackerConfig, context: DeviceContext) -> SimTra
     if context.part is None:
         raise ConfigError("the simulated tracker needs the recipe's part description")
     world = context.shared("dpc_sim.world", lambda: SimWorld(clock=context.clock))
-    motion = PartMotion(config.part_motion, pose_from_xyzwpr(config.part_pose), context.rng("sim.part"))
+    motion = PartMotion(
+        config.part_motion, pose_from_xyzwpr(config.part_pose), context.rng("sim.part")
+    )
     world.part_spec = context.part
     world.part2world = motion.part2world
     world.part_motion = motion
     world.on_gross_move.append(motion.on_gross_move)
-    world.sensor2world = pose_from_xyzwpr(config.sensor_pose) if config.sensor_pose else default_sensor2world()
+    world.sensor2world = (
+        pose_from_xyzwpr(config.sensor_pose) if config.sensor_pose else default_sensor2world()
+    )
 
     def approach2world(part: str, hole: str, standoff_mm: float) -> np.ndarray:
-        return motion.part2world(context.clock.now()) @ context.part.approach2part(hole, standoff_mm)
+        return motion.part2world(context.clock.now()) @ context.part.approach2part(
+            hole, standoff_mm
+        )
 
     world.approach2world = approach2world
     return SimTracker(config, world, context.clock, context.rng("sim.tracker"))
