@@ -1,0 +1,1051 @@
+#!/usr/bin/env python3
+"""Speed and accuracy figures of dpc's correction loop, run on demand.
+
+Runs the moving-cube job (``recipes/moving_cube_pose.yaml``: teach the user frame,
+the TCP and four approach poses, then correct and insert four holes of a cube that
+steps between holes and drifts) for every controller over many seeds in the
+simulated cell, and prints:
+
+1. per-hole statistics pooled over the seeds: holes inserted, time to tolerance and
+   to insertion, cycles, overshoot (relative and absolute, from ``log.csv``), true
+   final error, measured initial error;
+2. engine compute per correction cycle (``Job.compute_s``);
+3. the simulated-time speed factor of the whole job (``report.json``);
+4. a "targets" block: PASS/FAIL against the issue's targets.
+
+Besides the recipe as shipped (dpc's loop: short/long mean window, wait until the
+offset is consumed, trim to 0.02 inside the band), ``direct`` and ``pid`` also run in
+a thesis-faithful variant: RMS filter over 10 frames, a fixed wait of 10 frames
+(Tc = 10·Ts), stop at the tolerance.
+
+    .venv/bin/python benchmarks/bench_correction.py                 # full default (5 variants × 20 seeds)
+    .venv/bin/python benchmarks/bench_correction.py --quick         # smoke check: 3 seeds, deadbeat only
+    .venv/bin/python benchmarks/bench_correction.py --controllers pid --seeds 50 --json pid.json
+    .venv/bin/python benchmarks/bench_correction.py --set controller.config.gain=0.9 --keep runs/bench
+
+See benchmarks/README.md for what every figure means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import inspect
+import io
+import json
+import math
+import multiprocessing as mp
+import os
+import re
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_RECIPE = REPO / "recipes" / "moving_cube_pose.yaml"
+DEFAULT_CONTROLLERS = ("direct", "pid", "deadbeat")
+THESIS_CONTROLLERS = ("direct", "pid")
+THESIS_OVERRIDES = (
+    "filter.kind=rms",
+    "filter.window=10",
+    "filter.fine_window=null",
+    "wait.strategy=fixed",
+    "wait.fixed_frames=10",
+    "tolerance.goal_position_mm=null",
+    "tolerance.goal_orientation_deg=null",
+)
+THESIS_SUFFIX = "/thesis"
+POS, ORI = slice(0, 3), slice(3, 6)
+AXES = ("x", "y", "z", "w", "p", "r")
+
+# the issue's targets
+TARGET_TTT_MEDIAN_S = 1.0
+TARGET_TTT_P95_S = 1.5
+TARGET_FINAL_MM = 0.02
+TARGET_FINAL_DEG = 0.02
+TARGET_COMPUTE_MS = 0.5
+TARGET_SPEED = 50.0
+DIRECT_OVERSHOOT_MIN_PCT = 5.0  # "direct overshoots": a clear overshoot, not noise
+
+
+# --- what runs -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Variant:
+    label: str
+    controller: str
+    overrides: tuple[str, ...]
+    thesis: bool = False
+
+
+@dataclass(frozen=True)
+class Task:
+    variant: Variant
+    seed: int
+    recipe: str
+    user_overrides: tuple[str, ...]
+    out_dir: str
+    plots: bool
+
+    @property
+    def overrides(self) -> list[str]:
+        # the user's --set first; the variant's own settings win
+        return [
+            *self.user_overrides,
+            f"controller.plugin={self.variant.controller}",
+            *self.variant.overrides,
+        ]
+
+
+def make_variants(controllers: list[str], thesis: bool) -> list[Variant]:
+    out = [Variant(c, c, ()) for c in controllers]
+    if thesis:
+        out += [
+            Variant(c + THESIS_SUFFIX, c, THESIS_OVERRIDES, True)
+            for c in controllers
+            if c in THESIS_CONTROLLERS
+        ]
+    return out
+
+
+# --- the worker ------------------------------------------------------------------------
+
+_PLOTS_PATCHED: bool | None = None
+
+
+def _job_kwargs(plots: bool) -> dict[str, Any]:
+    """How to switch the plots: through ``Job(plots=...)`` if the engine has it,
+    else by giving the job module a RunReport with ``plots=`` preset (in this
+    benchmark process only). Plots are drawn after the job's wall time is taken,
+    so they never enter ``wall_time_s``; they cost several seconds per job."""
+    import dpc.job
+    from dpc.report import RunReport
+
+    if "plots" in inspect.signature(dpc.job.Job.__init__).parameters:
+        return {"plots": plots}
+    dpc.job.RunReport = functools.partial(RunReport, plots=plots)  # type: ignore[misc]
+    return {}
+
+
+def _worker_init(recipe: str, plots: bool, warmup: bool) -> None:
+    """Import the engine and plugins and run one throwaway job, so lazy imports
+    (pinocchio, scipy, ...) do not land in the first measured job's wall time."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    if not warmup:
+        return
+    from dpc.job import Job
+    from dpc.recipe.loader import load_recipe
+    from dpc.report import Progress
+
+    kwargs = _job_kwargs(False)
+    with tempfile.TemporaryDirectory(prefix="dpc-bench-warmup-") as tmp:
+        loaded = load_recipe(recipe, [])
+        Job(
+            loaded,
+            Path(tmp),
+            seed=0,
+            progress=Progress(stream=io.StringIO(), enabled=False),
+            **kwargs,
+        ).run()
+    _job_kwargs(plots)
+
+
+def _expected_holes(loaded: Any) -> int:
+    from dpc.recipe.schema import step_kind, step_params
+
+    per_round = 0
+    for step in loaded.recipe.steps:
+        if step_kind(step) == "insert":
+            sel = step_params(step).holes
+            per_round += len(loaded.part.hole_ids()) if sel == "all" else len(sel)
+    return per_round * loaded.recipe.rounds
+
+
+def _f(text: str) -> float:
+    return float(text) if text not in ("", None) else math.nan
+
+
+def _read_log(path: Path) -> dict[tuple[int, str], dict[str, Any]]:
+    """Per (round, hole): times, measured and true errors of the cycles that have
+    an estimate, and the time of the 'converged' row."""
+    out: dict[tuple[int, str], dict[str, Any]] = {}
+    with open(path, newline="", encoding="utf-8") as f:
+        for row in csv.DictReader(f):
+            key = (int(row["round"]), row["hole"])
+            d = out.setdefault(
+                key,
+                {
+                    "t": [],
+                    "meas": [],
+                    "true": [],
+                    "converged_t": None,
+                    "converged_samples": None,
+                    "holds": 0,
+                },
+            )
+            if row["state"] == "hold":
+                d["holds"] += 1
+            if row["err_x"] == "":
+                continue
+            d["t"].append(_f(row["t_s"]))
+            d["meas"].append([_f(row[f"err_{a}"]) for a in AXES])
+            d["true"].append([_f(row[f"true_{a}"]) for a in AXES])
+            if row["state"] == "converged" and d["converged_t"] is None:
+                d["converged_t"] = _f(row["t_s"])
+                d["converged_samples"] = int(row["samples"]) if row["samples"] else None
+    return out
+
+
+def abs_overshoot(errors: np.ndarray, tol_mm: float, tol_deg: float) -> tuple[float, float]:
+    """Overshoot beyond zero in mm (max over x, y, z) and deg (max over w, p, r):
+    per axis ``max over cycles of −e(t)·sign(e0)``, at least 0. As for
+    ``overshoot_pct``, an axis that starts within its tolerance has none."""
+    if errors.size == 0:
+        return math.nan, math.nan
+    tol = np.array([tol_mm] * 3 + [tol_deg] * 3)
+    per_axis = np.zeros(6)
+    for i in range(6):
+        col = errors[:, i]
+        col = col[np.isfinite(col)]
+        if col.size == 0 or abs(col[0]) <= tol[i]:
+            continue
+        per_axis[i] = max(0.0, float(np.max(-col * np.sign(col[0]))))
+    return float(per_axis[POS].max()), float(per_axis[ORI].max())
+
+
+def _maxabs(d: dict[str, float | None] | None, axes: str) -> float:
+    if not d:
+        return math.nan
+    vals = [abs(d[a]) for a in axes if d.get(a) is not None]
+    return max(vals) if vals else math.nan
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run one job; return its figures (no raw log, that stays on disk)."""
+    from dpc.job import Job
+    from dpc.recipe.loader import load_recipe
+    from dpc.report import Progress
+
+    kwargs = _job_kwargs(task.plots)
+    out = Path(task.out_dir)
+    loaded = load_recipe(task.recipe, task.overrides)
+    tol_mm, tol_deg = loaded.recipe.tolerance.position_mm, loaded.recipe.tolerance.orientation_deg
+    job = Job(
+        loaded,
+        out,
+        seed=task.seed,
+        progress=Progress(stream=io.StringIO(), enabled=False),
+        **kwargs,
+    )
+    w0 = time.perf_counter()
+    try:
+        outcome = job.run()
+        status, error = outcome.status, outcome.error
+    except Exception as exc:  # an internal error is a figure too, not the end of the benchmark
+        status, error = "internal_error", f"{type(exc).__name__}: {exc}"
+    outer_wall = time.perf_counter() - w0
+    rep = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    logs = _read_log(out / "log.csv") if (out / "log.csv").exists() else {}
+    holes = []
+    for rnd in rep.get("rounds", []):
+        for h in rnd["holes"]:
+            lg = logs.get(
+                (int(h["round"]), str(h["id"])),
+                {
+                    "t": [],
+                    "meas": [],
+                    "true": [],
+                    "converged_t": None,
+                    "converged_samples": None,
+                    "holds": 0,
+                },
+            )
+            meas = np.asarray(lg["meas"], dtype=float).reshape(-1, 6)
+            true = np.asarray(lg["true"], dtype=float).reshape(-1, 6)
+            os_mm, os_deg = abs_overshoot(meas, tol_mm, tol_deg)
+            tos_mm, tos_deg = abs_overshoot(true, tol_mm, tol_deg)
+            ins = h.get("insertion") or {}
+            holes.append(
+                {
+                    "seed": task.seed,
+                    "round": h["round"],
+                    "hole": h["id"],
+                    "status": h["status"],
+                    "reason": h["reason"],
+                    "time_to_tolerance_s": h["time_to_tolerance_s"],
+                    "time_to_insertion_s": lg["converged_t"],
+                    "decision_frames": lg["converged_samples"],
+                    "first_estimate_s": lg["t"][0] if lg["t"] else None,
+                    "cycles": h["cycles"],
+                    "holds": lg["holds"],
+                    "overshoot_pct_max": max(
+                        (v for v in (h["overshoot_pct"] or {}).values() if v is not None),
+                        default=0.0,
+                    ),
+                    "overshoot_mm": os_mm,
+                    "overshoot_deg": os_deg,
+                    "true_overshoot_mm": tos_mm,
+                    "true_overshoot_deg": tos_deg,
+                    "final_true_mm": _maxabs(h["final_error_true"], "xyz"),
+                    "final_true_deg": _maxabs(h["final_error_true"], "wpr"),
+                    "initial_meas_mm": _maxabs(h["initial_error_measured"], "xyz"),
+                    "initial_meas_deg": _maxabs(h["initial_error_measured"], "wpr"),
+                    "insertion_lateral_mm": ins.get("lateral_mm"),
+                    "insertion_angle_deg": ins.get("angle_deg"),
+                }
+            )
+    return {
+        "variant": task.variant.label,
+        "seed": task.seed,
+        "status": status,
+        "report_status": rep.get("status"),
+        "error": error or rep.get("error"),
+        "expected_holes": _expected_holes(loaded),
+        "wall_time_s": rep.get("wall_time_s"),
+        "sim_time_s": rep.get("sim_time_s"),
+        "outer_wall_s": outer_wall,
+        "plots": len(rep.get("plots") or []),
+        "compute_s": list(job.compute_s),
+        "tolerance": [tol_mm, tol_deg],
+        "holes": holes,
+        "out_dir": str(out),
+    }
+
+
+# --- statistics ------------------------------------------------------------------------
+
+
+def _vals(items: list[Any]) -> np.ndarray:
+    arr = np.array([float(v) for v in items if v is not None], dtype=float)
+    return arr[np.isfinite(arr)]
+
+
+def stat(items: list[Any], q: str) -> float | None:
+    arr = _vals(items)
+    if arr.size == 0:
+        return None
+    if q == "median":
+        return float(np.median(arr))
+    if q == "p95":
+        return float(np.percentile(arr, 95))
+    if q == "max":
+        return float(np.max(arr))
+    if q == "min":
+        return float(np.min(arr))
+    raise ValueError(q)
+
+
+def aggregate(jobs: list[dict[str, Any]]) -> dict[str, Any]:
+    holes = [h for j in jobs for h in j["holes"]]
+    col = lambda k: [h[k] for h in holes]  # noqa: E731
+    tol_mm, tol_deg = jobs[0]["tolerance"]
+    compute_ms = [c * 1e3 for j in jobs for c in j["compute_s"]]
+    done = [
+        j for j in jobs if j["status"] == "completed"
+    ]  # a job that stopped early is not "the whole job"
+    speed = [
+        j["sim_time_s"] / j["wall_time_s"] for j in done if j["sim_time_s"] and j["wall_time_s"]
+    ]
+    a: dict[str, Any] = {
+        "jobs": len(jobs),
+        "jobs_completed": sum(1 for j in jobs if j["status"] == "completed"),
+        "job_problems": {
+            str(j["seed"]): f"{j['status']}: {_one_line(j['error'])}"
+            for j in jobs
+            if j["status"] != "completed"
+        },
+        "holes_total": sum(j["expected_holes"] for j in jobs),
+        "holes_run": len(holes),
+        "holes_inserted": sum(1 for h in holes if h["status"] == "inserted"),
+        "holes_reached_tolerance": len(_vals(col("time_to_tolerance_s"))),
+        "hole_problems": {
+            f"{h['seed']}/{h['hole']}": f"{h['status']}: {_one_line(h['reason'])}"
+            for h in holes
+            if h["status"] != "inserted"
+        },
+        "tolerance": {"position_mm": tol_mm, "orientation_deg": tol_deg},
+        "plots_per_job": stat([j["plots"] for j in jobs], "max"),
+    }
+    for key in (
+        "time_to_tolerance_s",
+        "time_to_insertion_s",
+        "cycles",
+        "overshoot_pct_max",
+        "overshoot_mm",
+        "overshoot_deg",
+        "true_overshoot_mm",
+        "true_overshoot_deg",
+        "final_true_mm",
+        "final_true_deg",
+        "initial_meas_mm",
+        "initial_meas_deg",
+        "insertion_lateral_mm",
+        "insertion_angle_deg",
+        "first_estimate_s",
+        "decision_frames",
+    ):
+        a[key] = {q: stat(col(key), q) for q in ("median", "p95", "max")}
+    a["overshoot_within_band"] = {
+        "p95": _le(a["overshoot_mm"]["p95"], tol_mm) and _le(a["overshoot_deg"]["p95"], tol_deg),
+        "max": _le(a["overshoot_mm"]["max"], tol_mm) and _le(a["overshoot_deg"]["max"], tol_deg),
+    }
+    a["true_overshoot_within_band"] = {
+        "p95": _le(a["true_overshoot_mm"]["p95"], tol_mm)
+        and _le(a["true_overshoot_deg"]["p95"], tol_deg),
+        "max": _le(a["true_overshoot_mm"]["max"], tol_mm)
+        and _le(a["true_overshoot_deg"]["max"], tol_deg),
+    }
+    a["compute_ms"] = {
+        "median": stat(compute_ms, "median"),
+        "p95": stat(compute_ms, "p95"),
+        "max": stat(compute_ms, "max"),
+        "n": len(compute_ms),
+    }
+    a["speed_factor"] = {
+        "median": stat(speed, "median"),
+        "min": stat(speed, "min"),
+        "max": stat(speed, "max"),
+    }
+    a["sim_time_s"] = {"median": stat([j["sim_time_s"] for j in done], "median")}
+    a["wall_time_s"] = {
+        "median": stat([j["wall_time_s"] for j in done], "median"),
+        "max": stat([j["wall_time_s"] for j in done], "max"),
+    }
+    a["outer_wall_s"] = {"median": stat([j["outer_wall_s"] for j in done], "median")}
+    by_hole: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for h in holes:
+        by_hole[str(h["hole"])].append(h)
+    a["by_hole"] = {
+        hid: {
+            "n": len(hs),
+            "inserted": sum(1 for h in hs if h["status"] == "inserted"),
+            **{
+                f"{k}_{q}": stat([h[k] for h in hs], q)
+                for k in (
+                    "time_to_tolerance_s",
+                    "cycles",
+                    "first_estimate_s",
+                    "initial_meas_mm",
+                    "initial_meas_deg",
+                    "overshoot_pct_max",
+                    "final_true_mm",
+                )
+                for q in ("median", "p95")
+            },
+            "slowest": sorted(
+                ((h["time_to_tolerance_s"] or math.inf, h["seed"]) for h in hs), reverse=True
+            )[:3],
+        }
+        for hid, hs in sorted(by_hole.items())
+    }
+    return a
+
+
+def _one_line(text: str | None) -> str:
+    return " ".join(str(text).split()) if text else "-"
+
+
+def _le(v: float | None, limit: float) -> bool:
+    return v is not None and v <= limit + 1e-12
+
+
+# --- printing --------------------------------------------------------------------------
+
+
+def fmt(v: Any, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "NO"
+    if isinstance(v, int):
+        return str(v)
+    return f"{v:.{digits}f}"
+
+
+def table(title: str, headers: list[str], rows: list[list[str]]) -> str:
+    widths = [
+        max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)
+    ]
+    line = lambda cells: "  ".join(  # noqa: E731
+        c.ljust(w) if i == 0 else c.rjust(w)
+        for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+    ).rstrip()
+    out = [title, line(headers), line(["-" * w for w in widths])]
+    out += [line(r) for r in rows]
+    return "\n".join(out)
+
+
+def report_text(
+    aggs: dict[str, dict[str, Any]], variants: list[Variant], meta: dict[str, Any]
+) -> str:
+    parts = []
+    tol_mm, tol_deg = next(iter(aggs.values()))["tolerance"].values()
+    labels = [v.label for v in variants if v.label in aggs]
+    legend = [
+        f"variants: plain name = the recipe as shipped ({Path(meta['recipe']).name}) with controller.plugin=<name>;"
+    ]
+    if any(v.thesis for v in variants):
+        legend.append(
+            f"  '<name>{THESIS_SUFFIX}' = thesis-faithful loop, Tc = 10·Ts: "
+            + " ".join(THESIS_OVERRIDES)
+        )
+    if meta["user_overrides"]:
+        legend.append("  every variant also: --set " + " ".join(meta["user_overrides"]))
+    legend.append(f"  code: {meta['git']}")
+    legend.append(
+        f"  {meta['seeds']} seeds ({meta['seed_list']}), {meta['jobs']} parallel workers, "
+        f"plots {'INCLUDED' if meta['plots'] else 'disabled'}; times are simulated seconds unless 'wall'"
+    )
+    parts.append("\n".join(legend))
+
+    rows = []
+    for lab in labels:
+        a = aggs[lab]
+        rows.append(
+            [
+                lab,
+                f"{a['holes_inserted']}/{a['holes_run']}",
+                str(a["holes_total"]),
+                fmt(a["time_to_tolerance_s"]["median"], 2),
+                fmt(a["time_to_tolerance_s"]["p95"], 2),
+                fmt(a["time_to_tolerance_s"]["max"], 2),
+                fmt(a["time_to_insertion_s"]["median"], 2),
+                fmt(a["time_to_insertion_s"]["p95"], 2),
+                fmt(a["cycles"]["median"], 1),
+                fmt(a["cycles"]["p95"], 1),
+                fmt(a["cycles"]["max"], 0),
+            ]
+        )
+    parts.append(
+        table(
+            "1a. holes, time to tolerance / insertion (s, simulated; per hole, pooled over seeds)",
+            [
+                "variant",
+                "inserted/run",
+                "planned",
+                "t_tol med",
+                "t_tol p95",
+                "t_tol max",
+                "t_ins med",
+                "t_ins p95",
+                "cycles med",
+                "cycles p95",
+                "cycles max",
+            ],
+            rows,
+        )
+    )
+
+    rows = []
+    for lab in labels:
+        a = aggs[lab]
+        rows.append(
+            [
+                lab,
+                fmt(a["overshoot_pct_max"]["median"], 1),
+                fmt(a["overshoot_pct_max"]["p95"], 1),
+                fmt(a["overshoot_mm"]["p95"], 4),
+                fmt(a["overshoot_deg"]["p95"], 4),
+                fmt(a["overshoot_within_band"]["p95"]),
+                fmt(a["overshoot_mm"]["max"], 4),
+                fmt(a["overshoot_deg"]["max"], 4),
+                fmt(a["true_overshoot_mm"]["p95"], 4),
+                fmt(a["true_overshoot_deg"]["p95"], 4),
+                fmt(a["true_overshoot_within_band"]["p95"]),
+            ]
+        )
+    parts.append(
+        table(
+            f"1b. overshoot (max over axes; % of the initial error, and absolute beyond zero, band ±{tol_mm:g} mm / ±{tol_deg:g}°)",
+            [
+                "variant",
+                "os% med",
+                "os% p95",
+                "os mm p95",
+                "os deg p95",
+                "in band",
+                "os mm max",
+                "os deg max",
+                "true os mm p95",
+                "true os deg p95",
+                "true in band",
+            ],
+            rows,
+        )
+    )
+
+    rows = []
+    for lab in labels:
+        a = aggs[lab]
+        rows.append(
+            [
+                lab,
+                fmt(a["initial_meas_mm"]["median"], 2),
+                fmt(a["initial_meas_deg"]["median"], 2),
+                fmt(a["final_true_mm"]["median"], 4),
+                fmt(a["final_true_mm"]["p95"], 4),
+                fmt(a["final_true_mm"]["max"], 4),
+                fmt(a["final_true_deg"]["median"], 4),
+                fmt(a["final_true_deg"]["p95"], 4),
+                fmt(a["final_true_deg"]["max"], 4),
+                fmt(a["decision_frames"]["median"], 0),
+                fmt(a["insertion_lateral_mm"]["p95"], 4),
+            ]
+        )
+    parts.append(
+        table(
+            "1c. error: measured initial (max |x,y,z| mm, max |w,p,r| deg) and true final",
+            [
+                "variant",
+                "init mm med",
+                "init deg med",
+                "final mm med",
+                "final mm p95",
+                "final mm max",
+                "final deg med",
+                "final deg p95",
+                "final deg max",
+                "decision frames med",
+                "pin lateral mm p95",
+            ],
+            rows,
+        )
+    )
+
+    rows = []
+    for lab in labels:
+        a = aggs[lab]
+        rows.append(
+            [
+                lab,
+                str(a["compute_ms"]["n"]),
+                fmt(a["compute_ms"]["median"], 3),
+                fmt(a["compute_ms"]["p95"], 3),
+                fmt(a["compute_ms"]["max"], 3),
+            ]
+        )
+    parts.append(
+        table(
+            "2. engine compute per correction cycle (filter + error + controller + limits; ms wall, Job.compute_s)",
+            ["variant", "cycles", "median ms", "p95 ms", "max ms"],
+            rows,
+        )
+    )
+
+    rows = []
+    for lab in labels:
+        a = aggs[lab]
+        rows.append(
+            [
+                lab,
+                f"{a['jobs_completed']}/{a['jobs']}",
+                fmt(a["sim_time_s"]["median"], 1),
+                fmt(a["wall_time_s"]["median"], 2),
+                fmt(a["wall_time_s"]["max"], 2),
+                fmt(a["outer_wall_s"]["median"], 2),
+                fmt(a["speed_factor"]["median"], 1),
+                fmt(a["speed_factor"]["min"], 1),
+            ]
+        )
+    parts.append(
+        table(
+            "3. whole four-hole job (teach + insert; completed jobs): simulated time / wall time (report.json), plots "
+            + ("included" if meta["plots"] else "disabled"),
+            [
+                "variant",
+                "completed",
+                "sim s med",
+                "wall s med",
+                "wall s max",
+                "Job.run wall s med",
+                "speed × med",
+                "speed × min",
+            ],
+            rows,
+        )
+    )
+
+    hole_ids = sorted({hid for a in aggs.values() for hid in a["by_hole"]})
+    rows = []
+    for lab in labels:
+        bh = aggs[lab]["by_hole"]
+        cells = [lab]
+        for hid in hole_ids:
+            b = bh.get(hid)
+            cells.append(
+                "-"
+                if b is None
+                else f"{fmt(b['time_to_tolerance_s_median'], 2)}/{fmt(b['time_to_tolerance_s_p95'], 2)}"
+                f" ({fmt(b['cycles_median'], 0)}c, init {fmt(b['initial_meas_mm_median'], 1)} mm)"
+            )
+        rows.append(cells)
+    parts.append(
+        table(
+            "per hole id: time to tolerance median/p95 s (median cycles, median measured initial mm)",
+            ["variant", *hole_ids],
+            rows,
+        )
+    )
+
+    grouped: dict[tuple[str, str], list[str]] = defaultdict(list)
+    for lab in labels:
+        a = aggs[lab]
+        for where, what in {**a["job_problems"], **a["hole_problems"]}.items():
+            grouped[(where, what)].append(lab)
+    if grouped:
+        lines = []
+        for (where, what), labs in sorted(
+            grouped.items(),
+            key=lambda kv: [int(x) if x.isdigit() else x for x in kv[0][0].split("/")],
+        ):
+            who = (
+                "every variant" if len(labs) == len(labels) and len(labels) > 1 else ", ".join(labs)
+            )
+            lines.append(f"  seed {where} ({who}): {what}")
+        parts.append("problems (jobs that stopped, holes not inserted):\n" + "\n".join(lines))
+    return "\n\n".join(parts)
+
+
+# --- targets ---------------------------------------------------------------------------
+
+
+def check_targets(aggs: dict[str, dict[str, Any]], best: str) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+
+    def add(name: str, ok: bool | None, figure: str) -> None:
+        out.append(
+            {
+                "target": name,
+                "result": "n/a" if ok is None else ("PASS" if ok else "FAIL"),
+                "figure": figure,
+            }
+        )
+
+    d, p = aggs.get("direct" + THESIS_SUFFIX), aggs.get("pid" + THESIS_SUFFIX)
+    if d and p:
+        dos, pos_ = d["overshoot_pct_max"]["median"], p["overshoot_pct_max"]["median"]
+        add(
+            f"thesis shape: direct overshoots (median max-axis overshoot ≥ {DIRECT_OVERSHOOT_MIN_PCT:g} % and > pid's)",
+            dos is not None and pos_ is not None and dos >= DIRECT_OVERSHOOT_MIN_PCT and dos > pos_,
+            f"direct/thesis {fmt(dos, 1)} % (p95 {fmt(d['overshoot_pct_max']['p95'], 1)} %, "
+            f"abs p95 {fmt(d['overshoot_mm']['p95'], 3)} mm) vs pid/thesis {fmt(pos_, 1)} %",
+        )
+        dt, pt = d["time_to_tolerance_s"]["median"], p["time_to_tolerance_s"]["median"]
+        add(
+            "thesis shape: direct slower than pid (median time to tolerance)",
+            dt is not None and pt is not None and dt > pt,
+            f"direct/thesis {fmt(dt, 2)} s vs pid/thesis {fmt(pt, 2)} s",
+        )
+    else:
+        add("thesis shape: direct vs pid", None, "needs direct and pid with the thesis variants")
+
+    b = aggs.get(best)
+    if b:
+        tm, tp = b["time_to_tolerance_s"]["median"], b["time_to_tolerance_s"]["p95"]
+        add(
+            f"{best}: median time to tolerance ≤ {TARGET_TTT_MEDIAN_S:g} s",
+            _le(tm, TARGET_TTT_MEDIAN_S),
+            f"{fmt(tm, 3)} s",
+        )
+        add(
+            f"{best}: p95 time to tolerance ≤ {TARGET_TTT_P95_S:g} s",
+            _le(tp, TARGET_TTT_P95_S),
+            f"{fmt(tp, 3)} s",
+        )
+        tol = b["tolerance"]
+        add(
+            f"{best}: no overshoot beyond the band (every hole, measured error)",
+            b["overshoot_within_band"]["max"],
+            f"max {fmt(b['overshoot_mm']['max'], 4)} mm / {fmt(b['overshoot_deg']['max'], 4)}° "
+            f"(p95 {fmt(b['overshoot_mm']['p95'], 4)} mm / {fmt(b['overshoot_deg']['p95'], 4)}°; "
+            f"true max {fmt(b['true_overshoot_mm']['max'], 4)} mm / {fmt(b['true_overshoot_deg']['max'], 4)}°) "
+            f"vs ±{tol['position_mm']:g} mm / ±{tol['orientation_deg']:g}°",
+        )
+        why = ""
+        if b["job_problems"]:
+            causes = sorted(
+                {
+                    m.group(0) if (m := re.search(r"steps\[\d+\] \w+", w)) else w[:60]
+                    for w in b["job_problems"].values()
+                }
+            )
+            why = (
+                f"; {len(b['job_problems'])} job(s) stopped early (seeds "
+                f"{', '.join(b['job_problems'])}: {', '.join(causes)})"
+            )
+        add(
+            f"{best}: every hole inserted",
+            b["holes_inserted"] == b["holes_total"],
+            f"{b['holes_inserted']}/{b['holes_total']} planned, {b['holes_inserted']}/{b['holes_run']} of those run{why}",
+        )
+        fm, fd = b["final_true_mm"]["p95"], b["final_true_deg"]["p95"]
+        add(
+            f"{best}: true final error p95 ≤ {TARGET_FINAL_MM:g} mm and ≤ {TARGET_FINAL_DEG:g}°",
+            _le(fm, TARGET_FINAL_MM) and _le(fd, TARGET_FINAL_DEG),
+            f"{fmt(fm, 4)} mm / {fmt(fd, 4)}°",
+        )
+        sp = b["speed_factor"]["median"]
+        add(
+            f"{best}: speed ≥ {TARGET_SPEED:g}× real time (median sim/wall of the whole job)",
+            sp is not None and sp >= TARGET_SPEED,
+            f"{fmt(sp, 1)}× (min {fmt(b['speed_factor']['min'], 1)}×, wall {fmt(b['wall_time_s']['median'], 2)} s "
+            f"for {fmt(b['sim_time_s']['median'], 1)} s simulated)",
+        )
+    else:
+        add(f"{best} targets", None, f"{best} was not run")
+
+    worst = max(aggs.items(), key=lambda kv: kv[1]["compute_ms"]["median"] or 0.0)
+    pooled = [m for a in aggs.values() for m in [a["compute_ms"]["median"]] if m is not None]
+    add(
+        f"engine compute ≤ {TARGET_COMPUTE_MS:g} ms median (every variant)",
+        bool(pooled) and all(m <= TARGET_COMPUTE_MS for m in pooled),
+        f"worst median {fmt(worst[1]['compute_ms']['median'], 3)} ms ({worst[0]}), "
+        + (
+            f"{best} {fmt(b['compute_ms']['median'], 3)} ms (p95 {fmt(b['compute_ms']['p95'], 3)} ms)"
+            if b
+            else ""
+        ),
+    )
+    return out
+
+
+def targets_text(checks: list[dict[str, Any]]) -> str:
+    w = max(len(c["target"]) for c in checks)
+    lines = ["4. targets"]
+    lines += [f"  {c['result']:<4}  {c['target']:<{w}}  {c['figure']}" for c in checks]
+    return "\n".join(lines)
+
+
+# --- main ------------------------------------------------------------------------------
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="See benchmarks/README.md.",
+    )
+    ap.add_argument("--seeds", type=int, default=20, help="seeds per variant (default 20)")
+    ap.add_argument("--seed-start", type=int, default=1, help="first seed (default 1: seeds 1..N)")
+    ap.add_argument(
+        "--controllers",
+        default=",".join(DEFAULT_CONTROLLERS),
+        help="comma-separated controller plugins (default direct,pid,deadbeat)",
+    )
+    ap.add_argument(
+        "--no-thesis",
+        action="store_true",
+        help="skip the thesis-faithful variants of direct and pid",
+    )
+    ap.add_argument(
+        "--best",
+        default="deadbeat",
+        help="the controller the targets are checked on (default deadbeat)",
+    )
+    ap.add_argument(
+        "--recipe",
+        type=Path,
+        default=DEFAULT_RECIPE,
+        help="recipe (default recipes/moving_cube_pose.yaml)",
+    )
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="extend",
+        nargs="+",
+        default=[],
+        metavar="K=V",
+        help="recipe override for every variant, as `dpc run --set` (repeatable; the variant's own settings win)",
+    )
+    ap.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        help="write every figure (and each job's) to this JSON file",
+    )
+    ap.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
+    ap.add_argument(
+        "--keep", type=Path, default=None, help="keep the per-job output directories under DIR"
+    )
+    ap.add_argument(
+        "--plots", action="store_true", help="draw the report plots too (slow; not in wall_time_s)"
+    )
+    ap.add_argument(
+        "--no-warmup", action="store_true", help="do not run a throwaway job in each worker first"
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke check: 3 seeds, one controller (--best), no thesis variants",
+    )
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.seeds, args.controllers, args.no_thesis = 3, args.best, True
+    if args.seeds < 1 or args.jobs < 1:
+        ap.error("--seeds and --jobs must be at least 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    variants = make_variants(controllers, not args.no_thesis)
+    seeds = list(range(args.seed_start, args.seed_start + args.seeds))
+    recipe = str(args.recipe.resolve())
+
+    # fail fast (in the parent) on a recipe or override that does not validate
+    from dpc.errors import DpcError
+    from dpc.recipe.loader import load_recipe
+
+    for v in variants:
+        try:
+            load_recipe(
+                recipe, [*args.overrides, f"controller.plugin={v.controller}", *v.overrides]
+            )
+        except DpcError as exc:
+            print(f"bench: variant {v.label}: {exc.message}", file=sys.stderr)
+            return 2
+
+    tmp = None
+    if args.keep is not None:
+        root = args.keep.resolve()
+        root.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="dpc-bench-")
+        root = Path(tmp.name)
+    tasks = [
+        Task(
+            v,
+            s,
+            recipe,
+            tuple(args.overrides),
+            str(root / v.label.replace("/", "-") / f"seed{s}"),
+            args.plots,
+        )
+        for s in seeds
+        for v in variants  # interleaved, so load affects every variant alike
+    ]
+    print(
+        f"bench: {len(variants)} variant(s) × {len(seeds)} seeds = {len(tasks)} jobs on {args.jobs} worker(s); "
+        f"output in {root}{' (temporary)' if tmp else ''}",
+        file=sys.stderr,
+    )
+    t0 = time.perf_counter()
+    results: list[dict[str, Any]] = []
+    ctx = mp.get_context("spawn")
+    try:
+        with ctx.Pool(
+            args.jobs, initializer=_worker_init, initargs=(recipe, args.plots, not args.no_warmup)
+        ) as pool:
+            for i, r in enumerate(pool.imap_unordered(run_task, tasks), 1):
+                results.append(r)
+                ins = sum(1 for h in r["holes"] if h["status"] == "inserted")
+                print(
+                    f"  [{i:>3}/{len(tasks)}] {r['variant']:<14} seed {r['seed']:>3}: {r['status']}, "
+                    f"{ins}/{r['expected_holes']} inserted, wall {r['wall_time_s'] or 0:.2f} s",
+                    file=sys.stderr,
+                )
+    except KeyboardInterrupt:
+        print("bench: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    elapsed = time.perf_counter() - t0
+
+    by_variant: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in sorted(results, key=lambda r: (r["variant"], r["seed"])):
+        by_variant[r["variant"]].append(r)
+    aggs = {v.label: aggregate(by_variant[v.label]) for v in variants if by_variant[v.label]}
+    meta = {
+        "recipe": recipe,
+        "seeds": len(seeds),
+        "seed_list": f"{seeds[0]}..{seeds[-1]}",
+        "jobs": args.jobs,
+        "plots": args.plots,
+        "user_overrides": list(args.overrides),
+        "elapsed_s": elapsed,
+        "cpu_count": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "git": _git_state(),
+    }
+    checks = check_targets(aggs, args.best)
+    print(report_text(aggs, variants, meta))
+    print()
+    print(targets_text(checks))
+    print(f"\nbenchmark wall time {elapsed:.1f} s for {len(tasks)} jobs ({args.jobs} workers)")
+
+    if args.json is not None:
+        data = {
+            "meta": meta,
+            "variants": {
+                v.label: {
+                    "controller": v.controller,
+                    "overrides": [f"controller.plugin={v.controller}", *v.overrides],
+                    "thesis": v.thesis,
+                }
+                for v in variants
+            },
+            "figures": aggs,
+            "targets": checks,
+            "jobs": [
+                {k: v for k, v in r.items() if k != "compute_s"}
+                | {"compute_ms": [c * 1e3 for c in r["compute_s"]]}
+                for r in results
+            ],
+        }
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(_json_safe(data), indent=2) + "\n", encoding="utf-8")
+        print(f"figures written to {args.json}", file=sys.stderr)
+    return 0
+
+
+def _git_state() -> str:
+    """The commit the figures are of, and whether the engine/plugins were modified."""
+    import subprocess
+
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(REPO), "status", "--porcelain", "--", "dpc", "plugins", "recipes"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.split("\n")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    dirty = [line[3:] for line in dirty if line.strip()]
+    return f"git {head}" + (
+        f" + uncommitted changes in {', '.join(dirty)}"
+        if dirty
+        else " (clean dpc/, plugins/, recipes/)"
+    )
+
+
+def _json_safe(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_safe(x) for x in v]
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, (np.floating, np.integer)):
+        return _json_safe(v.item())
+    return v
+
+
+if __name__ == "__main__":
+    sys.exit(main())
