@@ -126,6 +126,14 @@ class _Abort(Exception):
         self.reason = reason
 
 
+def _grown(window, kind: str, length: int):
+    """A longer window holding the frames of ``window`` (oldest first)."""
+    out = make_window(kind, length)
+    for pose, t in zip(window.poses, window.times, strict=True):
+        out.add(pose, float(t))
+    return out
+
+
 # --- the loop --------------------------------------------------------------------------
 
 
@@ -247,6 +255,13 @@ class CorrectionLoop:
                     tol.goal_orientation_deg or tol.orientation_deg,
                     margin,
                 )
+                near = self._within(err_vec, 2 * tol.position_mm, 2 * tol.orientation_deg, 0.0)
+                if near and s.filter.fine_window and tool_w.length < s.filter.fine_window:
+                    # near the target one short window is not trusted: grow the window
+                    # (keeping its frames) and decide on the longer average
+                    fine = True
+                    tool_w = _grown(tool_w, s.filter.kind, s.filter.fine_window)
+                    continue
                 compute = time.perf_counter() - c0
 
                 now = self.clock.now()
@@ -293,7 +308,6 @@ class CorrectionLoop:
                 self._emit("correct", err, true_err, correction, tool_w.count)
 
                 # -- wait --
-                near = self._within(err_vec, 2 * tol.position_mm, 2 * tol.orientation_deg, 0.0)
                 if near and s.filter.fine_window and not fine:
                     fine = True
                     tool_w = make_window(s.filter.kind, s.filter.fine_window)

@@ -19,7 +19,7 @@ devices:
       part_motion:
         step_between_holes_mm: 3.0     # the operator nudges the cube between holes
         step_between_holes_deg: 0.4
-        drift_mm_s: [0.01, -0.01, 0.0] # and it creeps
+        drift_mm_s: [0.002, -0.002, 0.0]  # and it creeps (10 mm/h)
   robot:
     plugin: sim
 
@@ -32,16 +32,16 @@ part: parts/thesis_cube.yaml
 filter:
   kind: mean
   window: 4          # short window while far from the target
-  fine_window: 16    # long window near it: the tracker noise averages down where it matters
-  part_window: 30    # the cube is still most of the time; restarts when it jumps
+  fine_window: 16    # near the target decide on a long window: the tracker noise averages down
+  part_window: 60    # the cube is still most of the time; restarts when it jumps
 wait:
   strategy: until_consumed
   settle_frames: 0
 tolerance:
   position_mm: 0.05
   orientation_deg: 0.05
-  goal_position_mm: 0.02      # trim inside the band before inserting
-  goal_orientation_deg: 0.02
+  goal_position_mm: 0.01      # trim inside the band before inserting
+  goal_orientation_deg: 0.01
 safety:
   max_step_mm: 10
   max_step_deg: 2
@@ -52,8 +52,9 @@ safety:
 
 steps:
   - teach_uframe: {origin: [100, 100, 350, 180, 0, 0], distance_mm: 200, samples: 20}
-  - teach_tcp:
+  - teach_tcp:              # the three-point method generalised to five orientations
       point: [150, 150, 250]
-      orientations: [[180, 0, 0], [160, 0, 0], [180, 20, 0], [200, -10, 45], [170, -20, -45]]
-  - teach_approach: {holes: all, standoff_mm: 5, samples: 30}
+      orientations: [[180, 0, 0], [170, 0, 0], [180, 10, 0], [190, -5, 30], [175, -10, -30]]
+      max_rms_mm: 4.0        # the flange poses come from the uncalibrated nominal kinematics
+  - teach_approach: {holes: all, standoff_mm: 5, samples: 60}
   - insert: {holes: all, depth_mm: 20, control: pose}

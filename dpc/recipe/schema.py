@@ -189,7 +189,10 @@ class TeachTcpParams(Strict):
         min_length=3, description="tool orientations [W, P, R] (deg), at least 3"
     )
     max_rms_mm: float = Field(
-        0.5, gt=0, description="refuse the result if the fit residual rms exceeds this (mm)"
+        1.5,
+        gt=0,
+        description="refuse the result if the fit residual rms exceeds this (mm); the flange poses "
+        "come from the robot's nominal kinematics, so an uncalibrated robot leaves ~0.3–1 mm",
     )
 
 
