@@ -129,7 +129,10 @@ class SimTracker:
             if t_next > deadline:
                 self.clock.sleep_until(deadline)
                 raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
-            if not self._event_driven:  # real time: expose the next frame when its time comes
+            in_flight = any(f.received > now for f in self._frames)
+            if not self._event_driven and not in_flight:
+                # real time: expose the next frame when its time comes, never ahead of a
+                # read (a frame exposed early would show the robot before the caller's move)
                 index = max(
                     self._next_index, int(np.ceil((self.clock.now() - self._t0) * self.rate_hz))
                 )
