@@ -33,7 +33,7 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a recipe and write a report")
     run.add_argument("recipe", type=Path, help="recipe YAML file")
     run.add_argument(
-        "--seed", type=int, default=None, help="simulation seed (overrides the recipe's)"
+        "--seed", type=_seed, default=None, help="simulation seed ≥ 0 (overrides the recipe's)"
     )
     run.add_argument(
         "--set",
@@ -79,6 +79,16 @@ def _plugin_commands(sub: argparse._SubParsersAction) -> None:
         print(f"dpc: warning: plugin commands unavailable: {exc.message}", file=sys.stderr)
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {value}")
+    return value
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in argv if not a.startswith("-")), None)
@@ -108,12 +118,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     loaded = load_recipe(args.recipe, args.overrides)
     out = args.out or Path("runs") / loaded.recipe.name / time.strftime("%Y%m%d-%H%M%S")
+    if out.exists() and not out.is_dir():
+        raise DpcError(f"--out {out}: exists and is not a directory", hint="give a directory path")
     progress = Progress(enabled=None if not args.quiet else False)
     seed = args.seed if args.seed is not None else loaded.recipe.seed
     print(f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}", file=sys.stderr)
     job = Job(loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots)
     try:
         outcome = job.run()
+    except DpcError:
+        raise
     except Exception as exc:
         print(f"dpc: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         print(f"  the log and report so far are in {out}; please report this bug", file=sys.stderr)

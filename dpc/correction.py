@@ -269,7 +269,6 @@ class CorrectionLoop:
                 err = PoseError.from_array(err_vec)
                 true_err = self._true_error(target)
                 self._cycle += 1
-                result.cycles = self._cycle
                 result.times_s.append(t_rel)
                 result.errors_measured.append(err_vec)
                 if true_err is not None:
@@ -302,6 +301,7 @@ class CorrectionLoop:
                 result.compute_s.append(compute + time.perf_counter() - c1)
 
                 self.robot.apply(correction)
+                result.cycles += 1  # corrections sent
                 acc += corr_vec
                 last_update = now
                 frames_since = 0

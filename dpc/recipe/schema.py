@@ -335,7 +335,9 @@ class Recipe(Strict):
     )
     name: str = Field(description="recipe name, used in reports")
     description: str = Field("", description="free text")
-    seed: int | None = Field(None, description="simulation seed (overridden by `dpc run --seed`)")
+    seed: int | None = Field(
+        None, ge=0, description="simulation seed, ≥ 0 (overridden by `dpc run --seed`)"
+    )
     clock: Literal["simulated", "real"] = Field(
         "simulated", description="'simulated' for the simulated cell, 'real' next to a real robot"
     )
