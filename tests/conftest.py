@@ -40,6 +40,16 @@ ONE_HOLE = ("steps.2.teach_approach.holes=[H1]", "steps.3.insert.holes=[H1]")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
+def _servo_ok() -> str:
+    from dpc.report import HOLE_STATUSES
+
+    return "reached" if "reached" in HOLE_STATUSES else "inserted"
+
+
+SERVO_OK = _servo_ok()
+"""The status of a servo run (``servo`` step) that came within tolerance."""
+
+
 _snapshot: Path | None = None
 
 
@@ -111,6 +121,8 @@ def _is_number(v: Any) -> bool:
 
 def check_report_schema(report: dict[str, Any]) -> None:
     """``report.json`` has the documented shape (schema version 1)."""
+    from dpc.report import HOLE_STATUSES
+
     assert report["schema_version"] == 1
     assert isinstance(report["recipe"], str) and report["recipe"]
     assert report["seed"] is None or isinstance(report["seed"], int)
@@ -126,9 +138,9 @@ def check_report_schema(report: dict[str, Any]) -> None:
         for h in rnd["holes"]:
             assert isinstance(h["id"], str) and h["id"]
             assert h["round"] == rnd["round"]
-            assert h["status"] in {"inserted", "failed", "aborted"}
+            assert h["status"] in HOLE_STATUSES
             assert h["reason"] is None or isinstance(h["reason"], str)
-            if h["status"] != "inserted":
+            if h["status"] not in {"inserted", SERVO_OK}:
                 assert h["reason"], f"hole {h['id']} {h['status']} without a reason"
             t = h["time_to_tolerance_s"]
             assert t is None or (_is_number(t) and t >= 0)
@@ -136,7 +148,7 @@ def check_report_schema(report: dict[str, Any]) -> None:
             for key in ("overshoot_pct", "final_error_measured", "final_error_true"):
                 assert set(h[key]) == set(AXES), (h["id"], key, h[key])
             assert all(_is_number(v) and v >= 0 for v in h["overshoot_pct"].values())
-            if h["status"] == "inserted":
+            if h["status"] in {"inserted", SERVO_OK}:
                 assert all(_is_number(v) for v in h["final_error_measured"].values())
 
 

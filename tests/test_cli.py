@@ -394,16 +394,22 @@ def test_help_in_a_subprocess() -> None:
 
 
 def test_out_that_is_a_file_is_a_clear_error(cli, tmp_path: Path) -> None:
+    """Was: 'dpc: internal error: DpcError: ... please report this bug', exit 1."""
     target = tmp_path / "a_file"
     target.write_text("not a directory\n", encoding="utf-8")
-    res = cli("run", MOVING, "--out", target, "--quiet")
+    res = cli("run", MOVING, "--out", target, "--quiet", "--no-plots")
     assert res.code != 0
+    assert res.err.startswith("dpc: error: ") and str(target) in res.err, res.err
     assert "not a directory" in res.err
-    assert_no_traceback(res.err)  # fails: "internal error ... please report this bug"
+    assert_no_traceback(res.err)
+    assert target.read_text(encoding="utf-8") == "not a directory\n"  # left alone
 
 
 def test_negative_seed_is_invalid_input(cli, tmp_path: Path) -> None:
+    """Was: accepted, then the sim plugins failed to start (exit 4, device failure)."""
     out = tmp_path / "run"
     res = cli("run", MOVING, "--seed", "-1", "--out", out, "--quiet", "--no-plots")
     assert res.code == 2, res.err
+    assert "--seed" in res.err and "-1" in res.err, res.err
+    assert_no_traceback(res.err)
     assert not out.exists()

@@ -22,6 +22,7 @@ from conftest import (
     ONE_HOLE,
     ORIENTATION,
     POSITION,
+    SERVO_OK,
     TOL_DEG,
     TOL_MM,
     Run,
@@ -33,7 +34,6 @@ from conftest import (
 )
 
 from dpc.errors import AbortError, PluginError, RecipeError
-from dpc.job import Job
 from dpc.manager import PluginManager, Provider
 from dpc.plugin import hookimpl
 from dpc.recipe.loader import load_recipe
@@ -136,7 +136,7 @@ def test_thesis_simulation_reports_ise_with_and_without_pid(job_cache) -> None:
     assert [h["id"] for h in run.holes] == ["without_pid", "with_pid"]
     ise = {}
     for h in run.holes:
-        assert h["status"] == "inserted", h  # servo runs: 'inserted' = reached the tolerance
+        assert h["status"] == SERVO_OK, h  # came within tolerance
         assert set(h["insertion"]["ise"]) == set(AXES)
         assert all(math.isfinite(v) and v >= 0 for v in h["insertion"]["ise"].values())
         assert h["insertion"]["controller"] == "pid"
@@ -148,6 +148,20 @@ def test_thesis_simulation_reports_ise_with_and_without_pid(job_cache) -> None:
     # thesis Table 4.3: the PID lowers the integral of squared error
     for axes in (POSITION, ORIENTATION):
         assert sum(ise["with_pid"][a] for a in axes) < sum(ise["without_pid"][a] for a in axes)
+
+
+@pytest.mark.slow
+def test_rounds_repeat_the_insert_steps(tmp_path: Path) -> None:
+    run = run_job(tmp_path, recipe("moving_cube_pose"), [*ONE_HOLE, "rounds=2"])
+    assert (run.outcome.status, run.outcome.exit_code) == ("completed", 0)
+    check_report_schema(run.report)
+    assert [r["round"] for r in run.report["rounds"]] == [1, 2]
+    assert [(h["round"], h["id"], h["status"]) for h in run.holes] == [
+        (1, "H1", "inserted"),
+        (2, "H1", "inserted"),
+    ]
+    assert {r["round"] for r in run.log} == {"1", "2"}
+    assert run.report["summary"]["holes"] == run.report["summary"]["inserted"] == 2
 
 
 # --- determinism ----------------------------------------------------------------------
@@ -353,7 +367,7 @@ def test_servo_run_out_of_time_is_a_failed_hole_exit_6(tmp_path: Path) -> None:
     without, with_pid = run.hole("without_pid"), run.hole("with_pid")
     assert (without["status"], without["reason"]) == ("failed", "never within tolerance")
     assert without["time_to_tolerance_s"] is None
-    assert with_pid["status"] == "inserted"  # the job went on with the next step
+    assert with_pid["status"] == SERVO_OK  # the job went on with the next step
 
 
 @pytest.mark.slow
@@ -521,20 +535,22 @@ def test_misspelled_hook_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @pytest.mark.slow
-def test_reported_cycles_count_the_corrections_sent(tmp_path: Path) -> None:
+def test_reported_cycles_count_the_corrections_sent(job_cache, tmp_path: Path) -> None:
+    """Was: the number of estimates (a hole aborted on its first, refused correction
+    reported 1 cycle though no offset was ever sent)."""
     run = run_job(tmp_path, recipe("moving_cube_pose"), [*ONE_HOLE, "safety.max_step_mm=0.5"])
     assert run.outcome.status == "aborted"
-    assert run.hole("H1")["cycles"] == sum(_sent(r) for r in run.rows("H1"))  # 1 != 0
+    assert run.hole("H1")["cycles"] == 0
+    full = job_cache("moving_cube_pose")
+    for h in full.holes:
+        assert h["cycles"] == sum(_sent(r) for r in full.rows(h["id"])), h["id"]
 
 
 def test_negative_seed_is_refused_as_invalid_input(tmp_path: Path) -> None:
-    try:
-        loaded = load_recipe(recipe("moving_cube_pose"), ["seed=-1"])
-    except RecipeError as exc:
-        assert exc.exit_code == 2 and "seed" in exc.message
-        return
-    outcome = Job(loaded, tmp_path / "neg").run()
-    assert outcome.exit_code == 2, f"{outcome.status}, exit {outcome.exit_code}: {outcome.error}"
+    """Was: accepted, then the sim plugins failed to start (status 'failed', exit 4)."""
+    with pytest.raises(RecipeError) as info:
+        load_recipe(recipe("moving_cube_pose"), ["seed=-1"])
+    assert info.value.exit_code == 2 and "seed" in info.value.message
 
 
 def test_recipe_with_the_defects_of_tests_data_is_refused() -> None:
