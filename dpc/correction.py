@@ -120,6 +120,10 @@ class LoopResult:
     final_desired_true: np.ndarray | None = None
     accumulated: Correction = field(default_factory=Correction)
 
+    def error_array(self) -> np.ndarray:
+        """The measured errors of every estimate, (N, 6) mm/deg (N may be 0)."""
+        return np.asarray(self.errors_measured) if self.errors_measured else np.zeros((0, 6))
+
 
 class _Abort(Exception):
     def __init__(self, reason: str) -> None:

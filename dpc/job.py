@@ -176,7 +176,9 @@ class Job:
             raise
         finally:
             self._close_devices()
-        if status == "completed" and any(h.status != "inserted" for h in self.results):
+        if status == "completed" and any(
+            h.status not in ("inserted", "reached") for h in self.results
+        ):
             status, exit_code = "completed_with_failures", 6
         paths = self._finish(status, error, wall0)
         return JobOutcome(status, error, self.out_dir, paths, list(self.results), exit_code)
@@ -462,9 +464,7 @@ class Job:
             self.compute_s.extend(outcome.compute_s)
             result = self._hole_result(hole_id, outcome, p)
             results.append(result)
-            self.results.append(result)
-            self.report.add_hole(result)  # type: ignore[union-attr]
-            self.progress.hole_done(result)
+            self._record(result)
             if result.status == "aborted":
                 self._stop_tracking(force=True)
                 raise AbortError(f"round {self.round} hole {hole_id}: {result.reason}")
@@ -487,10 +487,6 @@ class Job:
 
     def _hole_result(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> HoleResult:
         assert self.robot is not None
-        tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
-        errors = (
-            np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
-        )
         status, reason, insertion = "aborted", outcome.reason, None
         if outcome.status == "converged":
             insertion = self._judge_insertion(hole_id, outcome, p)
@@ -509,26 +505,34 @@ class Job:
                 )
             else:
                 status, reason = "inserted", None
+        return self._loop_result(hole_id, outcome, status, reason, insertion)
+
+    def _loop_result(
+        self, label: str, outcome: LoopResult, status: str, reason: str | None, insertion: Any
+    ) -> HoleResult:
+        """The report entry of one correction (a hole or a servo run)."""
+        tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
+        errors = outcome.error_array()
         return HoleResult(
             round=self.round,
-            id=hole_id,
+            id=label,
             status=status,
             reason=reason,
             time_to_tolerance_s=outcome.time_to_tolerance_s,
             cycles=outcome.cycles,
             overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
             final_error_measured=_as_dict(outcome.final_error_measured),
-            final_error_true=_as_dict(outcome.final_error_true)
-            if outcome.final_error_true
-            else None,
-            initial_error_measured=_as_dict(outcome.initial_error_measured)
-            if outcome.initial_error_measured
-            else None,
-            initial_error_true=_as_dict(outcome.initial_error_true)
-            if outcome.initial_error_true
-            else None,
+            final_error_true=_maybe_dict(outcome.final_error_true),
+            initial_error_measured=_maybe_dict(outcome.initial_error_measured),
+            initial_error_true=_maybe_dict(outcome.initial_error_true),
             insertion=insertion,
         )
+
+    def _record(self, result: HoleResult) -> None:
+        self.results.append(result)
+        assert self.report is not None
+        self.report.add_hole(result)
+        self.progress.hole_done(result)
 
     def _standoff(self, hole_id: str) -> float:
         for step in self.recipe.steps:
@@ -592,35 +596,25 @@ class Job:
         )
         outcome = loop.run(target, p.label, self.round, duration_s=p.duration_s)
         self._stop_tracking(force=True)
-        errors = (
-            np.asarray(outcome.errors_measured) if outcome.errors_measured else np.zeros((0, 6))
-        )
+        errors = outcome.error_array()
         result_ise = ise(outcome.times_s, errors) if len(errors) > 1 else dict.fromkeys(AXES, 0.0)
-        tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
-        res = HoleResult(
-            round=self.round,
-            id=p.label,
-            status="inserted" if outcome.time_to_tolerance_s is not None else "failed",
-            reason=None if outcome.time_to_tolerance_s is not None else "never within tolerance",
-            time_to_tolerance_s=outcome.time_to_tolerance_s,
-            cycles=outcome.cycles,
-            overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
-            final_error_measured=_as_dict(outcome.final_error_measured),
-            final_error_true=_as_dict(outcome.final_error_true)
-            if outcome.final_error_true
-            else None,
-            initial_error_measured=_as_dict(outcome.initial_error_measured)
-            if outcome.initial_error_measured
-            else None,
-            insertion={
-                "ise": result_ise,
-                "controller": (p.controller or self.recipe.controller).plugin,
-            },
+        reached = outcome.time_to_tolerance_s is not None
+        controller_name = (p.controller or self.recipe.controller).plugin
+        info = {"kind": "servo", "ise": result_ise, "controller": controller_name}
+        self._record(
+            self._loop_result(
+                p.label,
+                outcome,
+                "inserted" if reached else "failed",
+                None if reached else "never within tolerance",
+                info,
+            )
         )
-        self.results.append(res)
-        self.report.add_hole(res)  # type: ignore[union-attr]
-        self.progress.hole_done(res)
         return {"ise": result_ise}
+
+
+def _maybe_dict(err: PoseError | None) -> dict[str, float] | None:
+    return _as_dict(err) if err is not None else None
 
 
 def _as_dict(err: PoseError | None) -> dict[str, float]:

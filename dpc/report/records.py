@@ -56,7 +56,8 @@ class CycleRecord:
 class HoleResult:
     """How one hole of one round ended.
 
-    ``status`` is ``"inserted"``, ``"failed"`` or ``"aborted"``; ``reason`` says why
+    ``status`` is ``"inserted"``, ``"failed"`` or ``"aborted"`` (a servo run that came
+    within tolerance counts as ``"inserted"``; its ``insertion`` says ``kind: servo``); ``reason`` says why
     a hole was not inserted. ``time_to_tolerance_s`` is the time from the start of
     the correction until the error was within tolerance (None if it never was).
     ``cycles`` counts the correction cycles. Error dicts map each axis of

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from dpc.errors import DpcError
+from dpc.records import AXES
 
 from .metrics import summary_stats
 from .writer import REPORT_FILE, SCHEMA_VERSION
@@ -189,10 +190,30 @@ def format_summary(report: Mapping[str, Any]) -> str:
         else:
             lines.append("  (no holes finished)")
 
+    ise_rows = [
+        [str(h.get("id"))] + [f"{_num(h['insertion']['ise'].get(a)) or 0.0:.4g}" for a in AXES]
+        for _, h in holes
+        if isinstance(h.get("insertion"), Mapping)
+        and isinstance(h["insertion"].get("ise"), Mapping)
+    ]
+    if ise_rows:
+        lines.append("")
+        lines.append("integral of squared error (thesis Table 4.3; mm²·s, deg²·s)")
+        lines.extend(_table(["run", *AXES], ise_rows, set(range(1, 7))))
+
     lines.append("")
+    servo = [
+        h
+        for _, h in holes
+        if isinstance(h.get("insertion"), Mapping) and h["insertion"].get("kind") == "servo"
+    ]
     inserted = [h for _, h in holes if h.get("status") == "inserted"]
     stats = summary_stats(_num(h.get("time_to_tolerance_s")) for h in inserted)
-    footer = f"holes inserted {len(inserted)}/{len(holes)}"
+    footer = (
+        f"holes inserted {len(inserted)}/{len(holes)}"
+        if not servo
+        else f"servo runs within tolerance {len(inserted)}/{len(holes)}"
+    )
     if stats["median"] is not None:
         footer += (
             f"   median time to tolerance {stats['median']:.2f} s"
