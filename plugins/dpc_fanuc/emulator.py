@@ -10,8 +10,9 @@ What runs, in real time, in three threads:
 - the **ITP task** (the controller's DPM): every 8 ms the mailbox ``$INI_OFS`` is
   consumed — its offset handed to the simulated robot's DPM model, which executes
   at most 0.2 mm (and 0.05°) per ITP of what is pending — and zeroed; then the
-  server writes the next queued offset into the zeroed mailbox (never over an
-  unconsumed one);
+  server writes the next piece of the queued offsets into the zeroed mailbox (never
+  over an unconsumed one), a piece no larger than the per-ITP limits, as the KAREL
+  server does (so that what is pending stays visible to it);
 - the **program** (the TP programs ``DPC_MAIN`` and its routines): motions, the
   tracking routine (back off, ``Track DPM[1]``, FINE move to the tracking point,
   DO[1] on; a zero-distance tracking move raises DPMO-005), jogs.
@@ -209,7 +210,8 @@ class FanucDpmEmulator:
         # controller state (under the lock)
         self.ini_ofs: Correction | None = None
         """The mailbox ``$INI_OFS`` (None: zero)."""
-        self._queue: deque[Correction] = deque()
+        self._queue: deque[np.ndarray] = deque()
+        """Offsets received and not yet written to $INI_OFS (the head partly, when chunked)."""
         self._busy = False
         self._alarm: tuple[str, int] | None = None
         self._do = 0  # DO[2..16] as bits 1..15
@@ -382,13 +384,34 @@ class FanucDpmEmulator:
             self.mailbox_consumed += 1
             self.ini_ofs = None
         if self._queue and self.ini_ofs is None:  # the server writes only into a zeroed mailbox
-            self.ini_ofs = self._queue.popleft()
+            self.ini_ofs = self._next_chunk()
             self.mailbox_writes += 1
+
+    def _next_chunk(self) -> Correction:
+        """The next piece of the oldest queued offset the server writes to $INI_OFS:
+        the whole remainder, or a proportional part no longer than the schedule's
+        per-ITP limits (0.2 mm, 0.05°), so that the controller never gets more than it
+        executes in one ITP and the remainder stays visible as pending."""
+        head = self._queue[0]
+        lin = float(np.linalg.norm(head[:3]))
+        ang = float(np.linalg.norm(head[3:]))
+        rc = self.robot.config
+        f = 1.0
+        if lin > rc.max_mm_per_itp:
+            f = min(f, rc.max_mm_per_itp / lin)
+        if ang > rc.max_deg_per_itp:
+            f = min(f, rc.max_deg_per_itp / ang)
+        if f >= 1.0:
+            self._queue.popleft()
+            return Correction.from_array(head)
+        chunk = head * f
+        self._queue[0] = head - chunk
+        return Correction.from_array(chunk)
 
     def _pending6(self) -> tuple[float, ...]:
         total = np.zeros(6)
         for c in self._queue:
-            total += c.as_array()
+            total += c
         if self.ini_ofs is not None:
             total += self.ini_ofs.as_array()
         if not self.robot.closed:
@@ -741,7 +764,7 @@ class FanucDpmEmulator:
             return (P.ErrorCode.LIMIT, 2)
         if len(self._queue) >= QUEUE_SIZE:
             return (P.ErrorCode.QUEUE_FULL, QUEUE_SIZE)
-        self._queue.append(Correction(*v))
+        self._queue.append(np.array(v, dtype=float))
         return None
 
     def _sync(self, force: bool) -> tuple[int, int] | None:

@@ -1,0 +1,39 @@
+/PROG  DPC_MAIN
+/ATTR
+OWNER		= MNEDITOR;
+COMMENT		= "dpc command loop";
+PROG_SIZE	= 0;
+CREATE		= DATE 24-01-01  TIME 00:00:00;
+MODIFIED	= DATE 24-01-01  TIME 00:00:00;
+FILE_NAME	= ;
+VERSION		= 0;
+LINE_COUNT	= 16;
+MEMORY_SIZE	= 0;
+PROTECT		= READ_WRITE;
+TCD:  STACK_SIZE	= 0,
+      TASK_PRIORITY	= 50,
+      TIME_SLICE	= 0,
+      BUSY_LAMP_OFF	= 0,
+      ABORT_REQUEST	= 0,
+      PAUSE_REQUEST	= 0;
+DEFAULT_GROUP	= 1,*,*,*,*;
+CONTROL_CODE	= 00000000 00000000;
+/MN
+   1:  !UNTESTED ON A CONTROLLER ;
+   2:  !dpc: the command loop DPCSRV ;
+   3:  !drives through R[80] ;
+   4:  UFRAME_NUM=1 ;
+   5:  UTOOL_NUM=1 ;
+   6:  DO[1:DPC tracking]=OFF ;
+   7:  R[80:DPC cmd]=0 ;
+   8:  LBL[1] ;
+   9:  WAIT R[80:DPC cmd]<>0    ;
+  10:  IF R[80:DPC cmd]=1,CALL DPC_MOVE ;
+  11:  IF R[80:DPC cmd]=2,CALL DPC_TOFS ;
+  12:  IF R[80:DPC cmd]=3,CALL DPC_TRACK ;
+  13:  IF R[80:DPC cmd]=4,CALL DPC_UTOOL ;
+  14:  IF R[80:DPC cmd]=5,CALL DPC_JOG ;
+  15:  R[80:DPC cmd]=0 ;
+  16:  JMP LBL[1] ;
+/POS
+/END
