@@ -211,7 +211,9 @@ def _parse_model(name: str, item: dict[str, Any], limits: Limits, flat: list[flo
     if visible is not True:
         if visible is not False:
             return ModelSample(name, False, targets=targets, residual_mm=residual, problem=f"'visible' must be true or false, got {visible!r}")
-        return ModelSample(name, False, targets=targets, residual_mm=residual)
+        why = item.get("problem")  # a recording keeps why a model was invisible
+        return ModelSample(name, False, targets=targets, residual_mm=residual,
+                           problem=why[:200] if type(why) is str else None)
     if targets is not None and targets < limits.min_targets:
         return ModelSample(name, False, targets=targets, residual_mm=residual,
                            problem=f"{targets} targets seen, fewer than {limits.min_targets}")

@@ -12,8 +12,9 @@ stream (TCP) or a recording (replay).
 - when no fresh frame has arrived for ``stale_periods`` frame periods, ``read``
   returns a **stale** measurement (``stale=True``, no poses): the engine holds its
   corrections. A stale measurement is repeated every stale period while the stream
-  is silent; after ``timeout_s`` without a fresh frame ``read`` raises
-  :class:`dpc.errors.TrackingLost` with what it knows (connection, last problem);
+  is silent; once there has been no fresh frame for ``timeout_s`` (or the call has
+  waited that long) ``read`` raises :class:`dpc.errors.TrackingLost` with what it
+  knows (connection, last problem);
 - with ``reference`` (dynamic referencing, thesis §3.3) every pose is
   ``model2ref = inv(ref2sensor) · model2sensor`` from the same frame, so the sensor
   may move; a frame without a valid reference has no visible model.
@@ -67,6 +68,8 @@ class CTrackTracker:
         self._connected = False
         self._fresh: Frame | None = None
         self._last_event = 0.0
+        self._last_fresh = 0.0
+        self._returned_at = 0.0
         self._last_ts: float | None = None
         self._last_t = -math.inf
         self._last_seq: int | None = None
@@ -102,12 +105,23 @@ class CTrackTracker:
             self.listeners.append(self._recorder.write)
         self.source.open()
         self._connected = True
-        self._last_event = self.clock.now()
+        self._last_event = self._last_fresh = self._returned_at = self.clock.now()
 
     def read(self, timeout_s: float) -> Measurement:
         if not self._connected:
             self.connect()
-        deadline = self.clock.now() + timeout_s
+        start = self.clock.now()
+        deadline = start + timeout_s
+        if start - self._returned_at > self.stale_s:
+            # the caller paused (e.g. during a robot move): tracking is lost only after
+            # timeout_s of silence while it reads, not because of the pause
+            self._last_fresh = max(self._last_fresh, start)
+        try:
+            return self._read(start, deadline, timeout_s)
+        finally:
+            self._returned_at = self.clock.now()
+
+    def _read(self, start: float, deadline: float, timeout_s: float) -> Measurement:
         while True:
             self._take(self.source.poll(self.clock.now()))  # whatever has arrived
             if self.source.fatal is not None:
@@ -117,17 +131,17 @@ class CTrackTracker:
                 self.last_frame = frame
                 return self.measurement(frame)
             now = self.clock.now()
+            if getattr(self.source, "ended", False):
+                raise TrackingLost(f"{self.source.description}: end of the recording ({len(self.source.recording.frames)} frames)")
+            if now >= deadline or now - self._last_fresh >= timeout_s:
+                raise TrackingLost(self._lost_message(timeout_s))
             stale_at = self._last_event + self.stale_s
             if now >= stale_at:
                 self._last_event = now
                 self.stats.stale_events += 1
                 ts = self._last_ts if self._last_ts is not None else now
                 return Measurement(timestamp=ts, poses={}, received=now, stale=True)
-            if getattr(self.source, "ended", False):
-                raise TrackingLost(f"{self.source.description}: end of the recording ({len(self.source.recording.frames)} frames)")
-            if now >= deadline:
-                raise TrackingLost(self._lost_message(timeout_s))
-            self._take(self.source.poll(min(deadline, stale_at)))
+            self._take(self.source.poll(min(deadline, stale_at, self._last_fresh + timeout_s)))
 
     def close(self) -> None:
         self.source.close()
@@ -226,7 +240,7 @@ class CTrackTracker:
             return
         self.stats.add_age(age)
         self._fresh = newest
-        self._last_event = newest.received
+        self._last_event = self._last_fresh = newest.received
         self._last_ts = newest.timestamp
 
     def _rename(self, frame: Frame) -> Frame:
@@ -252,7 +266,7 @@ class CTrackTracker:
     def _lost_message(self, timeout_s: float) -> str:
         parts = [f"no fresh frame from the {self.source.description} within {timeout_s:g} s"]
         if self._last_ts is not None:
-            parts.append(f"last fresh frame {self.clock.now() - self._last_event:.2f} s ago")
+            parts.append(f"last fresh frame {self.clock.now() - self._last_fresh:.2f} s ago")
         else:
             parts.append("no fresh frame since connecting")
         if hasattr(self.source, "connected") and not self.source.connected:
