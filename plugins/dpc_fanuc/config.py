@@ -35,7 +35,9 @@ class FaultSpec(BaseModel):
     on: Literal["offset", "any"] = Field(
         "offset", description="which packets count toward `after`: OFFSET commands or any command"
     )
-    after: int = Field(1, ge=1, description="fire on the n-th counted packet of a connection")
+    after: int = Field(
+        1, ge=1, description="fire on the n-th counted packet since the fault was armed"
+    )
     duration_s: float = Field(0.2, ge=0.0, le=10.0, description="stall / short: how long (s)")
     alarm: str = Field(
         "SRVO-001", pattern=r"^[A-Z]{3,4}-\d{3}$", description="alarm code FACI-NNN for kind alarm"

@@ -137,6 +137,8 @@ class _LockedRobotView:
 class _Fault:
     spec: FaultSpec
     fired_at: float | None = None
+    count: int = 0
+    """Packets counted toward ``spec.after`` since the fault was armed."""
 
 
 @dataclass
@@ -655,10 +657,12 @@ class FanucDpmEmulator:
     def _take_fault(self, s: _Session, ctype: P.CommandType) -> _Fault | None:
         with self._lock:
             for f in self._faults:
-                if f.fired_at is not None:
+                if f.fired_at is not None or (
+                    f.spec.on == "offset" and ctype != P.CommandType.OFFSET
+                ):
                     continue
-                count = s.offsets if f.spec.on == "offset" else s.commands
-                if (f.spec.on == "any" or ctype == P.CommandType.OFFSET) and count == f.spec.after:
+                f.count += 1
+                if f.count == f.spec.after:
                     f.fired_at = time.monotonic()
                     self.events.append((f.fired_at, f"fault {f.spec.kind}"))
                     log.warning("emulator: injecting fault %s", f.spec.kind)
