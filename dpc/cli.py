@@ -109,6 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dpc: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `dpc schema | head`: the reader left; not an error of ours
+        sys.stderr.close()
+        return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -78,6 +78,7 @@ class PluginManager:
                 f"plugin name {provider.plugin!r} is provided twice: by {other} and by {provider}",
                 hint="uninstall one of the two distributions or rename its entry point",
             )
+        self._check_names(module, provider)
         try:
             self.pm.register(module, name=provider.plugin)
             self.pm.check_pending()
@@ -89,6 +90,27 @@ class PluginManager:
             ) from None
         self.providers[provider.plugin] = provider
         self._types = None
+
+    def _check_names(self, module: object, provider: Provider) -> None:
+        """A ``dpc_*`` function that is no hook, or a hook without ``@hookimpl``, is a
+        mistake an author would otherwise never see (pluggy ignores both)."""
+        hooks = set(_hook_names())
+        for name in dir(module):
+            obj = getattr(module, name, None)
+            if not name.startswith("dpc_") or not callable(obj) or isinstance(obj, type):
+                continue
+            marked = getattr(obj, f"{PROJECT}_impl", None) is not None
+            if name not in hooks:
+                close = difflib.get_close_matches(name, sorted(hooks), n=1)
+                raise PluginError(
+                    f"plugin {provider}: {name} is not a dpc hook",
+                    hint=f"did you mean {close[0]}?" if close else "see dpc.hookspecs",
+                )
+            if not marked:
+                raise PluginError(
+                    f"plugin {provider}: {name} is not marked as a hook implementation",
+                    hint="decorate it with @dpc.plugin.hookimpl",
+                )
 
     def load_entrypoints(self) -> None:
         """Load every plugin of the ``dpc`` entry-point group, honouring
