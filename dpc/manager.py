@@ -102,9 +102,10 @@ class PluginManager:
             marked = getattr(obj, f"{PROJECT}_impl", None) is not None
             if name not in hooks:
                 close = difflib.get_close_matches(name, sorted(hooks), n=1)
+                maybe = f"did you mean {close[0]}? " if close else ""
                 raise PluginError(
-                    f"plugin {provider}: {name} is not a dpc hook",
-                    hint=f"did you mean {close[0]}?" if close else "see dpc.hookspecs",
+                    f"plugin {provider}: unknown hook {name!r}",
+                    hint=f"{maybe}hooks are {', '.join(sorted(hooks))}; see dpc.hookspecs",
                 )
             if not marked:
                 raise PluginError(
