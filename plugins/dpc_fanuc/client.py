@@ -296,11 +296,11 @@ class FanucDpmRobot:
         OSError, ProtocolError — the callers turn them into link failures)."""
         assert self._sock is not None
         data = P.encode_command(cmd)
+        now = time.monotonic()
+        self.sent.append((now, ctype.name, cmd.seq))
         self._sock.sendall(data)
         self._seq = cmd.seq
-        now = time.monotonic()
         self._last_tx = now
-        self.sent.append((now, ctype.name, cmd.seq))
         deadline = now + timeout_s
         header = self._recv_exact(P.HEADER_SIZE, deadline)
         P.check_header(header, P.STATUS_MAGIC, P.STATUS_SIZE)
