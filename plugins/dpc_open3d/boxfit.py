@@ -1,0 +1,143 @@
+"""Global alignment of a box from its visible faces.
+
+FPFH features describe a cube poorly (faces, edges and corners all look alike, 24
+times over), so RANSAC on them rarely finds the box (see the benchmark). A box is
+better found from its planes: the largest planes of the downsampled scan are
+segmented by RANSAC one after the other; every pair and triple of mutually
+orthogonal ones is a candidate corner; each of the 24 ways to put the part's axes
+on their normals gives a pose (the centre from the face offsets, along an axis
+without a seen face from the extent of the points), and the pose whose box surface
+holds most scan points wins. Clutter planes (a table) lose that vote.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .model import box_symmetries
+
+
+@dataclass
+class Plane:
+    normal: np.ndarray  # unit, toward the scanner
+    offset: float  # normal · x = offset on the plane
+    points: np.ndarray
+
+
+def find_planes(
+    pcd: Any,
+    viewpoint: np.ndarray,
+    threshold: float,
+    min_points: int,
+    max_planes: int = 6,
+    seed: int = 0,
+) -> list[Plane]:
+    """The largest planes of ``pcd`` (open3d point cloud), greedily."""
+    rest = pcd
+    planes: list[Plane] = []
+    for _ in range(max_planes):
+        if len(rest.points) < max(min_points, 3):
+            break
+        model, inliers = rest.segment_plane(threshold, 3, 400, probability=0.9999)
+        if len(inliers) < min_points:
+            break
+        pts = np.asarray(rest.points)[inliers]
+        n = np.asarray(model[:3], dtype=float)
+        n /= np.linalg.norm(n)
+        # refine by least squares on the inliers
+        c = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
+        n = vt[2] if np.dot(vt[2], n) > 0 else -vt[2]
+        if np.dot(n, viewpoint - c) < 0:
+            n = -n
+        planes.append(Plane(n, float(n @ c), pts))
+        rest = rest.select_by_index(inliers, invert=True)
+    return planes
+
+
+def _box_distance(p: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Distance of part-frame points to the box surface."""
+    q = np.abs(p) - half
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    return outside + np.abs(inside)
+
+
+_ROTATIONS = box_symmetries((1.0, 1.0, 1.0))  # all 24 signed permutation rotations
+
+
+def candidate_poses(
+    planes: list[Plane], size: np.ndarray, all_points: np.ndarray, ortho_tol: float = 0.08
+) -> list[np.ndarray]:
+    """Box poses (part2cloud) from every orthogonal pair or triple of planes and every
+    assignment of the part axes to their normals."""
+    half = np.asarray(size, dtype=float) / 2
+    out: list[np.ndarray] = []
+    combos: list[tuple[int, ...]] = []
+    for i, j in itertools.combinations(range(len(planes)), 2):
+        if abs(planes[i].normal @ planes[j].normal) < ortho_tol:
+            combos.append((i, j))
+    triples = []
+    for i, j, k in itertools.combinations(range(len(planes)), 3):
+        if all((a, b) in combos for a, b in ((i, j), (i, k), (j, k))):
+            triples.append((i, j, k))
+    combos = triples + combos
+    for combo in combos:
+        ns = [planes[i].normal for i in combo]
+        if len(ns) == 2:
+            ns.append(np.cross(ns[0], ns[1]))
+        M = np.column_stack(ns)
+        U, _, Vt = np.linalg.svd(M)
+        N = U @ Vt  # nearest rotation-or-reflection with these columns
+        if np.linalg.det(N) < 0:
+            N[:, 2] = -N[:, 2]
+        for P in _ROTATIONS:
+            R = N @ P  # part axis j ↦ column j of N·P
+            # centre: each seen face with outward normal n at offset d gives n·c = d − h
+            A, b = [], []
+            for i in combo:
+                n = planes[i].normal
+                j = int(np.argmax(np.abs(R.T @ n)))
+                A.append(n)
+                b.append(planes[i].offset - half[j])
+            A = np.asarray(A)
+            b = np.asarray(b)
+            if len(combo) == 3:
+                c = np.linalg.solve(A, b)
+            else:
+                # along the third direction: the middle of the seen points' extent
+                n3 = np.cross(A[0], A[1])
+                n3 /= np.linalg.norm(n3)
+                face_pts = np.concatenate([planes[i].points for i in combo])
+                lo, hi = np.percentile(face_pts @ n3, [0.5, 99.5])
+                A3 = np.vstack([A, n3])
+                b3 = np.append(b, (lo + hi) / 2)
+                c = np.linalg.solve(A3, b3)
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = c
+            out.append(T)
+    return out
+
+
+def best_box_pose(
+    planes: list[Plane], size: np.ndarray, points: np.ndarray, tol: float
+) -> tuple[np.ndarray | None, float, int]:
+    """The candidate pose whose box surface holds the most points within ``tol``:
+    (part2cloud, inlier fraction, number of candidates)."""
+    cands = candidate_poses(planes, size, points)
+    if not cands:
+        return None, 0.0, 0
+    half = np.asarray(size, dtype=float) / 2
+    best, best_score = None, -1.0
+    for T in cands:
+        p = (points - T[:3, 3]) @ T[:3, :3]
+        d = _box_distance(p, half)
+        score = float(np.mean(d < tol)) - 1e-4 * float(np.mean(np.minimum(d, tol)))
+        if score > best_score + 1e-9:
+            best, best_score = T, score
+    return best, best_score, len(cands)
