@@ -137,11 +137,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 1
     finally:
         progress.close()
-    report = out / "report.json"
+    report = out.resolve() / "report.json"
     print(f"report: {report}")
-    print(f"log:    {out / 'log.csv'}")
+    print(f"log:    {report.parent / 'log.csv'}")
     if not args.no_plots:
-        print(f"plots:  {out / 'plots'}")
+        print(f"plots:  {report.parent / 'plots'}")
     if outcome.error:
         print(f"dpc: {outcome.status}: {outcome.error}", file=sys.stderr)
     from dpc.report.summary import format_summary, load_report
