@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import os
 import re
 import sys
 import time
@@ -46,6 +48,21 @@ def _robot_options(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def set_realtime(priority: int = 20) -> str:
+    """Real-time scheduling for this process (its threads inherit it): SCHED_FIFO if
+    permitted, else nice −10, else nothing. Says what it got."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO priority {priority}"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10"
+    except OSError:
+        return "normal (no permission for real-time scheduling)"
+
+
 def run_emulator(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
@@ -77,6 +94,8 @@ def run_emulator(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--robot: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}"
         ) from None
+    if args.realtime:
+        print(f"scheduling: {set_realtime()}", file=sys.stderr)
     emulator.start()
     print(
         f"fanuc-dpm emulator on {emulator.host}:{emulator.port} (protocol v1, ITP {emulator.itp_s * 1e3:g} ms); "
@@ -92,6 +111,16 @@ def run_emulator(args: argparse.Namespace) -> int:
     finally:
         emulator.stop()
     stats = emulator.itp_stats()
+    if args.stats_json:
+        payload = {
+            "itp": stats,
+            "connections": emulator.connections,
+            "commands": len(emulator.rx_log),
+            "mailbox_writes": emulator.mailbox_writes,
+            "mailbox_consumed": emulator.mailbox_consumed,
+        }
+        with open(args.stats_json, "w", encoding="utf-8") as f:
+            json.dump(payload, f, indent=2)
     if "jitter_p99_ms" in stats:
         print(
             f"ran {time.monotonic() - t0:.1f} s, {emulator.connections} connection(s); ITP period "

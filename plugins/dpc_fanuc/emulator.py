@@ -411,13 +411,22 @@ class FanucDpmEmulator:
         return Correction.from_array(chunk)
 
     def _pending6(self) -> tuple[float, ...]:
+        """The net offset not yet executed: the queue, $INI_OFS and what the DPM has
+        not executed yet. When these cancel (+x queued behind −x) but something is
+        still to execute, it reads one unit (1e-4 mm) in X: zero means done."""
         total = np.zeros(6)
         for c in self._queue:
             total += c
+        anything = bool(self._queue)
         if self.ini_ofs is not None:
             total += self.ini_ofs.as_array()
+            anything = True
         if not self.robot.closed:
-            total += self.robot.pending().as_array()
+            rest = self.robot.pending().as_array()
+            total += rest
+            anything = anything or bool(np.any(rest))
+        if anything and not np.any(np.abs(total) >= 0.5 / P.SCALE):
+            total[0] = 1.0 / P.SCALE
         return tuple(float(v) for v in total)
 
     # -- program task (the TP programs) ---------------------------------------------------

@@ -143,6 +143,17 @@ def dpc_cli_commands(subparsers: Any) -> None:
         help="inject a fault at the N-th OFFSET command (default 1): drop, stall, corrupt, garbage, "
         "short, oversized, alarm, version, seq_gap; e.g. --fault stall@5:0.2 (repeatable)",
     )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run with real-time scheduling (SCHED_FIFO) if permitted, else a higher priority",
+    )
+    p.add_argument(
+        "--stats-json",
+        default=None,
+        metavar="PATH",
+        help="write ITP timing and connection statistics to PATH (JSON) when stopping",
+    )
     p.set_defaults(handler=_cmd_emulate)
 
 
