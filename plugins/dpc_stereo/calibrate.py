@@ -61,11 +61,8 @@ def detect_board(
         if ids is None or len(ids) < MIN_CORNERS:
             return None
         obj, imgp = cb.matchImagePoints(corners, ids)
-        return (
-            obj.reshape(-1, 3).astype(np.float64),
-            imgp.reshape(-1, 2).astype(np.float64),
-            ids.ravel().astype(int),
-        )
+        obj = obj.reshape(-1, 3).astype(np.float64)
+        return obj, _refine_charuco(img, imgp.reshape(-1, 2), obj, board), ids.ravel().astype(int)
     pattern = (board.cols - 1, board.rows - 1)
     flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
     ok, corners = cv2.findChessboardCornersSB(img, pattern, flags=flags)
@@ -82,6 +79,34 @@ def detect_board(
         grid = grid[::-1, ::-1]
     imgp = grid.reshape(-1, 2)
     return obj, imgp, np.arange(len(obj))
+
+
+def _refine_charuco(
+    img: np.ndarray, uv: np.ndarray, obj: np.ndarray, board: BoardSpec
+) -> np.ndarray:
+    """Sub-pixel corners with a window that stays clear of the markers: the
+    detector's own refinement window reaches the marker edges next to a corner on
+    small or distant boards (0.2–1 px errors); ``cornerSubPix`` within the white
+    gap between square corner and marker is unbiased."""
+    import cv2
+
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    if len(uv) < 2:
+        return uv
+    # local scale: image distance of board-adjacent corners
+    d_obj = np.linalg.norm(obj[:, None, :2] - obj[None, :, :2], axis=2)
+    d_img = np.linalg.norm(uv[:, None] - uv[None], axis=2)
+    adjacent = np.isclose(d_obj, board.square_mm)
+    if not adjacent.any():
+        return uv
+    px_per_mm = float(np.median(d_img[adjacent])) / board.square_mm
+    gap_px = 0.5 * (board.square_mm - board.marker_mm) * px_per_mm
+    half = int(max(2, min(8, math.floor(0.55 * gap_px + 0.5))))
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
+    pts = uv.astype(np.float32).reshape(-1, 1, 2).copy()
+    return (
+        cv2.cornerSubPix(img, pts, (half, half), (-1, -1), crit).reshape(-1, 2).astype(np.float64)
+    )
 
 
 def calibrate_stereo(

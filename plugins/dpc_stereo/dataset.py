@@ -157,14 +157,15 @@ def _rig_dict(rig: RigSpec) -> dict[str, Any]:
 
 
 def _rounded(x: Any) -> Any:
+    """JSON-ready data; floats keep full precision (poses judge 0.001° errors)."""
     if isinstance(x, float):
-        return round(x, 7)
+        return x
     if isinstance(x, dict):
         return {k: _rounded(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_rounded(v) for v in x]
     if isinstance(x, np.floating):
-        return round(float(x), 7)
+        return float(x)
     if isinstance(x, np.integer):
         return int(x)
     return x

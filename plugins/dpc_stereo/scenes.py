@@ -314,7 +314,7 @@ def board_poses(
         R = pose_from_xyzwpr([0, 0, 0, math.degrees(ax), math.degrees(ay), math.degrees(az)])[
             :3, :3
         ]
-        centre = np.array([rng.uniform(-0.12, 0.12) * Z, rng.uniform(-0.1, 0.1) * Z, Z])
+        centre = np.array([rng.uniform(-0.2, 0.2) * Z, rng.uniform(-0.15, 0.15) * Z, Z])
         t = centre - R @ np.array([bw / 2, bh / 2, 0.0])
         T = make_transform(R, t)
         ok = True
