@@ -4,7 +4,7 @@
 # watches the job's simulated cell (the `sim` robot's true tool and the cube) at
 # 29 Hz with the static noise of thesis §3.4. The cell carries a dynamic reference
 # (thesis §3.3) and every pose is taken relative to it, so the sensor may drift.
-# It runs in real time (clock: real): about half a minute for the four holes.
+# It runs in real time (clock: real): about 30 s for the four holes.
 #
 #   dpc run recipes/moving_cube_ctrack.yaml
 #   dpc run recipes/moving_cube_ctrack.yaml --set steps.2.teach_approach.holes=[H1] --set steps.3.insert.holes=[H1]
@@ -33,7 +33,8 @@ devices:
   robot:
     plugin: sim
     config:
-      jog_s: 0.5         # a quick operator: the job runs in real time
+      jog_s: 2.0         # a quick operator (the job runs in real time); a much shorter jog
+                         # lets a frame exposed in its last instants into the teaching mean
       settle_s: 0.1
       speed_mm_s: 1000
 

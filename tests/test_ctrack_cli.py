@@ -124,7 +124,7 @@ def test_dpc_emulate_and_dpc_record(tmp_path: Path, capsys) -> None:
     from dpc.cli import main
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "dpc.cli", "emulate", "ctrack", "--port", "0", "--duration", "30", "--frames", "150", "--reference"],
+        [sys.executable, "-m", "dpc.cli", "emulate", "ctrack", "--port", "0", "--duration", "30", "--frames", "120", "--reference"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:

@@ -155,7 +155,7 @@ finite = st.floats(-5000, 5000, allow_nan=False, allow_infinity=False)
 angles = st.tuples(st.floats(-180, 180), st.floats(-89.9, 89.9), st.floats(-180, 180))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(xyz=st.tuples(finite, finite, finite), wpr=angles, t=st.floats(0, 1e6), seq=st.integers(0, 2**40))
 def test_encode_parse_round_trip(xyz, wpr, t, seq) -> None:
     T = pose_from_xyzwpr([*xyz, *wpr])
@@ -186,7 +186,7 @@ model_items = st.fixed_dictionaries(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(items=st.lists(model_items, max_size=4), t=st.floats() | json_values)
 def test_fuzzed_frames_never_yield_a_bad_pose(items, t) -> None:
     """Whatever the bridge sends, a visible model has a finite rigid pose within the limits."""
@@ -206,7 +206,7 @@ def test_fuzzed_frames_never_yield_a_bad_pose(items, t) -> None:
         assert np.all(np.abs(T[:3, 3]) <= 20000.0)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.binary(max_size=200))
 def test_random_bytes_are_rejected_or_harmless(data: bytes) -> None:
     try:

@@ -240,17 +240,26 @@ def cmd_record(args: argparse.Namespace) -> int:
     if not isinstance(tracker, Tracker):
         raise ConfigError(f"tracker plugin {name!r} returned {type(tracker).__name__}, not a dpc Tracker")
     models = list(getattr(config, "models", None) or [])
+    is_ctrack = isinstance(tracker, CTrackTracker)
+    try:
+        if robot is not None:
+            robot.connect()
+        tracker.connect()  # a tracker that cannot connect leaves no file behind
+    except BaseException:
+        for dev in (tracker, robot):
+            if dev is not None:
+                try:
+                    dev.close()
+                except Exception:
+                    pass
+        raise
     writer = RecordingWriter(args.out, rate_hz=getattr(tracker, "rate_hz", None), models=models,
                              source=f"dpc record --tracker {name}", extra={"tracker": name})
-    is_ctrack = isinstance(tracker, CTrackTracker)
     if is_ctrack:
         tracker.listeners.append(writer.write)
     status = 0
     t_wall = time.monotonic()
     try:
-        if robot is not None:
-            robot.connect()
-        tracker.connect()
         t0 = clock.now()
         seq = 0
         while True:

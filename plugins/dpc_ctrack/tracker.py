@@ -95,6 +95,7 @@ class CTrackTracker:
     def connect(self) -> None:
         if self._connected:
             return
+        self.source.open()
         if self.config.record:
             from .recording import RecordingWriter
 
@@ -103,7 +104,6 @@ class CTrackTracker:
                 source=self.source.description,
             )
             self.listeners.append(self._recorder.write)
-        self.source.open()
         self._connected = True
         self._last_event = self._last_fresh = self._returned_at = self.clock.now()
 
