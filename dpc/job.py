@@ -35,6 +35,7 @@ from dpc.recipe.schema import (
     InsertParams,
     PluginRef,
     ProbeHolesParams,
+    RegisterPartParams,
     ServoParams,
     TeachApproachParams,
     TeachTcpParams,
@@ -425,6 +426,125 @@ class Job:
         self.teach_info.setdefault("approach", {}).update(out)
         return out
 
+    def _step_register_part(self, p: RegisterPartParams, index: int) -> dict[str, Any]:
+        """Locate the part from a point cloud (a registrar plugin) and give every selected
+        hole an approach target on the registered part. Fails before any target is set."""
+        from dpc.devices import Registrar
+        from dpc.spatial import matrix_from_angle_axis
+
+        config = self.loaded.configs.get(f"steps[{index}].registrar")
+        if config is None:
+            registered = self.manager.get("registrar", p.registrar.plugin)
+            config = registered.type.config.model_validate(p.registrar.config)
+        registrar = self._build("registrar", p.registrar, config)
+        if not isinstance(registrar, Registrar):
+            raise DeviceError(
+                f"registrar plugin returned {type(registrar).__name__}, which does not satisfy "
+                "dpc.devices.Registrar"
+            )
+        cloud = Path(p.cloud).expanduser()
+        if not cloud.is_absolute():
+            cloud = Path(self.loaded.path).parent / cloud
+        if not cloud.is_file():
+            raise DpcError(
+                f"cloud {p.cloud!r}: no such file (looked for {cloud})",
+                hint="the path is relative to the recipe's folder",
+            )
+        reg = registrar.register(cloud, self.part)
+        part2cloud = np.asarray(reg.part2cloud, dtype=float)
+        part2sensor = pose_from_xyzwpr(p.cloud2sensor) @ part2cloud
+        cloud2part = invert(part2cloud)
+        details = reg.details if isinstance(reg.details, dict) else {}
+        found = {h.get("id"): h for h in details.get("holes", []) if isinstance(h, dict)}
+        approaches: dict[str, np.ndarray] = {}
+        used: dict[str, str] = {}
+        for hole_id in self._holes(p.holes):
+            hole2part = self.part.hole2part(hole_id)
+            h = found.get(hole_id) or {}
+            measured = bool(h.get("measured"))
+            used[hole_id] = "measured" if measured and p.use_measured else "predicted"
+            if measured and p.use_measured:
+                center = (
+                    cloud2part[:3, :3] @ np.asarray(h["center"], dtype=float) + cloud2part[:3, 3]
+                )
+                z = cloud2part[:3, :3] @ np.asarray(h["axis"], dtype=float)
+                z = z / np.linalg.norm(z)
+                z0 = hole2part[:3, 2]
+                turn = np.cross(z0, z)
+                angle = math.degrees(math.atan2(float(np.linalg.norm(turn)), float(z0 @ z)))
+                R = hole2part[:3, :3]
+                # the smallest turn of the nominal hole frame onto the measured axis
+                if angle > 1e-9:
+                    R = matrix_from_angle_axis(angle, turn) @ R
+                hole2part = make_transform(R, center)
+            approach2part = hole2part.copy()
+            approach2part[:3, 3] -= approach2part[:3, 2] * p.standoff_mm
+            approaches[hole_id] = approach2part
+        missing = [hid for hid in approaches if not (found.get(hid) or {}).get("measured")]
+        if p.require_measured and missing:
+            raise DpcError(
+                f"hole(s) {', '.join(missing)} not measured in the scan (only predicted from the registered part)",
+                hint="scan so that these holes are seen, or set require_measured: false",
+            )
+        part_model = self.recipe.models.part
+        model2sensor = self.measure([part_model], p.samples)[part_model] if part_model else None
+        truth = self._truth()
+        out: dict[str, Any] = {
+            "cloud": str(p.cloud),
+            "part2sensor": xyzwpr_from_pose(part2sensor).round(4).tolist(),
+            "rmse_mm": round(float(reg.rmse_mm), 5),
+            "fitness": round(float(reg.fitness), 4),
+            "ambiguity": None if reg.ambiguity is None else round(float(reg.ambiguity), 4),
+            "holes": {},
+        }
+        for hole_id, approach2part in approaches.items():
+            nominal = self.part.approach2part(hole_id, p.standoff_mm)
+            if model2sensor is not None:
+                assert part_model is not None
+                a2m = invert(model2sensor) @ part2sensor @ approach2part
+                self.targets[hole_id] = PartRelativeTarget(
+                    a2m, part_model, nominal if truth is not None else None
+                )
+            else:
+                name = self.part.name
+
+                def true_target(
+                    t: dict[str, np.ndarray], a2p: np.ndarray = nominal, name: str = name
+                ) -> np.ndarray | None:
+                    return t[name] @ a2p if name in t else None
+
+                self.targets[hole_id] = FixedTarget(part2sensor @ approach2part, truth=true_target)
+            center = part2sensor @ approach2part
+            center[:3, 3] += center[:3, 2] * p.standoff_mm
+            out["holes"][hole_id] = {
+                "target": used[hole_id],
+                "center_sensor": center[:3, 3].round(4).tolist(),
+            }
+        key = part_model or self.part.name
+        if truth is not None and key in truth:
+            err = invert(truth[key]) @ part2sensor
+            out["true_error"] = {
+                "position_mm": round(float(np.linalg.norm(err[:3, 3])), 5),
+                "rotation_deg": round(
+                    math.degrees(math.acos(float(np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1)))),
+                    5,
+                ),
+            }
+            for hole_id in approaches:
+                true_c = (truth[key] @ self.part.hole2part(hole_id))[:3, 3]
+                out["holes"][hole_id]["true_center_error_mm"] = round(
+                    float(
+                        np.linalg.norm(np.asarray(out["holes"][hole_id]["center_sensor"]) - true_c)
+                    ),
+                    5,
+                )
+        self.teach_info["registration"] = out
+        self.progress.message(
+            f"part registered from {p.cloud}: rmse {reg.rmse_mm:.3f} mm, "
+            f"{sum(v == 'measured' for v in used.values())}/{len(used)} holes measured"
+        )
+        return out
+
     def _settings(self, position_only: bool) -> LoopSettings:
         r = self.recipe
         return LoopSettings(
@@ -537,7 +657,7 @@ class Job:
     def _standoff(self, hole_id: str) -> float:
         for step in self.recipe.steps:
             kind = step_kind(step)
-            if kind in ("teach_approach", "probe_holes"):
+            if kind in ("teach_approach", "probe_holes", "register_part"):
                 params = step_params(step)
                 if hole_id in self._holes(params.holes):  # type: ignore[attr-defined]
                     return float(params.standoff_mm)  # type: ignore[attr-defined]

@@ -47,6 +47,7 @@ from dpc.recipe.schema import (
     InsertParams,
     ProbeHolesParams,
     Recipe,
+    RegisterPartParams,
     TeachApproachParams,
     step_kind,
     step_params,
@@ -263,7 +264,8 @@ class LoadedRecipe:
     part: PartSpec
     configs: dict[str, BaseModel]
     """Validated plugin configs: 'tracker', 'robot', 'controller', and
-    'steps[i].controller' for servo steps that name their own controller."""
+    'steps[i].controller' for servo steps that name their own controller, and
+    'steps[i].registrar' for register_part steps that name their registrar."""
     raw: dict[str, Any]
     """The YAML data after ``--set`` overrides, before validation."""
 
@@ -364,6 +366,15 @@ def _plugin_refs(data: dict[str, Any]) -> list[tuple[Path_, str, str, Any]]:
                             ref,
                         )
                     )
+            if (
+                isinstance(step, dict)
+                and len(step) == 1
+                and isinstance(step.get("register_part"), dict)
+            ):
+                ref = step["register_part"].get("registrar")
+                if ref is not None:
+                    path = ("steps", i, "register_part", "registrar")
+                    refs.append((path, "registrar", f"steps[{i}].registrar", ref))
     return refs
 
 
@@ -479,7 +490,7 @@ def load_recipe(
 
 # --- whole-recipe checks -------------------------------------------------------------------
 
-_NEEDS_HOLES = (ProbeHolesParams, TeachApproachParams, InsertParams)
+_NEEDS_HOLES = (ProbeHolesParams, TeachApproachParams, InsertParams, RegisterPartParams)
 
 
 def check_recipe(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
@@ -497,7 +508,11 @@ def check_recipe(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
         at: Path_ = ("steps", i, kind)
         if kind == "teach_uframe":
             uframe_known = True
-        elif kind != "teach_tcp" and not uframe_known and "uframe" not in reported:
+        elif (
+            kind not in ("teach_tcp", "register_part")
+            and not uframe_known
+            and "uframe" not in reported
+        ):
             reported.add("uframe")
             issues.append(
                 source.issue(
@@ -526,10 +541,10 @@ def check_recipe(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
                     "or probe the holes instead (probe_holes)",
                 )
             )
-        if kind in ("teach_approach", "probe_holes"):
+        if kind in ("teach_approach", "probe_holes", "register_part"):
             target_step_seen = True
             targets.update(selected)
-            probed = probed or kind == "probe_holes"
+            probed = probed or kind in ("probe_holes", "register_part")
         if kind == "insert":
             assert isinstance(params, InsertParams)
             if not target_step_seen:

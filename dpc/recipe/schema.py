@@ -250,6 +250,49 @@ class ServoParams(Strict):
     )
 
 
+class RegisterPartParams(Strict):
+    """Locate the part from a point cloud (a scan): a registrar plugin registers the part
+    description to the cloud, and every selected hole gets an approach target on the
+    registered part — at the hole centre and axis the registrar measured where the scan
+    shows the hole (registration ``details["holes"]``: id, center, axis, measured; cloud
+    frame), else at the description's. With a tracked part (``models.part``) the targets
+    are relative to the tracked model (measured at the scan) and follow it; without, they
+    are fixed in the sensor frame. Needs no user frame; put it first, so that a bad cloud
+    stops the job before anything moves."""
+
+    cloud: str = Field(
+        description="the point cloud file (PLY, PCD, XYZ, ...; mm), relative to the recipe's folder"
+    )
+    cloud2sensor: XYZWPR = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        description="the cloud's frame in the tracker's sensor frame [X, Y, Z, W, P, R] (mm, deg): "
+        "the scanner-to-tracker calibration",
+    )
+    registrar: PluginRef = Field(
+        default_factory=lambda: PluginRef(plugin="open3d"),
+        description="the registrar plugin and its config (see `dpc plugins`)",
+    )
+    holes: HoleSelection = "all"
+    standoff_mm: float = Field(
+        5.0, ge=0, description="approach distance above the hole mouth, along its axis (mm)"
+    )
+    use_measured: bool = Field(
+        True,
+        description="aim at the measured hole centres and axes (false: the description's holes on "
+        "the registered part)",
+    )
+    require_measured: bool = Field(
+        False, description="fail when a selected hole was only predicted, not measured in the scan"
+    )
+    samples: int = Field(
+        20, ge=1, description="frames averaged for the tracked part pose at the time of the scan"
+    )
+
+
+class RegisterPartStep(Strict):
+    register_part: RegisterPartParams
+
+
 class TeachUFrameStep(Strict):
     teach_uframe: TeachUFrameParams
 
@@ -289,6 +332,7 @@ STEP_TYPES: dict[str, type[Strict]] = {
     "teach_approach": TeachApproachStep,
     "insert": InsertStep,
     "servo": ServoStep,
+    "register_part": RegisterPartStep,
 }
 
 
@@ -307,7 +351,8 @@ Step = Annotated[
     | Annotated[ProbeHolesStep, Tag("probe_holes")]
     | Annotated[TeachApproachStep, Tag("teach_approach")]
     | Annotated[InsertStep, Tag("insert")]
-    | Annotated[ServoStep, Tag("servo")],
+    | Annotated[ServoStep, Tag("servo")]
+    | Annotated[RegisterPartStep, Tag("register_part")],
     Discriminator(
         _step_tag,
         custom_error_type="step_kind",

@@ -76,6 +76,12 @@ def candidate_poses(
     """Box poses (part2cloud) from every orthogonal pair or triple of planes and every
     assignment of the part axes to their normals."""
     half = np.asarray(size, dtype=float) / 2
+    group = box_symmetries(size)
+    # assignments that differ by a symmetry of the box give the same box: one of each
+    reps: list[np.ndarray] = []
+    for P in _ROTATIONS:
+        if not any(any(np.allclose(P0.T @ P, S) for S in group) for P0 in reps):
+            reps.append(P)
     out: list[np.ndarray] = []
     combos: list[tuple[int, ...]] = []
     for i, j in itertools.combinations(range(len(planes)), 2):
@@ -95,7 +101,7 @@ def candidate_poses(
         N = U @ Vt  # nearest rotation-or-reflection with these columns
         if np.linalg.det(N) < 0:
             N[:, 2] = -N[:, 2]
-        for P in _ROTATIONS:
+        for P in reps:
             R = N @ P  # part axis j ↦ column j of N·P
             # centre: each seen face with outward normal n at offset d gives n·c = d − h
             A, b = [], []
@@ -133,6 +139,7 @@ def best_box_pose(
     if not cands:
         return None, 0.0, 0
     half = np.asarray(size, dtype=float) / 2
+    points = points[:: max(1, len(points) // 3000)]
     best, best_score = None, -1.0
     for T in cands:
         p = (points - T[:3, 3]) @ T[:3, :3]

@@ -61,10 +61,11 @@ class RegistrarConfig(BaseModel):
         description="refuse when a smaller fraction of the cloud lies within 1 mm of the part",
     )
     min_margin: float = Field(
-        1.0,
+        0.5,
         ge=0,
         description="refuse when the best symmetric pose explains the holes by less than this margin over the "
-        "runner-up (hole-evidence units: about one clearly seen hole or blank hole position)",
+        "runner-up, in hole positions: each position where the two disagree and the scan clearly shows a bore "
+        "or plain face counts up to 1 (reported ambiguity = exp(−margin); 0.5 ⇒ ambiguity 0.61)",
     )
     refine_holes: bool = Field(
         True, description="measure the visible holes (wall cylinder, mouth circle)"

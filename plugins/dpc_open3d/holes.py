@@ -148,7 +148,11 @@ class HoleMeasurement:
             "method": self.method,
             "predicted_center": [round(float(x), ndigits) for x in self.predicted_center],
             "predicted_axis": [round(float(x), 9) for x in self.predicted_axis],
-            "deviation_mm": rnd(np.linalg.norm(self.center - self.predicted_center)),
+            "deviation_mm": rnd(
+                np.linalg.norm(
+                    self.extra.get("measured_center", self.center) - self.predicted_center
+                )
+            ),
             "sigma_center_mm": rnd(self.sigma_center_mm),
             "sigma_axis_deg": rnd(self.sigma_axis_deg),
             "diameter_mm": rnd(self.diameter_mm),
@@ -156,8 +160,52 @@ class HoleMeasurement:
         }
         if self.reason:
             out["reason"] = self.reason
-        out.update(self.extra)
+        for k, v in self.extra.items():
+            out[k] = (
+                [round(float(x), 9 if "axis" in k else ndigits) for x in v]
+                if isinstance(v, np.ndarray)
+                else v
+            )
         return out
+
+
+def fuse(
+    m: HoleMeasurement, sigma_center_pred: float, sigma_axis_pred: float, k: float = 3.0
+) -> None:
+    """Combine a measured hole with its prediction from the registered part.
+
+    Both estimate the same hole if the part matches its description; then the
+    inverse-variance mean is the better estimate (the prediction rests on the whole
+    scan, the measurement on the points of one bore). If they disagree by more than
+    ``k``σ (plus 5 µm / 0.01° for the model), the hole is not where the description
+    says, and the measurement stands alone. ``m.extra`` keeps the raw measurement and
+    says which (``estimate``: 'fused' or 'measured')."""
+    if not m.measured or m.sigma_center_mm is None or m.sigma_axis_deg is None:
+        return
+    m.extra["measured_center"] = m.center.copy()
+    m.extra["measured_axis"] = m.axis.copy()
+    d = float(np.linalg.norm(m.center - m.predicted_center))
+    ang = float(
+        np.degrees(
+            np.arctan2(
+                np.linalg.norm(np.cross(m.axis, m.predicted_axis)), m.axis @ m.predicted_axis
+            )
+        )
+    )
+    sc = np.hypot(m.sigma_center_mm, sigma_center_pred)
+    sa = np.hypot(m.sigma_axis_deg, sigma_axis_pred)
+    if d > k * sc + 0.005 or ang > k * sa + 0.01:
+        m.extra["estimate"] = "measured"
+        m.reason = f"the hole is {d:.3f} mm / {ang:.3f}° from where the part description puts it"
+        return
+    wc = np.array([1 / max(m.sigma_center_mm, 1e-6) ** 2, 1 / max(sigma_center_pred, 1e-6) ** 2])
+    wa = np.array([1 / max(m.sigma_axis_deg, 1e-6) ** 2, 1 / max(sigma_axis_pred, 1e-6) ** 2])
+    m.center = (wc[0] * m.center + wc[1] * m.predicted_center) / wc.sum()
+    a = wa[0] * m.axis + wa[1] * m.predicted_axis
+    m.axis = a / np.linalg.norm(a)
+    m.sigma_center_mm = float(1 / np.sqrt(wc.sum()))
+    m.sigma_axis_deg = float(1 / np.sqrt(wa.sum()))
+    m.extra["estimate"] = "fused"
 
 
 def _fit_plane(

@@ -39,7 +39,7 @@ from .boxfit import best_box_pose, find_planes
 from .cloud import check_cloud, read_cloud
 from .config import RegistrarConfig
 from .errors import RegistrationError
-from .holes import HoleMeasurement, Location, evidence, measure_hole
+from .holes import HoleMeasurement, Location, evidence, fuse, measure_hole
 from .model import HoleGeom, box_symmetries, hole_geoms, hole_pattern_symmetries, sample_model
 from .surface import PartSurface, apply, icp
 
@@ -344,13 +344,18 @@ class Open3dRegistrar:
                 m = HoleMeasurement(
                     h.id, c, a, False, "predicted", c.copy(), a.copy(), reason="refine_holes is off"
                 )
-            if not m.measured and np.all(np.isfinite(cov)):
+            if np.all(np.isfinite(cov)):
+                # the prediction's uncertainty from the pose covariance (part frame)
                 A = np.hstack([-_skew(h.center), np.eye(3)])
-                m.sigma_center_mm = float(np.sqrt(max(np.linalg.eigvalsh(A @ cov @ A.T)[-1], 0.0)))
+                sig_c = float(np.sqrt(max(np.linalg.eigvalsh(A @ cov @ A.T)[-1], 0.0)))
                 B = _skew(h.axis)
-                m.sigma_axis_deg = float(
+                sig_a = float(
                     np.degrees(np.sqrt(max(np.linalg.eigvalsh(B @ cov[:3, :3] @ B.T)[-1], 0.0)))
                 )
+                if m.measured:
+                    fuse(m, sig_c, sig_a)
+                else:
+                    m.sigma_center_mm, m.sigma_axis_deg = sig_c, sig_a
             out_holes.append(m)
         timing["holes"] = time.perf_counter() - t
         timing["total"] = time.perf_counter() - t0

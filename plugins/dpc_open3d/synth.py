@@ -298,3 +298,120 @@ def random_occluders(
         r = rng.uniform(*size_fraction) * s * frac  # shadow on the part ≈ r / frac
         out.append(Occluder(tuple((target * frac).tolist()), float(r)))
     return out
+
+
+def _segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> float:
+    """Smallest distance between segments p0–p1 and q0–q1 (sampled finely)."""
+    s = np.linspace(0.0, 1.0, 101)
+    a = p0 + s[:, None] * (p1 - p0)
+    b = q0 + s[:, None] * (q1 - q0)
+    return float(np.min(np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)))
+
+
+def check_bores(part: PartSpec, clearance_mm: float = 1.0) -> None:
+    """ValueError if two bores of ``part`` would meet inside it (the scanner model
+    treats every bore as a separate blind hole)."""
+    holes = hole_geoms(part)
+    for i, h in enumerate(holes):
+        for g in holes[i + 1 :]:
+            d = _segment_distance(
+                h.center, h.center + h.axis * h.depth, g.center, g.center + g.axis * g.depth
+            )
+            if d < h.radius + g.radius + clearance_mm:
+                raise ValueError(
+                    f"part {part.name!r}: the bores of {h.id} and {g.id} meet ({d:.1f} mm apart)"
+                )
+
+
+def seen_holes(
+    part: PartSpec, part2cloud: np.ndarray, occluders: list[Occluder], min_cos: float = 0.35
+) -> list[str]:
+    """Ids of the holes on faces the scanner sees well, with the mouth unoccluded."""
+    return [
+        h.id
+        for h in hole_geoms(part)
+        if face_cosine(part2cloud, h) > min_cos and mouth_occlusion(part2cloud, h, occluders) < 0.2
+    ]
+
+
+def make_scene(
+    part: PartSpec,
+    rng: np.random.Generator,
+    n_points: int,
+    noise_mm: float,
+    holes_visible: tuple[int, int] = (2, 99),
+    resolvable: bool | None = True,
+    occluders: int = 1,
+    outlier_fraction: float = 0.02,
+    max_tries: int = 500,
+) -> SyntheticScan:
+    """A random scan of ``part`` with between ``holes_visible[0]`` and ``[1]`` holes
+    visible (seen well and rendered with enough bore points), which a symmetric pose
+    of the part could (``resolvable=False``) or could not (``True``) explain equally;
+    ``None``: either."""
+    check_bores(part)
+    lo, hi = holes_visible
+    for _ in range(max_tries):
+        T = random_pose(rng)
+        occ = random_occluders(part, T, rng, occluders)
+        n_seen = len(seen_holes(part, T, occ))
+        if not lo <= n_seen <= hi:
+            continue
+        if (
+            resolvable is not None
+            and (not indistinguishable_symmetries(part, T, occ)) != resolvable
+        ):
+            continue
+        scan = render(
+            part,
+            T,
+            rng,
+            n_points=n_points,
+            noise_mm=noise_mm,
+            outlier_fraction=outlier_fraction,
+            occluders=occ,
+        )
+        if lo <= len(scan.visible_holes()) <= hi:
+            return scan
+    raise RuntimeError(
+        f"no scene of part {part.name!r} with {lo}–{hi} visible holes found in {max_tries} tries"
+    )
+
+
+def ground_truth(scan: SyntheticScan, part: PartSpec, **extra: Any) -> dict[str, Any]:
+    """A JSON-able record of what a scan shows: the true pose, every hole's centre and
+    axis in the cloud frame, and how the scanner saw it."""
+    R, t = scan.part2cloud[:3, :3], scan.part2cloud[:3, 3]
+    holes = []
+    for h in hole_geoms(part):
+        holes.append(
+            {
+                "id": h.id,
+                "center": (R @ h.center + t).round(6).tolist(),
+                "axis": (R @ h.axis).round(9).tolist(),
+                **scan.holes[h.id],
+            }
+        )
+    return {
+        "part": part.name,
+        "part2cloud": scan.part2cloud.round(9).tolist(),
+        "points": len(scan.points),
+        "outliers": int(np.sum(scan.label == LABEL_OUTLIER)),
+        "noise_mm": round(scan.noise_mm, 4),
+        "occluders": [{"center": list(o.center), "radius": o.radius} for o in scan.occluders],
+        "visible_holes": scan.visible_holes(),
+        "holes": holes,
+        **extra,
+    }
+
+
+def write_ply(path: Any, points: np.ndarray) -> None:
+    """A binary little-endian PLY of float32 vertices (what scanners write)."""
+    from pathlib import Path
+
+    pts = np.ascontiguousarray(points, dtype="<f4")
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment dpc synthetic scan, mm\n"
+        f"element vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    Path(path).write_bytes(header.encode("ascii") + pts.tobytes())
