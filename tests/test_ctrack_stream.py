@@ -266,12 +266,12 @@ def test_reference_expresses_poses_relative_to_it() -> None:
         "ref": ModelSample("ref", True, ref2s, 6, 0.02),
         "cube": ModelSample("cube", False, problem="2 targets seen, fewer than 3"),
     }, received=1.01, timestamp=1.0)
-    tr = CTrackTracker(CTrackConfig(reference="ref"), RealClock(), source=None)
+    tr = CTrackTracker(CTrackConfig(reference="ref", models=["tool", "cube", "probe"]), RealClock(), source=None)
     m = tr.measurement(frame)
     assert set(m.poses) == {"tool"}
     assert np.allclose(m.pose("tool"), invert(ref2s) @ tool2s, atol=1e-9)
     tr.last_frame = frame
-    assert tr.visibility() == {"tool": None, "cube": "2 targets seen, fewer than 3"}
+    assert tr.visibility() == {"tool": None, "cube": "2 targets seen, fewer than 3", "probe": "not reported by the bridge"}
     # no reference in the frame: nothing is visible (never a pose in the wrong frame)
     frame.models["ref"] = ModelSample("ref", False)
     assert tr.measurement(frame).poses == {}

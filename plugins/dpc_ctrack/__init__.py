@@ -7,5 +7,5 @@ encode), ``stream`` (TCP client, statistics), ``tracker`` (the dpc Tracker: stal
 data, visibility, dynamic referencing), ``recording`` (record, load, CSV import,
 replay), ``emulator`` and ``noise_model`` (the simulated C-Track), ``analysis``
 (thesis §3.4 noise analysis), ``cli`` (``dpc record``, ``dpc emulate ctrack``,
-``dpc noise``), ``plugin`` (the hooks).
+``dpc noise``), ``testing`` (a scripted fake bridge), ``plugin`` (the hooks).
 """

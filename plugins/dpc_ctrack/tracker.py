@@ -154,7 +154,8 @@ class CTrackTracker:
     # -- extras ------------------------------------------------------------------------
 
     def visibility(self) -> dict[str, str | None]:
-        """Per model of the last fresh frame: None if visible, else why not."""
+        """Per model of the last fresh frame (and every model the config expects):
+        None if visible, else why not."""
         f = self.last_frame
         if f is None:
             return {}
@@ -170,6 +171,9 @@ class CTrackTracker:
                 out[name] = f"reference {ref!r} not visible"
             else:
                 out[name] = None
+        for name in self.config.models or ():
+            if name not in out and name != ref:
+                out[name] = "not reported by the bridge"
         return out
 
     @property
