@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import threading
@@ -115,38 +114,44 @@ def test_cell_lock_is_released_while_the_robot_sleeps() -> None:
     assert seen == [1] and robot.read() == 2
 
 
-def _run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    env = dict(os.environ)
-    return subprocess.run([sys.executable, "-m", "dpc.cli", *args], capture_output=True, text=True, timeout=timeout, env=env)
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def test_dpc_emulate_and_dpc_record(tmp_path: Path, capsys) -> None:
+    """Both commands through dpc's CLI, in this process: the emulator in a thread."""
     from dpc.cli import main
 
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "dpc.cli", "emulate", "ctrack", "--port", "0", "--duration", "30", "--frames", "120", "--reference"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    port = _free_port()
+    codes: list[int] = []
+    emu = threading.Thread(target=lambda: codes.append(main(
+        ["emulate", "ctrack", "--port", str(port), "--duration", "30", "--frames", "100", "--reference"])))
+    emu.start()
     try:
-        line = proc.stdout.readline()
-        assert "listening on 127.0.0.1:" in line, line + proc.stderr.read()
-        port = int(line.split("127.0.0.1:")[1].split()[0])
         out = tmp_path / "rec.jsonl"
-        code = main(["record", "--tracker", "ctrack", "--set", f"port={port}", "--set", "reference=ref",
-                     "--frames", "30", "--out", str(out)])
-        assert code == 0
-        assert "dpc record: 30 frames" in capsys.readouterr().out
-        proc.wait(timeout=30)  # stops by itself (--frames)
+        code = main(["record", "--tracker", "ctrack", "--set", f"port={port}", "--set", "connect_timeout_s=10",
+                     "--set", "reference=ref", "--frames", "30", "--out", str(out)])
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0
+        emu.join(30)  # the emulator stops by itself (--frames)
+    assert code == 0 and codes == [0] and not emu.is_alive()
+    text = capsys.readouterr().out
+    assert f"listening on 127.0.0.1:{port}" in text and "dpc record: 30 frames" in text
     rec = load_recording(out)
     assert rec.models == ["tool", "cube", "ref"] and len(rec.frames) == 30
     assert rec.header.info["source"].startswith("dpc record --tracker ctrack")
     assert rec.end["stats"]["frames"] >= 30
     assert all(f.models["tool"].targets == 8 for f in rec.frames if f.models["tool"].visible)
+
+
+def test_dpc_emulate_ctrack_command_line() -> None:
+    """The installed command: bad options are clear errors (exit 2) before anything listens."""
+    proc = subprocess.run([sys.executable, "-m", "dpc.cli", "emulate", "ctrack", "--set", "rate_hz=-1", "--port", "0"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "rate_hz" in proc.stderr
 
 
 def test_dpc_record_from_a_recipe_and_from_a_replay(tmp_path: Path, capsys) -> None:
