@@ -240,6 +240,17 @@ def test_mailbox_is_never_overwritten(robot, emulator):
     assert emulator.mailbox_writes == emulator.mailbox_consumed == 3
 
 
+def test_pending_reads_zero_only_when_everything_is_executed(robot, emulator):
+    tracking(robot)
+    start = robot.pose()
+    robot.apply(Correction(0.3, 0.0, 0.0))
+    robot.apply(Correction(-0.3, 0.0, 0.0))  # the net offset is zero, the pieces are not
+    assert robot.pending().position_mm > 0
+    wait_consumed(robot)
+    robot.stop_tracking()  # zero meant done: the sync signal is accepted
+    assert np.allclose(robot.pose(), start, atol=2e-4)
+
+
 def test_sync_signal_refused_while_pending_unless_forced(robot, emulator):
     tracking(robot)
     start = robot.pose()

@@ -35,6 +35,10 @@ ONE_HOLE_QUICK = (
     "steps.2.teach_approach.holes=[H1]",
     "steps.2.teach_approach.samples=10",
     "steps.3.insert.holes=[H1]",
+    "devices.robot.config.emulator.robot.speed_mm_s=1500",
+    "devices.robot.config.emulator.robot.joint_speed_deg_s=400",
+    "devices.robot.config.emulator.robot.jog_s=0.1",
+    "devices.robot.config.emulator.robot.settle_s=0.05",
 )
 
 
@@ -93,6 +97,9 @@ def test_recipe_inserts_a_hole_through_the_protocol(tmp_path):
     emu = robot.emulator
     assert not emu.running and emu.mailbox_writes == emu.mailbox_consumed > 0
     assert not robot.failures
+    assert (
+        job.tracker._dpc_fanuc_tapped and robot._frame is not None
+    )  # offsets gated on fresh frames
 
 
 def test_recipe_validates_and_needs_a_real_clock(tmp_path):

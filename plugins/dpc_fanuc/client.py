@@ -80,6 +80,27 @@ class _Closed(Exception):
     pass
 
 
+class _Budget:
+    """The time left for an answer, counting only time this process was running: the
+    wait goes in slices, and a gap much longer than a slice (the process was
+    descheduled, e.g. on a loaded machine) counts as one slice. A controller that
+    really stalls is still detected after ``timeout_s``; a late wake-up of this side
+    is not mistaken for it."""
+
+    SLICE_S = 0.01
+    SLACK_S = 0.03
+
+    def __init__(self, timeout_s: float, start: float) -> None:
+        self.left = timeout_s
+        self._t = start
+
+    def tick(self) -> float:
+        now = time.monotonic()
+        dt, self._t = now - self._t, now
+        self.left -= dt if dt <= self.SLICE_S + self.SLACK_S else self.SLICE_S
+        return self.left
+
+
 _HINT_LINK = (
     "check the controller (alarms, the DPCSRV task) and the network; the robot holds its position"
 )
@@ -275,17 +296,18 @@ class FanucDpmRobot:
         self._open(self.config.reconnect_attempts)
         self.reconnects += 1
 
-    def _recv_exact(self, n: int, deadline: float) -> bytes:
+    def _recv_exact(self, n: int, budget: _Budget) -> bytes:
         assert self._sock is not None
         buf = bytearray()
         while len(buf) < n:
-            # past the deadline, still take what has arrived (this thread may have been
-            # descheduled while the answer came in)
-            self._sock.settimeout(max(deadline - time.monotonic(), 0.0))
+            self._sock.settimeout(max(0.0, min(budget.left, _Budget.SLICE_S)))
             try:
                 chunk = self._sock.recv(n - len(buf))
             except (TimeoutError, BlockingIOError):
-                raise _Timeout(len(buf)) from None
+                if budget.tick() <= 0:
+                    raise _Timeout(len(buf)) from None
+                continue
+            budget.tick()
             if not chunk:
                 raise _Closed()
             buf += chunk
@@ -301,11 +323,11 @@ class FanucDpmRobot:
         self._sock.sendall(data)
         self._seq = cmd.seq
         self._last_tx = now
-        deadline = now + timeout_s
-        header = self._recv_exact(P.HEADER_SIZE, deadline)
+        budget = _Budget(timeout_s, now)
+        header = self._recv_exact(P.HEADER_SIZE, budget)
         P.check_header(header, P.STATUS_MAGIC, P.STATUS_SIZE)
         try:
-            rest = self._recv_exact(P.STATUS_SIZE - P.HEADER_SIZE, deadline)
+            rest = self._recv_exact(P.STATUS_SIZE - P.HEADER_SIZE, budget)
         except _Timeout as exc:
             raise _Timeout(P.HEADER_SIZE + exc.got) from None
         st = P.decode_status(header + rest)

@@ -104,12 +104,12 @@ class FanucDpmConfig(BaseModel):
         description="after a link failure while idle, attempts to reconnect on the next command (never during tracking)",
     )
     reply_timeout_s: float = Field(
-        0.1,
+        0.15,
         gt=0,
         le=5,
-        description="a command not answered within this time fails the link (s). The client never has more "
-        "than one command outstanding, so a stalled controller stops it sending at once; this only bounds "
-        "how long until the failure is reported",
+        description="a command not answered within this time fails the link (s; time this process was "
+        "descheduled does not count). The client never has more than one command outstanding, so a "
+        "stalled controller stops it sending at once; this bounds how long until the failure is reported",
     )
     heartbeat_s: float = Field(
         0.02, gt=0, le=5, description="heartbeat period when no other command is sent (s)"
