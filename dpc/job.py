@@ -27,7 +27,7 @@ from dpc.correction import (
     Target,
 )
 from dpc.devices import Controller, DeviceContext, GroundTruth, JogTarget, Prober, Robot, Tracker
-from dpc.errors import AbortError, DeviceError, DpcError, TrackingLost
+from dpc.errors import AbortError, DeviceError, DpcError, RecipeError, TrackingLost
 from dpc.manager import PluginManager, get_manager
 from dpc.part import PartSpec, frame_from_z
 from dpc.recipe.loader import LoadedRecipe
@@ -446,7 +446,7 @@ class Job:
         if not cloud.is_absolute():
             cloud = Path(self.loaded.path).parent / cloud
         if not cloud.is_file():
-            raise DpcError(
+            raise RecipeError(
                 f"cloud {p.cloud!r}: no such file (looked for {cloud})",
                 hint="the path is relative to the recipe's folder",
             )

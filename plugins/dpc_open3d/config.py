@@ -71,9 +71,10 @@ class RegistrarConfig(BaseModel):
         True, description="measure the visible holes (wall cylinder, mouth circle)"
     )
     max_center_sigma_mm: float = Field(
-        0.012,
+        0.015,
         gt=0,
-        description="a hole counts as measured only if its centre is known to this 1σ (mm)",
+        description="a hole counts as measured only if its centre is known to this 1σ (mm; 3σ within "
+        "the 0.05 mm target)",
     )
     max_axis_sigma_deg: float = Field(
         0.03,

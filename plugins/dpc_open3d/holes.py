@@ -294,8 +294,10 @@ def _fit_cylinder(
         "point": c0 + x * e1 + y * e2,
         "axis": d[0] * e1 + d[1] * e2 + d[2] * a0,
         "radius": float(r),
-        "sigma_center": float(np.sqrt(max(np.linalg.eigvalsh(cov[:2, :2])[-1], 0.0))),
-        "sigma_axis": float(np.sqrt(max(np.linalg.eigvalsh(cov[2:4, 2:4])[-1], 0.0))),
+        # ×1.25: the Gauss–Newton covariance of a few hundred points on a partial arc is
+        # somewhat optimistic (measured on synthetic scans against the truth)
+        "sigma_center": 1.25 * float(np.sqrt(max(np.linalg.eigvalsh(cov[:2, :2])[-1], 0.0))),
+        "sigma_axis": 1.25 * float(np.sqrt(max(np.linalg.eigvalsh(cov[2:4, 2:4])[-1], 0.0))),
         "rms": float(np.sqrt(sigma2)),
         "inliers": n,
     }
@@ -366,7 +368,7 @@ def measure_hole(
     wall = (z > band_mm + 0.3) & (z < depth - 0.3) & (np.abs(rho - radius) < 0.8)
     pred.points = int(wall.sum())
     cyl = None
-    if wall.sum() >= 60:
+    if wall.sum() >= 100:
         wang = np.arctan2(
             radial[wall] @ frame_from_z(axis)[:, 1], radial[wall] @ frame_from_z(axis)[:, 0]
         )
