@@ -49,6 +49,24 @@ def _percentiles(values_s: list[float]) -> dict[str, float]:
     }
 
 
+def _cpu_times() -> list[int] | None:
+    """Aggregate CPU times from /proc/stat (user … steal), or None off Linux."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            return [int(v) for v in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+
+
+def _steal_pct(before: list[int] | None, after: list[int] | None) -> float | None:
+    """Share of CPU time the hypervisor took from this (virtual) machine."""
+    if before is None or after is None:
+        return None
+    d = [b - a for a, b in zip(before, after, strict=True)]
+    total = sum(d)
+    return 100.0 * d[7] / total if total else None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="streaming time (s)")
@@ -68,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     from dpc.spatial import pose_from_xyzwpr
 
     load_before = os.getloadavg()
+    cpu_before = _cpu_times()
     client_sched = set_realtime(10) if args.realtime else "normal"
     with tempfile.TemporaryDirectory() as tmp:
         stats_path = Path(tmp) / "stats.json"
@@ -136,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
                 proc.kill()
                 proc.communicate()
         emu = json.loads(stats_path.read_text())
+    steal = _steal_pct(cpu_before, _cpu_times())
     sched = next(
         (ln.split("scheduling: ")[1] for ln in err.splitlines() if "scheduling: " in ln), "normal"
     )
@@ -144,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = {
         "load_average_1min": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
         "cpus": os.cpu_count(),
+        "cpu_steal_pct": steal,
         "scheduling": {"emulator": sched, "client": client_sched},
         "round_trip": {
             "all": rtt_all,
@@ -160,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
         f"machine: {os.cpu_count()} CPUs, load average {load_before[0]:.2f} → {os.getloadavg()[0]:.2f}; "
         f"scheduling: emulator {sched}, client {client_sched}"
     )
+    if steal is not None:
+        print(f"CPU time taken by the hypervisor (steal) during the run: {steal:.1f} %")
     print()
     print("command → status round trip (ms)      n      p50      p99      max")
     for name, key in (("GET_STATUS", "get_status"), ("OFFSET", "offset"), ("all", "all")):

@@ -365,7 +365,13 @@ class FanucDpmEmulator:
                     time.sleep(0)
             self.itp_times.append(time.monotonic())
             with self._lock:
-                self._itp_tick()
+                try:
+                    self._itp_tick()
+                except Exception:  # keep the ITP alive; the alarm stops everything that moves
+                    log.exception("emulated ITP task failed")
+                    self.ini_ofs = None
+                    self._queue.clear()
+                    self._alarm = (P.DPC_FACILITY, int(P.ErrorCode.FAILED))
             now = clock.now()
             k += 1
             if now > k * itp:  # overran a whole period: skip to the next grid point
@@ -452,6 +458,10 @@ class FanucDpmEmulator:
                         self._post_alarm_locked(code)
                     else:
                         self._alarm = (P.DPC_FACILITY, int(P.ErrorCode.FAILED))
+                except Exception:  # a bug must not leave the program BUSY for ever
+                    log.exception("emulated program crashed")
+                    self.events.append((time.monotonic(), "program crashed"))
+                    self._alarm = (P.DPC_FACILITY, int(P.ErrorCode.FAILED))
                 finally:
                     self._busy = False
 
@@ -588,7 +598,11 @@ class FanucDpmEmulator:
                 break
             packet = bytes(s.buffer[: P.COMMAND_SIZE])
             del s.buffer[: P.COMMAND_SIZE]
-            self._process(s, packet)
+            try:
+                self._process(s, packet)
+            except Exception:  # never die on a packet: answer FATAL and drop this link
+                log.exception("emulator: failed to process a packet")
+                self._fatal(s, P.ProtocolError(P.ErrorCode.FAILED, "internal error", fatal=True))
         s.partial_since = (s.partial_since or time.monotonic()) if s.buffer else None
 
     def _watchdog(self, s: _Session) -> None:
