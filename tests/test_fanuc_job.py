@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -42,17 +43,22 @@ ONE_HOLE_QUICK = (
 )
 
 
+def _fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
 @pytest.fixture(autouse=True)
-def no_threads_left_behind():
-    before = set(threading.enumerate())
+def nothing_left_behind():
+    before, fds = set(threading.enumerate()), _fds()
     yield
     deadline = time.monotonic() + 3.0
     while True:
         extra = [t for t in threading.enumerate() if t not in before and t.is_alive()]
-        if not extra or time.monotonic() > deadline:
+        if (not extra and _fds() <= fds) or time.monotonic() > deadline:
             break
         time.sleep(0.01)
     assert not extra, f"threads left behind: {extra}"
+    assert _fds() <= fds, "sockets or files left open"
 
 
 def read_log(out: Path) -> list[dict[str, str]]:
