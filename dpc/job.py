@@ -234,12 +234,13 @@ class Job:
     # -- measuring --------------------------------------------------------------------
 
     def measure(self, models: list[str], samples: int) -> dict[str, np.ndarray]:
-        """Mean ``model2sensor`` of each model over ``samples`` frames in which all of
-        them are visible and finite. Aborts when tracking is lost for too long."""
+        """Mean ``model2sensor`` of each model over ``samples`` frames exposed after
+        this call (none from a move that just ended) in which all of them are visible
+        and finite. Aborts when tracking is lost for too long."""
         assert self.tracker is not None
         timeout = self.recipe.safety.tracking_timeout_s
         got: list[dict[str, np.ndarray]] = []
-        last_good = self.clock.now()
+        started = last_good = self.clock.now()
         while len(got) < samples:
             try:
                 frame = self.tracker.read(timeout_s=timeout)
@@ -247,6 +248,8 @@ class Job:
                 raise AbortError(
                     f"tracking lost while measuring {', '.join(models)}: {exc}"
                 ) from None
+            if frame.timestamp < started:  # exposed while the robot was still moving
+                continue
             ok = not frame.stale and all(
                 frame.visible(m) and np.all(np.isfinite(frame.pose(m))) for m in models
             )
