@@ -259,15 +259,28 @@ def test_a_part_with_a_symmetric_hole_pattern_is_refused() -> None:
 
 
 def test_a_scan_showing_no_hole_is_refused() -> None:
-    sc = make_scene(
-        PART, np.random.default_rng(3), 12000, 0.04, holes_visible=(0, 0), resolvable=False
+    from dpc_open3d.synth import random_pose, render
+
+    # holes on the three faces around one corner; the scanner looks at the opposite corner
+    corner = PartSpec(
+        name="corner",
+        size=(90, 90, 90),
+        holes=[
+            HoleSpec(id="X", center=(45, 10, -8), axis=(-1, 0, 0)),
+            HoleSpec(id="Y", center=(-12, 45, 5), axis=(0, -1, 0), diameter=12),
+            HoleSpec(id="Z", center=(7, 9, 45), axis=(0, 0, -1), diameter=10),
+        ],
     )
+    rng = np.random.default_rng(4)
+    while True:
+        T = random_pose(rng)
+        if np.all(T[:3, :3].T @ -T[:3, 3] < -0.1 * np.linalg.norm(T[:3, 3])):
+            break  # every hole face turned away from the scanner
+    sc = render(corner, T, rng, n_points=12000, noise_mm=0.04)
+    assert not any(v["bore_points"] for v in sc.holes.values())
     with pytest.raises(RegistrationError) as exc:
-        registrar().register(sc.points, PART)
-    # at most a glimpse of a hole on a grazing face: nothing, or too little, to go on
-    assert "no hole of part 'c101' is seen clearly enough" in exc.value.message or (
-        "ambiguous" in exc.value.message and exc.value.details["margin"] < 0.5
-    )
+        registrar().register(sc.points, corner)
+    assert "no hole of part 'corner' is seen clearly enough" in exc.value.message
     assert exc.value.exit_code == 3 and exc.value.hint
 
 

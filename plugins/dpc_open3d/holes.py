@@ -111,7 +111,7 @@ def evidence(
     # the bore is seen through the whole mouth (radius r), the disk only to r − margin
     bore_exp = n_exp * (r / (r - margin_mm)) ** 2
     e = min(1.0, n_bore / bore_exp) - min(1.0, n_disk / n_exp)
-    weight = float(np.clip(n_exp / 25.0, 0.0, 1.0))
+    weight = float(np.clip(n_exp / 12.0, 0.0, 1.0))
     return Evidence(float(e), weight, n_disk, n_bore, n_ring, float(n_exp))
 
 

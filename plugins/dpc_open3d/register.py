@@ -189,9 +189,12 @@ class Open3dRegistrar:
                 f"cloud {name}: only {len(down.points)} points left after downsampling "
                 f"to {voxel:g} mm and removing outliers"
             )
-        down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
         viewpoint = np.asarray(cfg.viewpoint, dtype=float)
-        down.orient_normals_towards_camera_location(viewpoint)
+        if cfg.global_method != "planes":  # FPFH needs normals, the planes do not
+            down.estimate_normals(
+                o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30)
+            )
+            down.orient_normals_towards_camera_location(viewpoint)
         fine_cloud = pcd.voxel_down_sample(cfg.fine_voxel_mm)
         fine_pts = np.asarray(fine_cloud.points)
         timing["preprocess"] = time.perf_counter() - t
@@ -228,8 +231,11 @@ class Open3dRegistrar:
         near_pts, near_part = pts[near], all_part[near]
         res0 = icp(model.surface, fine_pts, cloud2part, ((0.6, 0.2),), max_iterations=1)
         band = float(np.clip(4 * res0.rmse_mm, 0.3, 1.0))
+        # the evidence counts scanner rays: every k-th point keeps their statistics (voxel
+        # downsampling would not: it evens out the density per area seen)
+        step = max(1, math.ceil(len(near_pts) / 40000))
         scores, _locations, ev, predicted = self._score(
-            part, model, part2cloud0, near_pts, near_part, band
+            part, model, part2cloud0, near_pts[::step], near_part[::step], band
         )
         order = np.argsort(-scores, kind="stable")
         best = int(order[0])
@@ -290,7 +296,7 @@ class Open3dRegistrar:
         init = _inv(part2cloud0 @ _sym4(S[best]))
         cloud2part = self._fine(
             model,
-            fine_pts,
+            _thin(fine_pts, 16000),
             fine_cloud,
             init,
             ((0.6, 0.2), (0.3 + 2 * res0.rmse_mm, 3 * res0.rmse_mm + 0.03)),
