@@ -9,6 +9,7 @@ rms_stereo``, ``units`` (``mm``), ``board``, ``pairs``.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,11 +131,14 @@ def load_calibration(path: Path | str) -> StereoCalibration:
         )
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "parse error"
+    except (cv2.error, SystemError) as exc:
+        cause = exc.__cause__ or exc.__context__ or exc
+        lines = [ln for ln in str(cause).strip().splitlines() if ln.strip()]
+        msg = lines[-1].strip() if lines else "parse error"
+        msg = re.sub(r"^OpenCV\([^)]*\) \S+ error: \(-?\d+:([^)]*)\)", r"\1:", msg)
         raise StereoInputError(
             f"{name}: not an OpenCV FileStorage file ({msg})",
-            hint="the file starts with %YAML:1.0 and holds M1 D1 M2 D2 R T image_size",
+            hint="the file is YAML (%YAML:1.0) holding M1 D1 M2 D2 R T image_size",
         ) from None
     if not fs.isOpened():
         raise StereoInputError(f"{name}: cannot open as an OpenCV FileStorage file")

@@ -64,8 +64,19 @@ def detect_board(
         obj = obj.reshape(-1, 3).astype(np.float64)
         return obj, _refine_charuco(img, imgp.reshape(-1, 2), obj, board), ids.ravel().astype(int)
     pattern = (board.cols - 1, board.rows - 1)
-    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
-    ok, corners = cv2.findChessboardCornersSB(img, pattern, flags=flags)
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    ok, corners = cv2.findChessboardCorners(img, pattern, flags=flags)
+    if ok:
+        pts = corners.reshape(-1, 2).astype(np.float64)
+        grid = pts.reshape(pattern[1], pattern[0], 2)
+        step = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=2)))
+        half = int(max(2, min(10, round(0.3 * step))))
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
+        corners = cv2.cornerSubPix(img, corners.astype(np.float32), (half, half), (-1, -1), crit)
+    else:  # the sector-based detector finds boards the classic one misses (blur, low contrast)
+        ok, corners = cv2.findChessboardCornersSB(
+            img, pattern, flags=cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
+        )
     if not ok:
         return None
     imgp = corners.reshape(-1, 2).astype(np.float64)

@@ -198,7 +198,7 @@ class RenderedPair:
     truth: dict[str, Any] = field(default_factory=dict)
     """``targets``: list of {model, index, center (left frame, mm), uv (left, right:
     projected true centres or None when not drawn), blob_uv (area centroid of the
-    drawn disc)}; ``spurious``: what was added."""
+    drawn disc), axes_px (its full major and minor axes)}; ``spurious``: what was added."""
 
 
 def _orthonormal(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -258,6 +258,16 @@ def _disc_coverage(
     return (x0, y0), cov, centroid
 
 
+def _axes(cov: np.ndarray) -> list[float]:
+    """Full major and minor axes (px) of a drawn disc, from its second moments."""
+    total = cov.sum()
+    gy, gx = np.mgrid[0 : cov.shape[0], 0 : cov.shape[1]]
+    mx, my = (cov * gx).sum() / total, (cov * gy).sum() / total
+    c = np.cov(np.vstack([(gx - mx).ravel(), (gy - my).ravel()]), aweights=cov.ravel(), bias=True)
+    ev = np.sort(np.linalg.eigvalsh(c))[::-1]
+    return [float(4 * np.sqrt(max(ev[0], 0.0))), float(4 * np.sqrt(max(ev[1], 0.0)))]
+
+
 def _paste(img: np.ndarray, origin: tuple[int, int], window: np.ndarray, level: float) -> None:
     x0, y0 = origin
     h, w = img.shape
@@ -288,10 +298,9 @@ def _shape_coverage(
         inside = (X**2 + Y**2 <= r * r) & ((xr - 0.7 * r) ** 2 + yr**2 > (0.8 * r) ** 2)
     elif kind == "blob":  # a clean ellipse, aspect 0.75
         inside = (xr / r) ** 2 + (yr / (0.75 * r)) ** 2 <= 1
-    elif kind == "irregular":  # two overlapping discs
-        inside = ((xr + 0.45 * r) ** 2 + yr**2 <= (0.6 * r) ** 2) | (
-            (xr - 0.45 * r) ** 2 + yr**2 <= (0.75 * r) ** 2
-        )
+    elif kind == "irregular":  # two touching discs (merged blobs)
+        left_disc = (xr + 0.5 * r) ** 2 + yr**2 <= (0.5 * r) ** 2
+        inside = left_disc | ((xr - 0.45 * r) ** 2 + yr**2 <= (0.55 * r) ** 2)
     else:  # saturated, speck: discs
         inside = X**2 + Y**2 <= r * r
     return inside.astype(float).reshape(n, ss, n, ss).mean(axis=(1, 3))
@@ -351,6 +360,7 @@ def render_pair(
             "center": np.asarray(tgt.center, dtype=float).tolist(),
             "uv": [None, None],
             "blob_uv": [None, None],
+            "axes_px": [None, None],
         }
         for k in (0, 1):
             p, n = to_cam(k, np.asarray(tgt.center, float), np.asarray(tgt.normal, float))
@@ -375,6 +385,7 @@ def render_pair(
             _paste(images[k], origin, cov, level)
             entry["uv"][k] = uv.tolist()
             entry["blob_uv"][k] = centroid.tolist()
+            entry["axes_px"][k] = _axes(cov)
         truth_targets.append(entry)
 
     truth_spurious: list[dict[str, Any]] = []

@@ -271,13 +271,18 @@ def render_scene(
     return pair
 
 
-def seen_in_both(truth: dict[str, Any], model: str) -> list[int]:
-    """Indices of a model's targets drawn in both images of a rendered pair."""
-    return [
-        t["index"]
-        for t in truth["targets"]
-        if t["model"] == model and t["uv"][0] is not None and t["uv"][1] is not None
-    ]
+def seen_in_both(truth: dict[str, Any], model: str, min_minor_px: float = 3.5) -> list[int]:
+    """Indices of a model's targets drawn measurably in both images of a rendered
+    pair: a minor axis of at least ``min_minor_px`` in each (a target seen almost
+    edge-on is a sliver no detector should accept)."""
+    out = []
+    for t in truth["targets"]:
+        if t["model"] != model or t["uv"][0] is None or t["uv"][1] is None:
+            continue
+        axes = t.get("axes_px", [None, None])
+        if all(a is None or a[1] >= min_minor_px for a in axes):
+            out.append(t["index"])
+    return out
 
 
 # --------------------------------------------------------------------------- boards
@@ -303,11 +308,16 @@ def board_poses(
     corners = np.array([[0, 0, 0], [bw, 0, 0], [bw, bh, 0], [0, bh, 0]], dtype=float)
     w, h = rig.image_size
     poses: list[np.ndarray] = []
-    tries = 0
+    tries = stuck = 0
+    lo, hi = distance_mm
     while len(poses) < n and tries < 20000:
         tries += 1
+        stuck += 1
         k = len(poses)
-        Z = distance_mm[0] + (distance_mm[1] - distance_mm[0]) * ((k * 0.618034) % 1.0)
+        # spread the distances over the range; drift off the planned one while a
+        # distance admits no pose
+        planned = lo + (hi - lo) * ((k * 0.618034) % 1.0)
+        Z = float(np.clip(planned + rng.normal(0.0, 0.05 + stuck / 200.0) * (hi - lo), lo, hi))
         ax = math.radians(rng.uniform(-max_tilt_deg, max_tilt_deg))
         ay = math.radians(rng.uniform(-max_tilt_deg, max_tilt_deg))
         az = math.radians(rng.uniform(-20, 20))
@@ -343,4 +353,5 @@ def board_poses(
                 break
         if ok:
             poses.append(T)
+            stuck = 0
     return poses

@@ -36,9 +36,10 @@ class DetectionParams:
     max_diameter_px: float = 250.0
     min_axis_ratio: float = 0.25
     """Minor/major axis below this: "not elliptical (elongated)" — a target seen within ≈ 75° of face-on."""
-    max_shape_error: float = 0.10
-    """Largest area fraction by which the outline may differ from its moment ellipse
-    (plus an allowance of 1.2 px of outline for digitisation)."""
+    max_outline_error_px: float = 0.3
+    """Largest mean distance (px) between the thresholded outline and the ellipse of
+    its second moments (pixels inside one but not the other, per unit perimeter):
+    real targets stay below ≈ 0.15, merged blobs and crescents exceed 0.3."""
     saturation_level: int | None = None
     """DN counted as saturated; None: the top of the image type (255 for 8 bit)."""
     max_saturated_px: int = 2
@@ -93,6 +94,20 @@ def _background(img: np.ndarray) -> tuple[float, float]:
         med = float(np.median(subf))
         mad = float(np.median(np.abs(subf - med)))
     return med, max(1.4826 * mad, 0.5)
+
+
+def _local_background(win: np.ndarray, lab: np.ndarray, noise: float, fallback: float) -> float:
+    """Background level under a blob: the mean of the window's border pixels that
+    belong to no blob, without the bright ones (skirts of neighbours). A mean, not a
+    median: the median of integer grey levels is quantised, which biases centroids."""
+    vals = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]]).astype(np.float64)
+    free = np.concatenate([lab[0], lab[-1], lab[1:-1, 0], lab[1:-1, -1]]) == 0
+    vals = vals[free]
+    if len(vals) < 4:
+        return fallback
+    med = float(np.median(vals))
+    keep = vals <= med + 4 * noise + 1
+    return float(np.mean(vals[keep])) if keep.any() else med
 
 
 def detect_targets(image: np.ndarray, params: DetectionParams = DetectionParams()) -> Blobs:
@@ -180,24 +195,19 @@ def detect_targets(image: np.ndarray, params: DetectionParams = DetectionParams(
         ey = np.arange(win.shape[0], dtype=np.float64)[:, None] - my
         r2 = (cyy * ex * ex - 2 * cxy * ex * ey + cxx * ey * ey) / (4.0 * det)
         mismatch = int(np.count_nonzero((r2 <= 1.0) ^ comp))
-        allowance = 1.2 * math.pi * 0.5 * (major + minor) / 2  # ~1.2 px of perimeter
-        shape_error = max(mismatch - allowance, 0.0) / a
-        if shape_error > params.max_shape_error:
+        outline_px = mismatch / (math.pi * (major + minor) / 2)  # mean departure of the outline
+        if outline_px > params.max_outline_error_px:
             rejected.append(
                 {
                     "uv": where,
                     "area": a,
-                    "reason": f"not elliptical (outline off by {100 * shape_error:.0f} %)",
+                    "reason": f"not elliptical (outline off by {outline_px:.2f} px)",
                 }
             )
             continue
         # grey-weighted centroid over the grown component, neighbours excluded
         grown = cv2.dilate(comp.view(np.uint8), kernel).view(bool) & ((lab == 0) | comp)
-        border = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
-        free = np.concatenate([lab[0], lab[-1], lab[1:-1, 0], lab[1:-1, -1]]) == 0
-        ring = border[free]
-        local_bg = float(np.partition(ring, len(ring) // 2)[len(ring) // 2]) if len(ring) else bg
-        wts = (win.astype(np.float32) - np.float32(local_bg)) * grown
+        wts = (win.astype(np.float32) - np.float32(_local_background(win, lab, noise, bg))) * grown
         mw = cv2.moments(wts)
         total = mw["m00"]
         if total <= 0:
