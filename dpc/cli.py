@@ -25,7 +25,8 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         description="Dynamic pose correction of industrial robots: run YAML recipes on real or simulated cells.",
         epilog=None
         if with_plugins
-        else "Plugins add more commands: see `dpc plugins` (e.g. `dpc fk --help`).",
+        else "Plugins add more commands (emulators, recording, registration, stereo, fk): "
+        "`dpc plugins` lists them.",
     )
     p.add_argument("--version", action="version", version=f"dpc {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -197,6 +198,14 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
     print(f"{'KIND':<{width[0]}}  {'NAME':<{width[1]}}  {'FROM':<{width[2]}}  DESCRIPTION")
     for kind, name, prov, desc in rows:
         print(f"{kind:<{width[0]}}  {name:<{width[1]}}  {prov:<{width[2]}}  {desc}")
+    parser = _parser(with_plugins=True)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    extra = [(a.dest, a.help or "") for a in sub._choices_actions if a.dest not in _COMMANDS]
+    if extra:
+        print("\ncommands added by plugins:")
+        width = max(len(name) for name, _ in extra)
+        for name, help_text in extra:
+            print(f"  dpc {name:<{width}}  {help_text}")
     if manager.disabled:
         print(f"\ndisabled: {', '.join(manager.disabled)}")
     return 0
