@@ -190,3 +190,9 @@ def test_registered_and_usable_in_a_recipe(tmp_path) -> None:
 
     with pytest.raises(RecipeError, match="calibraton"):
         load_recipe(bad)
+
+
+def test_sample_recipe_validates(cli) -> None:
+    r = cli("validate", ROOT / "samples" / "stereo" / "stereo_tracker.yaml")
+    assert r.code == 0, r.err
+    assert "tracker stereo" in r.out

@@ -73,7 +73,7 @@ class StereoLocator:
         detection: DetectionParams | None = None,
         matching: MatchParams | None = None,
         locate: LocateParams | None = None,
-        threads: int = 2,
+        threads: int = 1,
     ) -> None:
         self.calibration = calibration
         self.geometry = calibration.geometry()
