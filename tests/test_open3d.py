@@ -232,6 +232,34 @@ def test_a_hole_off_its_nominal_place_is_measured_where_it_is() -> None:
     assert a["deviation_mm"] == pytest.approx(0.3, abs=0.06)
 
 
+def test_a_table_under_the_part_does_not_disturb_it() -> None:
+    """Clutter: the plane of the face turned most away from the scanner, extended to
+    a 300 mm table around the part (about half the points)."""
+    sc = scene(3)
+    R, t = sc.part2cloud[:3, :3], sc.part2cloud[:3, 3]
+    faces = [(R[:, k] * s, t + R[:, k] * s * PART.size[k] / 2) for k in range(3) for s in (1, -1)]
+    n, c = min(faces, key=lambda f: f[0] @ -f[1] / np.linalg.norm(f[1]))
+    u = np.cross(n, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    rng = np.random.default_rng(0)
+    g = rng.uniform(-150, 150, (15000, 2))
+    table = c + g[:, :1] * u + g[:, 1:] * v
+    table = table[np.any(np.abs((table - t) @ R) > np.asarray(PART.size) / 2 + 1, axis=1)]
+    table += rng.normal(0, 0.04, table.shape)
+    reg = registrar().register(np.vstack([sc.points, table]), PART)
+    check_against_truth(reg, PART, sc.part2cloud, sc.visible_holes())
+    assert reg.fitness < 0.7  # the table is not the part
+
+
+def test_a_box_that_is_not_a_cube() -> None:
+    box = load_part(CLOUDS / "parts" / "box110.yaml")
+    sc = make_scene(box, np.random.default_rng(21), 15000, 0.03, holes_visible=(2, 99))
+    reg = registrar().register(sc.points, box)
+    assert reg.details["symmetric_poses"] == 4
+    check_against_truth(reg, box, sc.part2cloud, sc.visible_holes())
+
+
 def test_global_alternatives_are_selectable() -> None:
     from dpc_open3d.register import Open3dRegistrar
 
