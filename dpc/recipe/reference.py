@@ -31,6 +31,7 @@ _SECTIONS: list[tuple[str, type[BaseModel]]] = [
     ("step teach_approach", s.TeachApproachParams),
     ("step insert", s.InsertParams),
     ("step servo", s.ServoParams),
+    ("step register_part", s.RegisterPartParams),
 ]
 
 _HEADER = """# Recipe reference (schema version 1)
