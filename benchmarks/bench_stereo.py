@@ -31,13 +31,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import multiprocessing as mp
 import os
 import sys
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -172,7 +170,7 @@ def run_pairs(n: int, seed: int, jobs: int, threads: int) -> dict:
         "centre_p95_px": float(np.percentile(np.linalg.norm(ct, axis=1), 95)),
         "centre_max_px": float(np.linalg.norm(ct, axis=1).max()),
         "centre_drawn_rms_px": float(np.sqrt(np.mean(np.sum(cd**2, axis=1)))),
-        "centres": int(len(ct)),
+        "centres": len(ct),
         "position_mm": pos,
         "orientation_deg": ori,
         "position_centroid_mm": pos_centroid,

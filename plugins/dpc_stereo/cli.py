@@ -39,7 +39,10 @@ def add_commands(subparsers: Any) -> None:
     )
     cal.add_argument("--pattern", choices=("charuco", "chessboard"), default="charuco")
     cal.add_argument(
-        "--squares", default="12x9", metavar="COLSxROWS", help="squares of the board (default 12x9)"
+        "--squares",
+        default="12x9",
+        metavar="COLSxROWS",
+        help="squares of the board, not inner corners (default 12x9)",
     )
     cal.add_argument(
         "--square-mm", type=float, default=40.0, help="square size (mm), sets the unit of T"
