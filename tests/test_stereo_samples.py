@@ -68,8 +68,12 @@ def test_sample_pairs_locate_to_truth(located, ds: Path, k: int) -> None:
         seen = truth["seen_in_both"][model]
         assert len(seen) >= 4
         pose = result.poses[model]
-        drawn = seen_in_both(truth, model, min_minor_px=0.0)  # including slivers seen nearly edge-on
-        assert set(seen) <= set(pose.used.tolist()) <= set(drawn)  # every target seen, none invented
+        drawn = seen_in_both(
+            truth, model, min_minor_px=0.0
+        )  # including slivers seen nearly edge-on
+        assert (
+            set(seen) <= set(pose.used.tolist()) <= set(drawn)
+        )  # every target seen, none invented
         dp, da = _err(pose.pose, truth["poses"][model])
         noisy = truth["imaging"]["read_noise"] > 1.5
         assert dp < (0.06 if noisy else 0.04), (model, dp)
