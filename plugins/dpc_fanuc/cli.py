@@ -66,7 +66,8 @@ def set_realtime(priority: int = 20) -> str:
 def run_emulator(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from .config import is_loopback
+    from dpc.net import is_loopback
+
     from .emulator import make_standalone
 
     if not is_loopback(args.host):

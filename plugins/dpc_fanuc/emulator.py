@@ -41,10 +41,11 @@ import numpy as np
 
 from dpc.devices import JogTarget
 from dpc.errors import ConfigError, DeviceError
+from dpc.net import is_loopback
 from dpc.records import Correction
 from dpc.spatial import make_transform, pose_from_xyzwpr, xyzwpr_from_pose
 from dpc_fanuc import protocol as P
-from dpc_fanuc.config import EmulatorConfig, FaultSpec, is_loopback
+from dpc_fanuc.config import EmulatorConfig, FaultSpec
 
 log = logging.getLogger("dpc.fanuc.emulator")
 
