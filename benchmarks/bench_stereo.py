@@ -117,6 +117,7 @@ def run_pairs(n: int, seed: int, jobs: int, threads: int) -> dict:
     failures: list[str] = []
     spurious_kinds: dict[str, int] = {}
     hidden = 0
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     loc = StereoLocator(cal, [], threads=threads)
     # warm up (imports, first-call allocations)
     loc.models = [TargetModel(nm, *rendered[0][3][nm]) for nm in ("tool", "cube")]
@@ -161,6 +162,9 @@ def run_pairs(n: int, seed: int, jobs: int, threads: int) -> dict:
             c_true = T2[:3, :3] @ pts.mean(axis=0) + T2[:3, 3]
             c_est = p.targets2camera[:3, :3] @ pts.mean(axis=0) + p.targets2camera[:3, 3]
             pos_centroid[name].append(float(np.linalg.norm(c_est - c_true)))
+    load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    import cv2
+
     ct = np.vstack(centre_true)
     cd = np.vstack(centre_drawn)
     return {
@@ -179,6 +183,8 @@ def run_pairs(n: int, seed: int, jobs: int, threads: int) -> dict:
         "failures": failures,
         "wall_ms": wall,
         "cpu_ms": cpu,
+        "load": [load0, load1],
+        "opencv_threads": cv2.getNumThreads(),
         "spurious": spurious_kinds,
         "hidden": hidden,
     }
@@ -272,10 +278,11 @@ def report(p: dict | None, c: dict | None) -> tuple[list[tuple[str, bool, str]],
         )
         for f in p["failures"]:
             lines.append(f"  not found: {f}")
-        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         lines.append(f"time per pair (ms): wall {_stats(p['wall_ms'])}")
+        lines.append(f"                    cpu  {_stats(p['cpu_ms'])}")
         lines.append(
-            f"                    cpu  {_stats(p['cpu_ms'])}   (load average {load:.1f} on {os.cpu_count()} cores)"
+            f"  (1-min load average {p['load'][0]:.1f} before / {p['load'][1]:.1f} after timing, "
+            f"{os.cpu_count()} cores, OpenCV threads {p['opencv_threads']}: the machine is shared)"
         )
         checks += [
             (
@@ -353,12 +360,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--threads", type=int, default=1, choices=(1, 2), help="tracker detection threads"
     )
+    ap.add_argument(
+        "--opencv-threads",
+        type=int,
+        default=1,
+        help="cv2.setNumThreads while timing (the tracker's default is 1)",
+    )
     ap.add_argument("--quick", action="store_true", help="8 pairs and 10 calibration pairs")
     ap.add_argument("--no-calibration", action="store_true")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON")
     args = ap.parse_args(argv)
     if args.quick:
         args.pairs, args.calib_pairs = 8, 10
+    if args.opencv_threads is not None:
+        import cv2
+
+        cv2.setNumThreads(args.opencv_threads)
     p = run_pairs(args.pairs, args.seed, args.jobs, args.threads) if args.pairs > 0 else None
     c = (
         None

@@ -100,14 +100,33 @@ def _local_background(win: np.ndarray, lab: np.ndarray, noise: float, fallback: 
     """Background level under a blob: the mean of the window's border pixels that
     belong to no blob, without the bright ones (skirts of neighbours). A mean, not a
     median: the median of integer grey levels is quantised, which biases centroids."""
+    hh, ww = win.shape
+    if (
+        hh > 2
+        and ww > 2
+        and not (lab[0].any() or lab[-1].any() or lab[:, 0].any() or lab[:, -1].any())
+    ):
+        # fast path: no blob on the border; one pass of sums, and the robust pass
+        # below only when a bright skirt is there
+        total = float(win.sum(dtype=np.int64) - win[1:-1, 1:-1].sum(dtype=np.int64))
+        level = total / (2 * (hh + ww) - 4)
+        top = max(
+            int(win[0].max()), int(win[-1].max()), int(win[:, 0].max()), int(win[:, -1].max())
+        )
+        if top <= level + 4 * noise + 1:
+            return level
     vals = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]]).astype(np.float64)
     free = np.concatenate([lab[0], lab[-1], lab[1:-1, 0], lab[1:-1, -1]]) == 0
     vals = vals[free]
     if len(vals) < 4:
         return fallback
-    med = float(np.median(vals))
-    keep = vals <= med + 4 * noise + 1
-    return float(np.mean(vals[keep])) if keep.any() else med
+    level = float(vals.mean())
+    for _ in range(2):  # drop the bright skirts of neighbours, then average again
+        keep = vals <= level + 4 * noise + 1
+        if not keep.any():
+            break
+        level = float(vals[keep].mean())
+    return level
 
 
 def detect_targets(image: np.ndarray, params: DetectionParams = DetectionParams()) -> Blobs:

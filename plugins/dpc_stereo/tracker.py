@@ -115,6 +115,13 @@ class StereoTrackerConfig(BaseModel):
         2, ge=1, le=2, description="detect the two images in parallel (2) or in turn (1)"
     )
 
+    opencv_threads: int | None = Field(
+        1,
+        ge=0,
+        description="cv2.setNumThreads for the process (None: OpenCV's default); OpenCV's "
+        "worker threads do not speed up the small per-target work and cost a core",
+    )
+
     @model_validator(mode="after")
     def _one_source(self) -> StereoTrackerConfig:
         if (self.images is None) == (self.cameras is None):
@@ -151,6 +158,10 @@ class StereoTracker:
         from .pipeline import StereoLocator
         from .targets import DetectionParams
 
+        if config.opencv_threads is not None:
+            import cv2
+
+            cv2.setNumThreads(config.opencv_threads)
         self.config = config
         self.clock = clock
         self.rate_hz = config.rate_hz
