@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -33,6 +34,8 @@ class DeviceContext:
     resources: dict[str, Any] = field(default_factory=dict)
     part: Any = None
     """The recipe's part description (:class:`dpc.part.PartSpec`), or None."""
+    base_dir: Path | None = None
+    """The recipe's folder: resolve relative file names of a plugin config against it."""
     log: logging.Logger = field(default_factory=lambda: logging.getLogger("dpc"))
 
     def shared(self, key: str, factory: Callable[[], Any]) -> Any:

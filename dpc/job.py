@@ -89,7 +89,9 @@ class Job:
         self.out_dir = Path(out_dir)
         self.progress = progress or Progress(enabled=False)
         self.clock = SimClock() if self.recipe.clock == "simulated" else RealClock()
-        self.context = DeviceContext(clock=self.clock, seed=self.seed, part=self.part)
+        self.context = DeviceContext(
+            clock=self.clock, seed=self.seed, part=self.part, base_dir=Path(loaded.path).parent
+        )
         self.uframe2sensor: np.ndarray | None = (
             pose_from_xyzwpr(self.recipe.uframe) if self.recipe.uframe is not None else None
         )
