@@ -218,7 +218,7 @@ class CorrectionLoop:
                             f"tracking lost for more than {s.safety.tracking_timeout_s:g} s: {problem}"
                         )
                     if not self._held:
-                        self._emit("hold", None, None, None, 0, note=problem)
+                        self._emit("hold", None, None, None, 0)
                         self._held = True
                     continue
                 self._held = False
@@ -328,7 +328,6 @@ class CorrectionLoop:
                 result.final_error_true,
                 None,
                 0,
-                note=exc.reason,
             )
         result.accumulated = Correction.from_array(acc)
         if self.truth is not None:
@@ -433,7 +432,6 @@ class CorrectionLoop:
         true_err: PoseError | None,
         correction: Correction | None,
         samples: int,
-        note: str | None = None,
     ) -> None:
         if self.on_cycle is None:
             return
@@ -446,7 +444,7 @@ class CorrectionLoop:
                 cycle=self._cycle,
                 t_s=now - self._t0,
                 clock_s=now,
-                state=state if note is None or state != "hold" else "hold",
+                state=state,
                 error_measured=err,
                 error_true=true_err,
                 correction=correction,
