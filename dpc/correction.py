@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -35,13 +36,14 @@ _ROTATION_ZERO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 # --- targets -------------------------------------------------------------------------
 
 
-class Target:
+class Target(ABC):
     """Where the tool must go, as ``desired2sensor`` (mm)."""
 
     needs_part: bool = False
 
+    @abstractmethod
     def desired2sensor(self, part2sensor: np.ndarray | None) -> np.ndarray:
-        raise NotImplementedError  # pragma: no cover - interface
+        """The desired tool pose given the filtered part pose (None if not tracked)."""
 
     def true_desired2sensor(self, truth: dict[str, np.ndarray]) -> np.ndarray | None:
         """The same target computed from true poses (simulation reports only)."""
