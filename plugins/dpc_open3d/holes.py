@@ -357,9 +357,8 @@ def measure_hole(
         pred.reason = f"the face around the mouth is not seen ({int(ring.sum())} points)"
         return pred
     # the ring must surround the mouth (a face seen only on one side tells little)
-    ang = np.arctan2(
-        radial[ring] @ frame_from_z(axis)[:, 1], radial[ring] @ frame_from_z(axis)[:, 0]
-    )
+    ring_frame = frame_from_z(axis)
+    ang = np.arctan2(radial[ring] @ ring_frame[:, 1], radial[ring] @ ring_frame[:, 0])
     if len(np.unique(np.floor((ang + np.pi) / (np.pi / 4)))) < 6:
         pred.reason = "the face around the mouth is seen on one side only"
         return pred
@@ -367,11 +366,30 @@ def measure_hole(
     normal_in = -n  # the plane normal points out of the part; the axis into it
     wall = (z > band_mm + 0.3) & (z < depth - 0.3) & (np.abs(rho - radius) < 0.8)
     pred.points = int(wall.sum())
+
+    def mouth_fit() -> HoleMeasurement:
+        """The fallback: the mouth circle on the face plane."""
+        return _mouth(
+            hole_id,
+            p,
+            z,
+            rho,
+            radial,
+            center,
+            axis,
+            radius,
+            band_mm,
+            q,
+            n,
+            sigma_n,
+            max_center_sigma_mm,
+            max_axis_sigma_deg,
+            pred,
+        )
+
     cyl = None
     if wall.sum() >= 100:
-        wang = np.arctan2(
-            radial[wall] @ frame_from_z(axis)[:, 1], radial[wall] @ frame_from_z(axis)[:, 0]
-        )
+        wang = np.arctan2(radial[wall] @ ring_frame[:, 1], radial[wall] @ ring_frame[:, 0])
         arc_bins = len(np.unique(np.floor((wang + np.pi) / np.deg2rad(10))))
         if arc_bins >= 9:
             cyl = _fit_cylinder(p[wall], center, axis, radius)
@@ -421,44 +439,12 @@ def measure_hole(
             result.measured = True
             return result
         if not checks:
-            mouth = _mouth(
-                hole_id,
-                p,
-                z,
-                rho,
-                radial,
-                center,
-                axis,
-                radius,
-                band_mm,
-                q,
-                n,
-                sigma_n,
-                max_center_sigma_mm,
-                max_axis_sigma_deg,
-                pred,
-            )
+            mouth = mouth_fit()
             if mouth.measured:
                 return mouth
         result.center, result.axis, result.method = center.copy(), axis.copy(), "predicted"
         return result
-    return _mouth(
-        hole_id,
-        p,
-        z,
-        rho,
-        radial,
-        center,
-        axis,
-        radius,
-        band_mm,
-        q,
-        n,
-        sigma_n,
-        max_center_sigma_mm,
-        max_axis_sigma_deg,
-        pred,
-    )
+    return mouth_fit()
 
 
 def _mouth(
