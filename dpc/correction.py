@@ -105,7 +105,7 @@ class LoopSettings:
 class LoopResult:
     """How one target's correction ended."""
 
-    status: str  # "converged" | "aborted"
+    status: str  # "converged" | "aborted" | "completed" (servo) | "rejected" (first_check)
     reason: str | None
     cycles: int
     time_to_tolerance_s: float | None
@@ -121,6 +121,10 @@ class LoopResult:
     final_truth: dict[str, np.ndarray] | None = None
     final_desired_true: np.ndarray | None = None
     accumulated: Correction = field(default_factory=Correction)
+    started_s: float = 0.0
+    """Job clock (s) when tracking started: the zero of ``times_s``."""
+    final_desired2sensor: np.ndarray | None = None
+    """The desired pose (mm) of the last estimate (it follows a tracked part)."""
 
     def error_array(self) -> np.ndarray:
         """The measured errors of every estimate, (N, 6) mm/deg (N may be 0)."""
@@ -168,12 +172,20 @@ class CorrectionLoop:
     # -- public -------------------------------------------------------------------
 
     def run(
-        self, target: Target, hole: str, round_: int, duration_s: float | None = None
+        self,
+        target: Target,
+        hole: str,
+        round_: int,
+        duration_s: float | None = None,
+        first_check: Callable[[np.ndarray], str | None] | None = None,
     ) -> LoopResult:
         """Correct until on target or aborted. The robot must be at the FINE point;
         stationary tracking is started here and stopped by the caller. With
         ``duration_s`` the loop servos for that long instead of stopping on target
-        (status 'completed'), for response studies like thesis §4.3."""
+        (status 'completed'), for response studies like thesis §4.3.
+        ``first_check(tool2sensor)`` sees the first filtered tool pose before anything
+        is sent: a reason it returns ends the run with status 'rejected' (no
+        correction sent); the job uses it to verify a learned start."""
         s = self.settings
         tol = s.tolerance
         self.controller.reset()
@@ -183,6 +195,7 @@ class CorrectionLoop:
         self._cycle = 0
         self._held = False
         result = LoopResult("aborted", None, 0, None, None, None, None, None, None)
+        result.started_s = self._t0
         window_n = s.filter.window
         tool_w = make_window(s.filter.kind, window_n)
         part_w = (
@@ -282,6 +295,13 @@ class CorrectionLoop:
                 if result.initial_error_measured is None:
                     result.initial_error_measured, result.initial_error_true = err, true_err
                 result.final_error_measured, result.final_error_true = err, true_err
+                result.final_desired2sensor = desired
+                if first_check is not None and self._cycle == 1:
+                    rejected = first_check(tool_est)
+                    if rejected:
+                        result.status, result.reason = "rejected", rejected
+                        self._emit("measure", err, true_err, None, tool_w.count)
+                        break
                 if in_tol and result.time_to_tolerance_s is None:
                     result.time_to_tolerance_s = t_rel
                 if (

@@ -37,6 +37,18 @@ class DeviceContext:
     base_dir: Path | None = None
     """The recipe's folder: resolve relative file names of a plugin config against it."""
     log: logging.Logger = field(default_factory=lambda: logging.getLogger("dpc"))
+    builder: Callable[[str, Any], Any] | None = None
+    """Set by the job: ``builder(kind, ref)`` makes another device from a
+    :class:`dpc.recipe.schema.PluginRef` (a wrapping controller builds its inner one)."""
+
+    def build(self, kind: str, ref: Any) -> Any:
+        """Another device of ``kind`` ("controller", ...) from a plugin reference
+        ``{plugin, config}``, validated and built by the job's plugin manager."""
+        if self.builder is None:
+            from dpc.errors import ConfigError
+
+            raise ConfigError(f"cannot build a {kind} here: this context has no job builder")
+        return self.builder(kind, ref)
 
     def shared(self, key: str, factory: Callable[[], Any]) -> Any:
         """The per-job object under ``key``, created by ``factory()`` on first use."""
@@ -185,6 +197,71 @@ class Controller(Protocol):
     def update(self, error: PoseError, dt_s: float) -> Correction:
         """Correction (mm, deg, uframe) for the error (mm, deg, uframe) measured
         ``dt_s`` seconds after the previous update (0 on the first)."""
+        ...
+
+
+@dataclass(frozen=True)
+class LearnKey:
+    """What a learned pose is valid for (thesis §6.1.1). ``robot`` identifies the arm,
+    ``tool`` the tracked tool model, ``part``/``hole`` the target; ``mode`` is
+    ``"fixed"`` (a pose in the user frame) or ``"part"`` (a correction attached to a
+    target that follows a tracked part). ``tool2flange`` (TCP) and ``uframe2sensor``
+    (mm) are the frames it was learned in: a learner compares them with a tolerance."""
+
+    robot: str
+    tool: str
+    part: str
+    hole: str
+    mode: str
+    tool2flange: np.ndarray | None
+    uframe2sensor: np.ndarray
+
+    @property
+    def id(self) -> str:
+        """The exact part of the key: ``robot|tool|part|hole|mode``."""
+        return "|".join((self.robot, self.tool, self.part, self.hole, self.mode))
+
+
+@dataclass(frozen=True)
+class Recall:
+    """A learned start: command ``start2uframe`` (mm) instead of the nominal start.
+
+    The engine never trusts it blindly: when the first filtered error measured there
+    exceeds ``max_error_mm`` / ``max_error_deg`` on any axis, the start is discarded
+    and the target corrected from the nominal start (and the learner told).
+    """
+
+    start2uframe: np.ndarray
+    max_error_mm: float
+    max_error_deg: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class PoseLearner(Protocol):
+    """Optional controller capability: learned-pose reuse (feed-forward of the first command).
+
+    Poses are ``tool2uframe`` (mm): ``nominal2uframe`` is where the target says the
+    tool should go, ``corrected2uframe`` the commanded pose that put it there.
+    """
+
+    def recall(self, key: LearnKey, nominal2uframe: np.ndarray) -> Recall | None:
+        """The learned start for ``key`` (None: nothing valid learned; say why in
+        :attr:`notes`)."""
+        ...
+
+    def learn(
+        self, key: LearnKey, nominal2uframe: np.ndarray, corrected2uframe: np.ndarray
+    ) -> None:
+        """Record the corrected commanded pose after a converged correction."""
+        ...
+
+    def reject(self, key: LearnKey, reason: str) -> None:
+        """The recalled start was wrong (``reason``): do not offer it again."""
+        ...
+
+    def notes(self) -> list[str]:
+        """Warnings for the report since the last call (file problems, discarded poses)."""
         ...
 
 

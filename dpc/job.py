@@ -26,7 +26,18 @@ from dpc.correction import (
     PartRelativeTarget,
     Target,
 )
-from dpc.devices import Controller, DeviceContext, GroundTruth, JogTarget, Prober, Robot, Tracker
+from dpc.devices import (
+    Controller,
+    DeviceContext,
+    GroundTruth,
+    JogTarget,
+    LearnKey,
+    PoseLearner,
+    Prober,
+    Recall,
+    Robot,
+    Tracker,
+)
 from dpc.errors import AbortError, DeviceError, DpcError, RecipeError, TrackingLost
 from dpc.manager import PluginManager, get_manager
 from dpc.part import PartSpec, frame_from_z
@@ -52,6 +63,7 @@ from dpc.spatial import (
     make_transform,
     mean_pose,
     pose_from_xyzwpr,
+    uframe_error,
     xyzwpr_from_pose,
 )
 
@@ -90,7 +102,11 @@ class Job:
         self.progress = progress or Progress(enabled=False)
         self.clock = SimClock() if self.recipe.clock == "simulated" else RealClock()
         self.context = DeviceContext(
-            clock=self.clock, seed=self.seed, part=self.part, base_dir=Path(loaded.path).parent
+            clock=self.clock,
+            seed=self.seed,
+            part=self.part,
+            base_dir=Path(loaded.path).parent,
+            builder=self._build_ref,
         )
         self.uframe2sensor: np.ndarray | None = (
             pose_from_xyzwpr(self.recipe.uframe) if self.recipe.uframe is not None else None
@@ -103,6 +119,8 @@ class Job:
         self.tracker: Tracker | None = None
         self.robot: Robot | None = None
         self.controller: Controller | None = None
+        self.tool2flange: np.ndarray | None = None
+        """The TCP set on the robot (taught or from the recipe), mm."""
         self.report: RunReport | None = None
         self.round = 1
 
@@ -118,6 +136,20 @@ class Job:
             raise DeviceError(
                 f"{kind} plugin {ref.plugin!r} ({registered.provider}) failed to start: {type(exc).__name__}: {exc}"
             ) from exc
+
+    def _build_ref(self, kind: str, ref: Any) -> Any:
+        """A device from a ``{plugin, config}`` reference (DeviceContext.build)."""
+        from pydantic import ValidationError
+
+        from dpc.errors import ConfigError
+
+        ref = ref if isinstance(ref, PluginRef) else PluginRef.model_validate(ref)
+        registered = self.manager.get(kind, ref.plugin)
+        try:
+            config = registered.type.config.model_validate(ref.config)
+        except ValidationError as exc:
+            raise ConfigError(f"{kind} plugin {ref.plugin!r}: invalid config: {exc}") from None
+        return self._build(kind, ref, config)
 
     def _build_devices(self) -> None:
         cfg = self.loaded.configs
@@ -136,7 +168,8 @@ class Job:
         self.robot.connect()
         self.tracker.connect()
         if self.recipe.tcp is not None:
-            self.robot.set_tcp(pose_from_xyzwpr(self.recipe.tcp))
+            self.tool2flange = pose_from_xyzwpr(self.recipe.tcp)
+            self.robot.set_tcp(self.tool2flange)
 
     # -- running --------------------------------------------------------------------
 
@@ -324,6 +357,7 @@ class Job:
                 hint="re-touch the point more carefully or use more different orientations",
             )
         self.robot.set_tcp(res.tool2flange)
+        self.tool2flange = res.tool2flange
         info = {
             "tool2flange": xyzwpr_from_pose(res.tool2flange).round(4).tolist(),
             "rms_mm": round(float(res.rms_mm), 5),
@@ -584,16 +618,118 @@ class Job:
                     part_model
                 ]
             start = invert(uframe2sensor) @ target.desired2sensor(part_pose)
-            self.robot.move_to(start)
-            outcome = loop.run(target, hole_id, self.round)
+            outcome, learned = self._correct_hole(loop, target, hole_id, start)
             self.compute_s.extend(outcome.compute_s)
             result = self._hole_result(hole_id, outcome, p)
+            if learned is not None:
+                result.learned = learned
             results.append(result)
             self._record(result)
             if result.status == "aborted":
                 self._stop_tracking(force=True)
                 raise AbortError(f"round {self.round} hole {hole_id}: {result.reason}")
         return results
+
+    # -- learned poses (thesis §6.1.1) -----------------------------------------------
+
+    def _learn_key(self, hole_id: str, target: Target) -> LearnKey:
+        assert self.robot is not None and self.uframe2sensor is not None
+        identity = getattr(self.robot, "identity", None)
+        return LearnKey(
+            robot=str(identity or self.recipe.devices.robot.plugin),
+            tool=self.recipe.models.tool,
+            part=f"{self.part.name}@{self.part.digest()}",
+            hole=hole_id,
+            mode="part" if target.needs_part else "fixed",
+            tool2flange=self.tool2flange,
+            uframe2sensor=self.uframe2sensor,
+        )
+
+    def _learner_notes(self, learner: PoseLearner) -> list[str]:
+        notes = list(learner.notes())
+        for note in notes:
+            if self.report is not None:
+                self.report.warn(note)
+        return notes
+
+    def _correct_hole(
+        self, loop: CorrectionLoop, target: Target, hole_id: str, start: np.ndarray
+    ) -> tuple[LoopResult, dict[str, Any] | None]:
+        """Correct one hole from its nominal ``start`` (tool2uframe, mm) or, with a
+        :class:`dpc.devices.PoseLearner` controller, from its learned start: the first
+        estimate there is checked against the learner's bound and, when over it, the
+        learned start is discarded and the hole corrected from the nominal start. A
+        converged correction is learned. Returns the loop result and the report's
+        ``learned`` entry (None without a learner)."""
+        assert self.robot is not None
+        learner = self.controller if isinstance(self.controller, PoseLearner) else None
+        if learner is None:
+            self.robot.move_to(start)
+            return loop.run(target, hole_id, self.round), None
+        key = self._learn_key(hole_id, target)
+        recall: Recall | None = learner.recall(key, start)
+        assert self.uframe2sensor is not None
+        aimed2sensor = self.uframe2sensor @ start
+        info: dict[str, Any] = {"start": "nominal"}
+        outcome: LoopResult | None = None
+        if recall is not None:
+            info.update(recall.info)
+            self.robot.move_to(recall.start2uframe)
+            attempt0 = self.clock.now()
+
+            def check(tool2sensor: np.ndarray, r: Recall = recall) -> str | None:
+                # judged against the target the start was aimed at: a part that moved
+                # during the approach is the loop's to follow, not the learned pose's fault
+                assert self.uframe2sensor is not None
+                err = uframe_error(tool2sensor, aimed2sensor, self.uframe2sensor)
+                pos = max(abs(err.x), abs(err.y), abs(err.z))
+                rot = max(abs(err.w), abs(err.p), abs(err.r))
+                if pos > r.max_error_mm or rot > r.max_error_deg:
+                    return (
+                        f"learned start off by {pos:.3f} mm / {rot:.3f}° "
+                        f"(bound {r.max_error_mm:g} mm / {r.max_error_deg:g}°)"
+                    )
+                return None
+
+            outcome = loop.run(target, hole_id, self.round, first_check=check)
+            if outcome.status == "rejected":
+                reason = outcome.reason or "learned start rejected"
+                learner.reject(key, reason)
+                info.update(
+                    start="discarded",
+                    discarded=reason,
+                    learned_start_error_true=_maybe_dict(outcome.initial_error_true),
+                )
+                if self.report is not None:
+                    self.report.warn(
+                        f"round {self.round} hole {hole_id}: {reason}; discarded, corrected "
+                        "from the nominal start"
+                    )
+                self._stop_tracking(force=True)  # nothing was sent: nothing to discard
+                self.robot.move_to(start)
+                outcome = loop.run(target, hole_id, self.round)
+                # the time spent on the discarded start counts
+                lost = outcome.started_s - attempt0
+                if outcome.time_to_tolerance_s is not None:
+                    outcome.time_to_tolerance_s += lost
+                info["time_lost_s"] = round(lost, 4)
+            else:
+                info["start"] = "learned"
+        else:
+            self.robot.move_to(start)
+            outcome = loop.run(target, hole_id, self.round)
+        if outcome.status == "converged" and outcome.final_desired2sensor is not None:
+            assert self.uframe2sensor is not None
+            nominal = invert(self.uframe2sensor) @ outcome.final_desired2sensor
+            assert outcome.final_error_measured is not None
+            corrected = apply_correction(
+                self.robot.pose(), Correction(*outcome.final_error_measured.as_array())
+            )
+            learner.learn(key, nominal, corrected)
+        notes = self._learner_notes(learner)
+        if notes:
+            info["notes"] = notes
+        return outcome, info
 
     def _stop_tracking(self, force: bool = False) -> None:
         """Send the sync signal. Normally waits (bounded) for the offsets still

@@ -121,6 +121,15 @@ class PartSpec(BaseModel):
             f"part {self.name!r} has no hole {hole_id!r} (holes: {', '.join(self.hole_ids())})"
         )
 
+    def digest(self) -> str:
+        """A short hash of the geometry (name, size, holes): a learned pose taught on a
+        part with another geometry does not apply."""
+        import hashlib
+        import json
+
+        text = json.dumps(self.model_dump(mode="json"), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
     def hole_ids(self) -> list[str]:
         return [h.id for h in self.holes]
 

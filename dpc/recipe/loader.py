@@ -423,6 +423,9 @@ def _validate_plugins(
         model = registered.type.config
         try:
             configs[key] = model.model_validate(config)
+            issues.extend(
+                _nested_plugin_issues(configs[key], config, source, (*path, "config"), manager)
+            )
         except ValidationError as exc:
             issues.extend(
                 issues_from_validation_error(exc, model, config, source, (*path, "config"))
@@ -437,6 +440,39 @@ def _validate_plugins(
                 )
             )
     return configs, issues
+
+
+def _nested_plugin_issues(
+    validated: BaseModel, raw: dict[str, Any], source: Source, path: Path_, manager: Any
+) -> list[Issue]:
+    """Check plugin references inside a plugin's config: fields declared with
+    ``json_schema_extra={"plugin_kind": kind}`` (e.g. the inner controller of
+    ``learned``) name a registered plugin whose own config must validate."""
+    issues: list[Issue] = []
+    for name, info in type(validated).model_fields.items():
+        extra = info.json_schema_extra
+        kind = extra.get("plugin_kind") if isinstance(extra, dict) else None
+        ref = getattr(validated, name, None)
+        if not isinstance(kind, str) or ref is None:
+            continue
+        plugin, config = getattr(ref, "plugin", None), getattr(ref, "config", None) or {}
+        sub = (*path, name)
+        try:
+            registered = manager.get(kind, plugin)
+        except PluginError as exc:
+            hint = _plugin_hint(manager, kind, str(plugin)) or exc.hint
+            issues.append(source.issue((*sub, "plugin"), exc.message, hint))
+            continue
+        model = registered.type.config
+        try:
+            inner = model.model_validate(config)
+        except ValidationError as exc:
+            issues.extend(
+                issues_from_validation_error(exc, model, config, source, (*sub, "config"))
+            )
+            continue
+        issues.extend(_nested_plugin_issues(inner, config, source, (*sub, "config"), manager))
+    return issues
 
 
 def _plugin_hint(manager: Any, kind: str, name: str) -> str | None:

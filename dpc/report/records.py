@@ -80,6 +80,9 @@ class HoleResult:
     initial_error_true: dict[str, float] | None = None
     insertion: dict | None = None
     warnings: list[str] = field(default_factory=list)
+    learned: dict | None = None
+    """With a learned-pose controller: ``start`` is "learned", "nominal" or
+    "discarded" (with the reason and the true error of the discarded start)."""
 
     def __post_init__(self) -> None:
         if self.status not in HOLE_STATUSES:
@@ -104,6 +107,7 @@ class HoleResult:
             "initial_error_true": axes_dict(self.initial_error_true),
             "insertion": json_safe(self.insertion),
             "warnings": [str(w) for w in self.warnings],
+            "learned": json_safe(self.learned),
         }
 
     @classmethod
@@ -123,6 +127,7 @@ class HoleResult:
             initial_error_true=data.get("initial_error_true"),
             insertion=data.get("insertion"),
             warnings=list(data.get("warnings") or []),
+            learned=data.get("learned"),
         )
 
 

@@ -1,4 +1,6 @@
-"""Registers dpc's built-in controllers: ``pid``, ``direct`` and ``deadbeat``.
+"""Registers dpc's built-in controllers: ``pid``, ``direct``, ``deadbeat`` and
+``learned`` (learned-pose reuse around any of them), and the ``dpc learned``
+command that shows and clears learned-poses files.
 
 Declared in dpc's ``pyproject.toml`` under ``[project.entry-points.dpc]`` as
 ``controllers = "dpc_controllers.plugin"``, exactly as a third-party plugin would be.
@@ -6,9 +8,12 @@ Declared in dpc's ``pyproject.toml`` under ``[project.entry-points.dpc]`` as
 
 from __future__ import annotations
 
+from typing import Any
+
 from dpc.plugin import ControllerType, hookimpl
 from dpc_controllers.deadbeat import DeadbeatConfig, make_deadbeat
 from dpc_controllers.direct import DirectConfig, make_direct
+from dpc_controllers.learned import LearnedConfig, make_learned
 from dpc_controllers.pid import PidConfig, make_pid
 
 
@@ -35,4 +40,18 @@ def dpc_controllers() -> list[ControllerType]:
             description="adaptive deadbeat: one-step correction by an online Kalman estimate "
             "of the robot's response gain, guarded against overshoot, noise dead zone",
         ),
+        ControllerType(
+            name="learned",
+            factory=make_learned,
+            config=LearnedConfig,
+            description="learned-pose reuse (thesis §6.1.1): starts each hole from the pose "
+            "learned the last time, verified; an inner controller corrects; persistent file",
+        ),
     ]
+
+
+@hookimpl
+def dpc_cli_commands(subparsers: Any) -> None:
+    from dpc_controllers.learned_cli import add_commands
+
+    add_commands(subparsers)
