@@ -1,8 +1,11 @@
 """The ``dpc`` command line.
 
-Exit codes: 0 success; 2 invalid recipe, config or plugin (nothing ran); 4 device
-failure; 5 a hole was aborted by a safety rule; 6 the job ran but a hole was not
-inserted; 130 interrupted; 1 internal error. Heavy libraries are imported only by
+Exit codes: 0 success; 2 invalid recipe, config or plugin (nothing ran; also
+``dpc plugins`` when a plugin has a problem); 4 device failure; 5 a hole was aborted
+by a safety rule; 6 the job ran but a hole was not inserted; 130 interrupted; 1
+internal error (of dpc, or a plugin's lifecycle hook raised). A broken plugin does
+not stop the others: ``dpc run`` / ``dpc validate`` warn, naming it, and go on
+unless the recipe needs it. Heavy libraries are imported only by
 the sub-commands (and plugins) that need them, so ``dpc --help`` answers at once.
 """
 
@@ -14,9 +17,13 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dpc import __version__
 from dpc.errors import DpcError
+
+if TYPE_CHECKING:
+    from dpc.manager import PluginManager
 
 
 def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
@@ -60,7 +67,29 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         "--markdown", action="store_true", help="the recipe reference as Markdown (docs/recipes.md)"
     )
 
-    sub.add_parser("plugins", help="list installed plugins and what they provide")
+    plg = sub.add_parser(
+        "plugins",
+        help="list installed plugins, what they provide and their problems",
+        description="List the installed plugins, their device types and commands, and the "
+        "plugins that could not be used (exit 2 when there are any); or print a reference "
+        "page in Markdown.",
+    )
+    docs = plg.add_mutually_exclusive_group()
+    docs.add_argument(
+        "--config-markdown",
+        metavar="PLUGIN",
+        help="the reference page of one plugin (entry-point name): its device types, their "
+        "config fields, its commands (docs/plugins/PLUGIN.md)",
+    )
+    docs.add_argument(
+        "--index-markdown",
+        action="store_true",
+        help="the index of the loaded plugins (docs/plugins/README.md)",
+    )
+    docs.add_argument(
+        "--hooks-markdown", action="store_true", help="the hook reference (docs/hooks.md)"
+    )
+    plg.add_argument("--out", type=Path, default=None, help="write the page to a file")
 
     rep = sub.add_parser("report", help="print the summary table of a run")
     rep.add_argument("directory", type=Path)
@@ -70,14 +99,23 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     return p
 
 
-def _plugin_commands(sub: argparse._SubParsersAction) -> None:
-    """Let plugins add sub-commands (hook ``dpc_cli_commands``)."""
+def _plugin_commands(sub: argparse._SubParsersAction, warn: bool = True) -> None:
+    """Let plugins add sub-commands (hook ``dpc_cli_commands``), plugin by plugin: one
+    that raises loses its commands, the others keep theirs. ``warn``: name every
+    plugin with a problem on stderr."""
     from dpc.manager import get_manager
 
-    try:
-        get_manager().hook.dpc_cli_commands(subparsers=sub)
-    except DpcError as exc:  # a broken plugin must not take the whole CLI down
-        print(f"dpc: warning: plugin commands unavailable: {exc.message}", file=sys.stderr)
+    manager = get_manager()
+    manager.call_each("dpc_cli_commands", subparsers=sub)
+    if warn:
+        _warn_problems(manager)
+
+
+def _warn_problems(manager: PluginManager) -> None:
+    """One warning line (and hint) on stderr per plugin problem of ``manager``."""
+    for problem in manager.problems:
+        print(f"dpc: warning: {problem}", file=sys.stderr)
+        print(f"  hint: {problem.hint}", file=sys.stderr)
 
 
 def _seed(text: str) -> int:
@@ -117,9 +155,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from dpc.job import Job
+    from dpc.manager import get_manager
     from dpc.recipe.loader import load_recipe
     from dpc.report import Progress
 
+    _warn_problems(get_manager())
     loaded = load_recipe(args.recipe, args.overrides)
     out = args.out or Path("runs") / loaded.recipe.name / time.strftime("%Y%m%d-%H%M%S")
     if out.exists() and not out.is_dir():
@@ -153,9 +193,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    from dpc.manager import get_manager
     from dpc.recipe.loader import load_recipe
     from dpc.recipe.schema import step_kind
 
+    _warn_problems(get_manager())
     loaded = load_recipe(args.recipe, args.overrides)
     r = loaded.recipe
     kinds = ", ".join(step_kind(s) for s in r.steps)
@@ -185,9 +227,13 @@ def _cmd_schema(args: argparse.Namespace) -> int:
 
 
 def _cmd_plugins(args: argparse.Namespace) -> int:
+    """The plugin table, commands, disabled plugins and problems (exit 2 if any); or
+    a Markdown reference page."""
     from dpc.manager import KINDS, get_manager
 
     manager = get_manager()
+    if args.config_markdown or args.index_markdown or args.hooks_markdown:
+        return _plugins_markdown(args, manager)
     rows = []
     for kind in KINDS:
         for name, reg in sorted(manager.types(kind).items()):
@@ -198,8 +244,9 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
     print(f"{'KIND':<{width[0]}}  {'NAME':<{width[1]}}  {'FROM':<{width[2]}}  DESCRIPTION")
     for kind, name, prov, desc in rows:
         print(f"{kind:<{width[0]}}  {name:<{width[1]}}  {prov:<{width[2]}}  {desc}")
-    parser = _parser(with_plugins=True)
+    parser = _parser(with_plugins=False)
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    _plugin_commands(sub, warn=False)
     extra = [(a.dest, a.help or "") for a in sub._choices_actions if a.dest not in _COMMANDS]
     if extra:
         print("\ncommands added by plugins:")
@@ -208,6 +255,38 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
             print(f"  dpc {name:<{width}}  {help_text}")
     if manager.disabled:
         print(f"\ndisabled: {', '.join(manager.disabled)}")
+    problems = manager.problems
+    if problems:
+        print(f"\nproblems ({len(problems)}):")
+        for problem in problems:
+            state = "not loaded" if problem.quarantined else "loaded"
+            print(
+                f"  {problem.plugin} ({problem.distribution}, module {problem.provider.module})"
+                f" [{state}]: {problem.what}"
+            )
+            print(f"    hint: {problem.hint}")
+        return 2
+    return 0
+
+
+def _plugins_markdown(args: argparse.Namespace, manager: PluginManager) -> int:
+    """``dpc plugins --config-markdown / --index-markdown / --hooks-markdown``."""
+    from dpc import docgen
+    from dpc.hookref import hooks_reference_markdown
+
+    if args.hooks_markdown:
+        text = hooks_reference_markdown()
+    elif args.index_markdown:
+        text = docgen.index_markdown(manager)
+    else:
+        text = docgen.plugin_markdown(manager, args.config_markdown)
+    text = text.rstrip("\n")
+    if args.out:
+        args.out.write_text(text + "\n", encoding="utf-8")
+        print(f"wrote {args.out}")
+    else:
+        print(text)
+    _warn_problems(manager)
     return 0
 
 

@@ -37,6 +37,13 @@ class PluginError(DpcError):
     exit_code = 2
 
 
+class PluginHookError(DpcError):
+    """A plugin's lifecycle hook raised an unexpected exception (a bug in that plugin);
+    the step it was called for is aborted and the job stops."""
+
+    exit_code = 1
+
+
 class DeviceError(DpcError):
     """A device failed at run time (link lost, alarm, timeout)."""
 

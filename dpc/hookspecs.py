@@ -3,10 +3,13 @@
 Implement a hook by defining a function of the same name and (a subset of) the
 same parameters in your plugin module and decorating it with
 :data:`dpc.plugin.hookimpl`. Every hook is called for all plugins that implement it.
+:data:`PHASES` says when each group of hooks is called and what happens when one
+raises; ``docs/hooks.md`` is generated from this module (:mod:`dpc.hookref`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import pluggy
@@ -17,8 +20,53 @@ if TYPE_CHECKING:
 hookspec = pluggy.HookspecMarker("dpc")
 
 
+@dataclass(frozen=True)
+class Phase:
+    """A group of hooks: when dpc calls them and what an exception raised in one does."""
+
+    title: str
+    when: str
+    on_error: str
+    hooks: tuple[str, ...]
+
+
+PHASES: tuple[Phase, ...] = (
+    Phase(
+        "Registration hooks",
+        "Called once per plugin, with no arguments, when the plugin manager loads it "
+        "(the first `dpc` command that needs plugins). They return records; they must "
+        "not open devices or import heavy libraries.",
+        "The plugin is quarantined: none of its types, hooks or commands is used, "
+        "`dpc plugins` lists it under problems (exit 2) and `dpc run` / `dpc validate` "
+        "warn and go on without it. The same happens when a hook returns anything but "
+        "a list of its record type, or a record name twice. A device name two plugins "
+        "register is ambiguous: recipes cannot use it, other names still work.",
+        ("dpc_trackers", "dpc_robots", "dpc_controllers", "dpc_registrars"),
+    ),
+    Phase(
+        "Lifecycle hooks",
+        "Called by the job runner (`dpc run`) while a recipe runs, for every plugin that "
+        "implements them. They observe the job; they can veto by raising.",
+        "The step is aborted and the job stops (use it for safety interlocks: raise "
+        "`dpc.errors.AbortError`). The error names the plugin and its distribution; a "
+        "`DpcError` keeps its type and exit code, any other exception becomes "
+        "`dpc.errors.PluginHookError` (exit 1).",
+        ("dpc_before_step", "dpc_after_step", "dpc_on_step_error", "dpc_on_cycle"),
+    ),
+    Phase(
+        "Command-line hooks",
+        "Called when `dpc` builds its parser for a command that is not built in "
+        "(and by `dpc plugins`), once per implementing plugin.",
+        "Only that plugin's commands are missing: `dpc` warns, naming the plugin, and "
+        "the other plugins' commands work; `dpc plugins` lists the problem (exit 2).",
+        ("dpc_cli_commands",),
+    ),
+)
+"""When each hook is called; every hook below is in exactly one phase."""
+
+
 # ---------------------------------------------------------------------------
-# Registration hooks: called once when the plugin manager is built.
+# Registration hooks: called once per plugin when the plugin manager loads it.
 # ---------------------------------------------------------------------------
 
 
@@ -57,7 +105,8 @@ def dpc_registrars() -> list[RegistrarType]:
 
 # ---------------------------------------------------------------------------
 # Lifecycle hooks: called by the job runner while a recipe runs. They observe;
-# an exception raised in one aborts the step (use it for safety interlocks).
+# an exception raised in one aborts the step (use it for safety interlocks), and
+# the error names the plugin.
 # ---------------------------------------------------------------------------
 
 
@@ -96,7 +145,8 @@ def dpc_on_cycle(cycle: Any, job: Any) -> None:
 
 
 # ---------------------------------------------------------------------------
-# Command-line hooks: called when the ``dpc`` command builds its parser.
+# Command-line hooks: called when the ``dpc`` command builds its parser, plugin by
+# plugin (one that raises costs only that plugin its commands).
 # ---------------------------------------------------------------------------
 
 

@@ -248,23 +248,23 @@ class Job:
     def _run_step(self, index: int, step: Any) -> None:
         kind = step_kind(step)
         params = step_params(step)
-        hook = self.manager.hook
-        hook.dpc_before_step(step=step, index=index, job=self)
+        call_hook = self.manager.call_hook  # an exception names the plugin that raised it
+        call_hook("dpc_before_step", step=step, index=index, job=self)
         try:
             handler = getattr(self, f"_step_{kind}")
             result = handler(params, index)
         except BaseException as exc:
-            hook.dpc_on_step_error(step=step, index=index, job=self, error=exc)
+            call_hook("dpc_on_step_error", step=step, index=index, job=self, error=exc)
             if isinstance(exc, DpcError) and not isinstance(exc, AbortError):
                 raise type(exc)(f"steps[{index}] {kind}: {exc.message}", exc.hint) from exc
             raise
-        hook.dpc_after_step(step=step, index=index, job=self, result=result)
+        call_hook("dpc_after_step", step=step, index=index, job=self, result=result)
 
     def _on_cycle(self, rec: Any) -> None:
         assert self.report is not None
         self.report.log_cycle(rec)
         self.progress.cycle(rec)
-        self.manager.hook.dpc_on_cycle(cycle=rec, job=self)
+        self.manager.call_hook("dpc_on_cycle", cycle=rec, job=self)
 
     # -- measuring --------------------------------------------------------------------
 

@@ -1,27 +1,39 @@
 """Plugin discovery and the registry of device types.
 
 Plugins are found through the ``dpc`` entry-point group; dpc's built-ins are
-declared there too, so they load exactly like third-party plugins. The manager is
-strict: unknown ``dpc_*`` hook names fail (pluggy ``check_pending``), a device
-name registered twice is an error naming both providers, and
-``DPC_DISABLED_PLUGINS`` (comma-separated entry-point names) skips plugins.
+declared there too, so they load exactly like third-party plugins.
+``DPC_DISABLED_PLUGINS`` (comma-separated entry-point names) skips plugins;
 ``DPC_PLUGIN_AUTOLOAD=0`` loads only dpc's own built-ins (used by the test suite).
+
+The manager is strict about what a plugin declares but isolates a broken plugin
+from the others. A plugin that cannot be imported, has a ``dpc_*`` function that is
+no hook (or a hook without ``@hookimpl``), whose registration hook raises or
+returns something other than its record type, or whose entry-point name is taken is
+*quarantined*: it is not registered at all, a :class:`PluginProblem` names it (its
+distribution and module, what went wrong, ``DPC_DISABLED_PLUGINS=<name>``), and the
+other plugins' types stay usable. A device name two plugins register is
+*ambiguous*: using it is an error naming both providers, other names still work.
+A ``dpc_cli_commands`` hook that raises costs only that plugin its commands
+(:meth:`PluginManager.call_each`). A lifecycle hook that raises aborts the step,
+as designed, with an error naming the plugin (:meth:`PluginManager.call_hook`).
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import inspect
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import metadata
-from types import ModuleType
+from types import ModuleType, TracebackType
 from typing import Any
 
 import pluggy
 
 from dpc import hookspecs
-from dpc.errors import PluginError
+from dpc.errors import DpcError, PluginError, PluginHookError
 from dpc.plugin import PROJECT, ControllerType, DeviceType, RegistrarType, RobotType, TrackerType
 
 ENTRY_POINT_GROUP = "dpc"
@@ -54,6 +66,34 @@ class Registered:
     provider: Provider
 
 
+@dataclass(frozen=True)
+class PluginProblem:
+    """Something wrong with one plugin, found while loading or using it.
+
+    ``quarantined`` is True when the plugin is not registered at all (it provides no
+    device type, hook or command); False when it works except for what ``what``
+    says (an ambiguous device name, its commands).
+    """
+
+    provider: Provider
+    what: str
+    hint: str
+    quarantined: bool = True
+
+    @property
+    def plugin(self) -> str:
+        """The plugin's entry-point name (what ``DPC_DISABLED_PLUGINS`` takes)."""
+        return self.provider.plugin
+
+    @property
+    def distribution(self) -> str:
+        """The distribution that installed the plugin, with its version."""
+        return f"{self.provider.distribution} {self.provider.version}".strip()
+
+    def __str__(self) -> str:
+        return f"plugin {self.provider}: {self.what}"
+
+
 class PluginManager:
     """dpc's plugin manager: loads plugins and resolves device types by kind and name."""
 
@@ -62,63 +102,63 @@ class PluginManager:
         self.pm.add_hookspecs(hookspecs)
         self.providers: dict[str, Provider] = {}
         self.disabled: list[str] = []
+        self._problems: list[PluginProblem] = []
+        self._records: dict[str, dict[str, list[DeviceType]]] = {}
         self._types: dict[str, dict[str, Registered]] | None = None
+        self._ambiguous: dict[str, dict[str, list[Registered]]] = {kind: {} for kind in KINDS}
 
     @property
     def hook(self) -> Any:
+        """pluggy's hook relay (``manager.hook.dpc_on_cycle(...)``)."""
         return self.pm.hook
+
+    @property
+    def problems(self) -> list[PluginProblem]:
+        """Every problem found so far: quarantined plugins, ambiguous device names,
+        commands that failed to install; in the order they were found."""
+        self._merged()
+        return list(self._problems)
 
     # -- loading -------------------------------------------------------------
 
-    def register(self, module: ModuleType | object, provider: Provider) -> None:
-        """Register a plugin object (normally a module) and validate its hooks."""
+    def register(self, module: ModuleType | object, provider: Provider) -> PluginProblem | None:
+        """Register a plugin object (normally a module), validate its hooks and call
+        its registration hooks. Returns None, or the problem that quarantined it."""
         if provider.plugin in self.providers:
             other = self.providers[provider.plugin]
-            raise PluginError(
-                f"plugin name {provider.plugin!r} is provided twice: by {other} and by {provider}",
-                hint="uninstall one of the two distributions or rename its entry point",
+            return self._quarantine(
+                provider,
+                f"the plugin name {provider.plugin!r} is taken by {other}",
+                "uninstall one of the two distributions or rename its entry point",
             )
-        self._check_names(module, provider)
+        bad = _check_names(module)
+        if bad is not None:
+            return self._quarantine(provider, *bad)
         try:
             self.pm.register(module, name=provider.plugin)
             self.pm.check_pending()
-        except pluggy.PluginValidationError as exc:
+        except (pluggy.PluginValidationError, ValueError) as exc:
+            if self.pm.has_plugin(provider.plugin):
+                self.pm.unregister(name=provider.plugin)
+            return self._quarantine(
+                provider, str(exc), f"hooks are {', '.join(_hook_names())}; see docs/hooks.md"
+            )
+        records, what = self._registration_records(provider.plugin)
+        if what is not None:
             self.pm.unregister(name=provider.plugin)
-            raise PluginError(
-                f"plugin {provider}: {exc}",
-                hint=f"hooks are {', '.join(sorted(_hook_names()))}; see dpc.hookspecs",
-            ) from None
+            return self._quarantine(
+                provider, what, "see docs/hooks.md for what each registration hook returns"
+            )
         self.providers[provider.plugin] = provider
+        self._records[provider.plugin] = records
         self._types = None
-
-    def _check_names(self, module: object, provider: Provider) -> None:
-        """A ``dpc_*`` function that is no hook, or a hook without ``@hookimpl``, is a
-        mistake an author would otherwise never see (pluggy ignores both)."""
-        hooks = set(_hook_names())
-        for name in dir(module):
-            obj = getattr(module, name, None)
-            if not name.startswith("dpc_") or not callable(obj) or isinstance(obj, type):
-                continue
-            marked = getattr(obj, f"{PROJECT}_impl", None) is not None
-            if name not in hooks:
-                close = difflib.get_close_matches(name, sorted(hooks), n=1)
-                maybe = f"did you mean {close[0]}? " if close else ""
-                raise PluginError(
-                    f"plugin {provider}: unknown hook {name!r}",
-                    hint=f"{maybe}hooks are {', '.join(sorted(hooks))}; see dpc.hookspecs",
-                )
-            if not marked:
-                raise PluginError(
-                    f"plugin {provider}: {name} is not marked as a hook implementation",
-                    hint="decorate it with @dpc.plugin.hookimpl",
-                )
+        return None
 
     def load_entrypoints(self) -> None:
         """Load every plugin of the ``dpc`` entry-point group, honouring
-        ``DPC_DISABLED_PLUGINS`` and ``DPC_PLUGIN_AUTOLOAD``."""
-        disabled = {
-            n.strip() for n in os.environ.get("DPC_DISABLED_PLUGINS", "").split(",") if n.strip()
-        }
+        ``DPC_DISABLED_PLUGINS`` and ``DPC_PLUGIN_AUTOLOAD``; a plugin that fails is
+        quarantined (see :attr:`problems`)."""
+        disabled = _disabled_names()
         autoload = os.environ.get("DPC_PLUGIN_AUTOLOAD", "1").strip().lower() not in {
             "0",
             "false",
@@ -127,40 +167,174 @@ class PluginManager:
         for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
             dist = ep.dist.name if ep.dist is not None else "?"
             version = ep.dist.version if ep.dist is not None else "?"
-            if ep.name in disabled:
+            if ep.name in disabled or (not autoload and dist != "dpc"):
                 self.disabled.append(ep.name)
                 continue
-            if not autoload and dist != "dpc":
-                self.disabled.append(ep.name)
-                continue
+            provider = Provider(ep.name, dist, version, ep.value)
             try:
                 module = ep.load()
             except Exception as exc:  # a broken third-party plugin must name itself
-                raise PluginError(
-                    f"plugin {ep.name!r} from {dist} {version}: cannot import {ep.value!r}: "
-                    f"{type(exc).__name__}: {exc}",
-                    hint=f"fix or uninstall it, or set DPC_DISABLED_PLUGINS={ep.name}",
-                ) from None
-            self.register(module, Provider(ep.name, dist, version, ep.value))
+                self._quarantine(
+                    provider, f"cannot import {ep.value!r}: {type(exc).__name__}: {exc}"
+                )
+                continue
+            self.register(module, provider)
 
-    def load_module(self, module_name: str, plugin: str | None = None) -> None:
-        """Register a module by import path (tests and ad-hoc plugins)."""
-        module = importlib.import_module(module_name)
-        self.register(module, Provider(plugin or module_name, "(local)", "", module_name))
+    def load_module(self, module_name: str, plugin: str | None = None) -> PluginProblem | None:
+        """Register a module by import path (tests and ad-hoc plugins); returns None or
+        the problem that quarantined it."""
+        provider = Provider(plugin or module_name, "(local)", "", module_name)
+        try:
+            module = importlib.import_module(module_name)
+        except Exception as exc:
+            return self._quarantine(
+                provider, f"cannot import {module_name!r}: {type(exc).__name__}: {exc}"
+            )
+        return self.register(module, provider)
+
+    def _quarantine(
+        self, provider: Provider, what: str, hint: str | None = None, quarantined: bool = True
+    ) -> PluginProblem:
+        """Record a problem of ``provider`` (once) and return it."""
+        switch_off = disable_hint(provider.plugin)
+        if hint is None:
+            hint = f"fix or uninstall {provider.distribution}, or switch it off: {switch_off}"
+        elif switch_off not in hint:
+            hint = f"{hint}; or switch it off: {switch_off}"
+        problem = PluginProblem(provider, what, hint, quarantined)
+        if problem not in self._problems:
+            self._problems.append(problem)
+        return problem
+
+    def _registration_records(self, plugin: str) -> tuple[dict[str, list[DeviceType]], str | None]:
+        """Call the registration hooks of one plugin: its records by kind, or what is
+        wrong with them."""
+        records: dict[str, list[DeviceType]] = {}
+        for kind, (hook_name, record_type) in KINDS.items():
+            records[kind] = []
+            for impl in getattr(self.pm.hook, hook_name).get_hookimpls():
+                if impl.plugin_name != plugin:
+                    continue
+                if impl.hookwrapper or impl.wrapper:
+                    return records, f"{hook_name} is a hook wrapper; registration hooks cannot be"
+                try:
+                    result = impl.function()
+                except Exception as exc:
+                    return records, f"hook {hook_name} raised {type(exc).__name__}: {exc}"
+                if result is None:
+                    continue
+                if not isinstance(result, list | tuple):
+                    return records, (
+                        f"{hook_name} returned {type(result).__name__}, "
+                        f"expected a list of {record_type.__name__}"
+                    )
+                for record in result:
+                    if not isinstance(record, record_type):
+                        return records, (
+                            f"{hook_name} returned a {type(record).__name__} "
+                            f"({_short(record)}), expected {record_type.__name__}"
+                        )
+                    if any(r.name == record.name for r in records[kind]):
+                        return records, f"{hook_name} returned {kind} {record.name!r} twice"
+                    records[kind].append(record)
+        return records, None
+
+    # -- calling hooks -------------------------------------------------------------
+
+    def provider_of(self, plugin: str) -> Provider:
+        """The provider of a registered plugin (a placeholder for an unknown one)."""
+        return self.providers.get(plugin) or Provider(plugin, "?", "?", "?")
+
+    def call_each(
+        self, hook_name: str, only: str | None = None, **kwargs: Any
+    ) -> list[PluginProblem]:
+        """Call every implementation of ``hook_name`` (or only plugin ``only``'s) on its
+        own, in pluggy's order: one that raises is recorded as a problem of its plugin
+        (which stays registered) and the others still run. Returns the problems of
+        this call."""
+        found: list[PluginProblem] = []
+        for impl in reversed(getattr(self.pm.hook, hook_name).get_hookimpls()):
+            if only is not None and impl.plugin_name != only:
+                continue
+            provider = self.provider_of(impl.plugin_name)
+            if impl.hookwrapper or impl.wrapper:
+                what = f"{hook_name} is a hook wrapper, which dpc calls plugin by plugin: ignored"
+                found.append(self._quarantine(provider, what, None, quarantined=False))
+                continue
+            try:
+                impl.function(*(kwargs[name] for name in impl.argnames))
+            except Exception as exc:
+                what = f"hook {hook_name} raised {type(exc).__name__}: {exc}"
+                found.append(self._quarantine(provider, what, None, quarantined=False))
+        return found
+
+    def call_hook(self, hook_name: str, **kwargs: Any) -> None:
+        """Call a lifecycle hook (all implementations, through pluggy). An exception
+        still propagates (it aborts the step, by design) but names the plugin whose
+        implementation raised it: a :class:`DpcError` keeps its type with the plugin
+        added to its message; any other exception becomes :class:`PluginHookError`."""
+        caller = getattr(self.pm.hook, hook_name)
+        try:
+            caller(**kwargs)
+        except DpcError as exc:
+            who = self._culprit(caller.get_hookimpls(), exc.__traceback__)
+            _add_origin(exc, f"raised by {hook_name} of plugin {who}")
+            raise
+        except Exception as exc:
+            who = self._culprit(caller.get_hookimpls(), exc.__traceback__)
+            plugin = who.plugin if isinstance(who, Provider) else "<name>"
+            raise PluginHookError(
+                f"{hook_name} of plugin {who} raised {type(exc).__name__}: {exc}",
+                hint=f"a bug in that plugin: report it to its authors, or switch it off: "
+                f"{disable_hint(plugin)}",
+            ) from exc
+
+    def _culprit(self, impls: list[Any], tb: TracebackType | None) -> Provider | str:
+        """The plugin whose implementation (among ``impls``) is innermost in ``tb``."""
+        codes: dict[Any, str] = {}
+        for impl in impls:
+            function = inspect.unwrap(getattr(impl.function, "__func__", impl.function))
+            code = getattr(function, "__code__", None)
+            if code is not None:
+                codes[code] = impl.plugin_name
+        found: str | None = None
+        while tb is not None:
+            found = codes.get(tb.tb_frame.f_code, found)
+            tb = tb.tb_next
+        if found is None:
+            if len(impls) == 1:
+                return self.provider_of(impls[0].plugin_name)
+            names = ", ".join(str(self.provider_of(i.plugin_name)) for i in impls)
+            return f"(one of {names})"
+        return self.provider_of(found)
 
     # -- device types ------------------------------------------------------------
 
     def types(self, kind: str) -> dict[str, Registered]:
-        """All registered device types of ``kind`` ("tracker", "robot", ...), by name."""
-        if self._types is None:
-            self._types = self._collect()
-        return self._types[kind]
+        """All usable device types of ``kind`` ("tracker", "robot", ...), by name
+        (an ambiguous name is left out: see :meth:`get`)."""
+        return self._merged()[kind]
+
+    def ambiguous(self, kind: str) -> dict[str, list[Registered]]:
+        """Device names of ``kind`` that more than one plugin registers, with every provider."""
+        self._merged()
+        return self._ambiguous[kind]
 
     def get(self, kind: str, name: str) -> Registered:
-        """The device type ``name`` of ``kind``; PluginError with close matches if unknown."""
+        """The device type ``name`` of ``kind``. PluginError if it is ambiguous (naming
+        every provider) or unknown (with close matches, and the quarantined plugins
+        that might have provided it)."""
         known = self.types(kind)
         if name in known:
             return known[name]
+        clash = self._ambiguous[kind].get(name)
+        if clash:
+            providers = " and by ".join(str(r.provider) for r in clash)
+            raise PluginError(
+                f"{kind} plugin {name!r} is ambiguous: it is registered by {providers}",
+                hint="switch one of them off: "
+                + " or ".join(disable_hint(r.provider.plugin) for r in clash[1:] + clash[:1]),
+            )
         close = difflib.get_close_matches(name, list(known), n=3)
         hint = (
             f"did you mean {' or '.join(repr(c) for c in close)}?"
@@ -169,40 +343,98 @@ class PluginManager:
                 f"installed {kind}s: {', '.join(sorted(known)) or 'none'}; `dpc plugins` lists them"
             )
         )
-        raise PluginError(f"unknown {kind} plugin {name!r}", hint=hint)
+        message = f"unknown {kind} plugin {name!r}"
+        broken = [p for p in self._problems if p.quarantined]
+        if broken:
+            likely = sorted(broken, key=lambda p: name not in p.plugin and name not in p.module)
+            message += (
+                f" ({len(broken)} plugin{'s' if len(broken) > 1 else ''} failed to load and "
+                f"might provide it: " + "; ".join(str(p) for p in likely) + ")"
+            )
+        raise PluginError(message, hint=hint)
 
-    def _collect(self) -> dict[str, dict[str, Registered]]:
+    def _merged(self) -> dict[str, dict[str, Registered]]:
+        """The registered records of every plugin, by kind and name; records the
+        names two plugins register as ambiguous (and as problems)."""
+        if self._types is not None:
+            return self._types
         out: dict[str, dict[str, Registered]] = {kind: {} for kind in KINDS}
-        for kind, (hook_name, record_type) in KINDS.items():
-            caller = getattr(self.pm.hook, hook_name)
-            for impl in caller.get_hookimpls():
-                provider = self.providers.get(impl.plugin_name) or Provider(
-                    impl.plugin_name, "?", "?", "?"
-                )
-                try:
-                    records = impl.function()
-                except Exception as exc:
-                    raise PluginError(
-                        f"plugin {provider}: hook {hook_name} raised {type(exc).__name__}: {exc}"
-                    ) from None
-                for record in records or []:
-                    if not isinstance(record, record_type):
-                        raise PluginError(
-                            f"plugin {provider}: {hook_name} returned {type(record).__name__}, "
-                            f"expected {record_type.__name__}"
-                        )
-                    if record.name in out[kind]:
-                        first = out[kind][record.name].provider
-                        raise PluginError(
-                            f"{kind} {record.name!r} is registered twice: by {first} and by {provider}",
-                            hint=f"disable one with DPC_DISABLED_PLUGINS={provider.plugin}",
-                        )
-                    out[kind][record.name] = Registered(record, provider)
+        ambiguous: dict[str, dict[str, list[Registered]]] = {kind: {} for kind in KINDS}
+        for plugin, provider in self.providers.items():
+            for kind, records in self._records[plugin].items():
+                for record in records:
+                    reg = Registered(record, provider)
+                    if record.name in ambiguous[kind]:
+                        ambiguous[kind][record.name].append(reg)
+                    elif record.name in out[kind]:
+                        ambiguous[kind][record.name] = [out[kind].pop(record.name), reg]
+                    else:
+                        out[kind][record.name] = reg
+        for kind, names in ambiguous.items():
+            for name, regs in names.items():
+                first = regs[0].provider
+                for reg in regs[1:]:
+                    self._quarantine(
+                        reg.provider,
+                        f"registers {kind} {name!r}, which {first} registers too: the name is "
+                        f"ambiguous and recipes cannot use it",
+                        f"switch one of them off: {disable_hint(reg.provider.plugin)} "
+                        f"or {disable_hint(first.plugin)}",
+                        quarantined=False,
+                    )
+        self._types, self._ambiguous = out, ambiguous
         return out
 
 
+def _check_names(module: object) -> tuple[str, str] | None:
+    """(what, hint) for a ``dpc_*`` function that is no hook, or a hook without
+    ``@hookimpl`` — mistakes an author would otherwise never see (pluggy ignores
+    both); None if there is none."""
+    hooks = set(_hook_names())
+    for name in dir(module):
+        obj = getattr(module, name, None)
+        if not name.startswith("dpc_") or not callable(obj) or isinstance(obj, type):
+            continue
+        if name not in hooks:
+            close = difflib.get_close_matches(name, sorted(hooks), n=1)
+            maybe = f"did you mean {close[0]}? " if close else ""
+            return (
+                f"unknown hook {name!r}",
+                f"{maybe}hooks are {', '.join(sorted(hooks))}; see docs/hooks.md",
+            )
+        if getattr(obj, f"{PROJECT}_impl", None) is None:
+            return (
+                f"{name} is not marked as a hook implementation",
+                "decorate it with @dpc.plugin.hookimpl",
+            )
+    return None
+
+
+def _add_origin(exc: DpcError, origin: str) -> None:
+    """Append ``(origin)`` to a DpcError's message (and an AbortError's reason)."""
+    exc.message = f"{exc.message} ({origin})"
+    exc.args = (exc.message, *exc.args[1:])
+    if hasattr(exc, "reason"):
+        exc.reason = exc.message
+
+
+def _short(value: object, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def _hook_names() -> list[str]:
-    return [n for n in dir(hookspecs) if n.startswith("dpc_")]
+    return sorted(n for n in dir(hookspecs) if n.startswith("dpc_"))
+
+
+def _disabled_names() -> list[str]:
+    return [n.strip() for n in os.environ.get("DPC_DISABLED_PLUGINS", "").split(",") if n.strip()]
+
+
+def disable_hint(plugin: str, disabled: Iterable[str] | None = None) -> str:
+    """``DPC_DISABLED_PLUGINS=...`` that switches ``plugin`` off, keeping those already off."""
+    names = [n for n in (_disabled_names() if disabled is None else disabled) if n != plugin]
+    return f"DPC_DISABLED_PLUGINS={','.join([*names, plugin])}"
 
 
 _MANAGER: PluginManager | None = None

@@ -491,42 +491,52 @@ def test_enabled_plugins_provide_the_builtins() -> None:
     assert m.get("robot", "sim").provider.module == "dpc_sim.plugin"
 
 
-def test_duplicate_device_name_is_refused_naming_both_providers(
+def test_duplicate_device_name_is_ambiguous_naming_both_providers(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    """Was: the clash made every device type unusable; now only the name is."""
     monkeypatch.syspath_prepend(str(DATA / "plugins"))
     m = _manager()
-    m.load_module("dup_tracker_plugin", plugin="dup_tracker")
+    assert m.load_module("dup_tracker_plugin", plugin="dup_tracker") is None  # it loads
+    assert "sim" not in m.types("tracker") and "sim" in m.types("robot")  # other names work
+    assert [r.provider.plugin for r in m.ambiguous("tracker")["sim"]] == ["sim", "dup_tracker"]
     with pytest.raises(PluginError) as info:
-        m.types("tracker")
+        m.get("tracker", "sim")
     msg = info.value.message
-    assert "tracker 'sim' is registered twice" in msg
+    assert "tracker plugin 'sim' is ambiguous" in msg
     assert "sim (dpc" in msg and "module dpc_sim.plugin" in msg  # the first provider
     assert "dup_tracker ((local)" in msg and "dup_tracker_plugin" in msg  # the second
     assert "DPC_DISABLED_PLUGINS=dup_tracker" in info.value.hint
+    # the clash is a problem of the plugin that came second, which stays loaded
+    (problem,) = m.problems
+    assert (problem.plugin, problem.quarantined) == ("dup_tracker", False)
+    assert "registers tracker 'sim'" in problem.what and "ambiguous" in problem.what
     # loading a recipe with this manager fails cleanly (exit 2), naming the clash
-    with pytest.raises(RecipeError, match="registered twice") as rinfo:
+    with pytest.raises(RecipeError, match="ambiguous") as rinfo:
         load_recipe(recipe("moving_cube_pose"), manager=m)
     assert rinfo.value.exit_code == 2
 
 
 def test_plugin_name_registered_twice_is_refused() -> None:
     m = _manager()
-    with pytest.raises(PluginError, match="plugin name 'sim' is provided twice"):
-        m.register(object(), Provider("sim", "other-dist", "9", "other.module"))
+    problem = m.register(object(), Provider("sim", "other-dist", "9", "other.module"))
+    assert problem is not None and problem.quarantined
+    assert "plugin name 'sim' is taken by sim (dpc" in problem.what
+    assert problem.distribution == "other-dist 9" and "DPC_DISABLED_PLUGINS=sim" in problem.hint
+    assert m.providers["sim"].distribution == "dpc"  # the first one stays
+    assert problem in m.problems
 
 
 def test_misspelled_hook_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.syspath_prepend(str(DATA / "plugins"))
     m = _manager()
-    with pytest.raises(PluginError) as info:
-        m.load_module("typo_hook_plugin", plugin="typo")
-    err = info.value
-    assert err.exit_code == 2
-    assert "unknown hook 'dpc_trackerz'" in err.message and "typo" in err.message
-    assert "dpc_trackers" in err.hint  # the hint lists the real hook names
+    problem = m.load_module("typo_hook_plugin", plugin="typo")
+    assert problem is not None and problem.quarantined
+    assert "unknown hook 'dpc_trackerz'" in problem.what and problem.plugin == "typo"
+    assert "dpc_trackers" in problem.hint  # the hint lists the real hook names
+    assert "DPC_DISABLED_PLUGINS=typo" in problem.hint
     # the manager is left usable, without the refused plugin
-    assert "typo" not in m.providers
+    assert "typo" not in m.providers and not m.pm.has_plugin("typo")
     assert "typo_tracker" not in m.types("tracker") and "sim" in m.types("tracker")
     assert "typo_hook_plugin" in sys.modules
 

@@ -44,18 +44,19 @@ in rounds after the first only `insert` and `servo` steps run again. A plugin's
 """
 
 
-def _type_name(annotation: Any) -> str:
+def type_name(annotation: Any) -> str:
+    """A reader's name of a type annotation ("number", "list of string", "a \\| b")."""
     origin = get_origin(annotation)
     if origin is Literal:
         return " \\| ".join(json.dumps(a) for a in get_args(annotation))
     if origin in (Union, types.UnionType):
-        return " \\| ".join(_type_name(a) for a in get_args(annotation))
+        return " \\| ".join(type_name(a) for a in get_args(annotation))
     if origin is tuple:
         args = get_args(annotation)
         return f"[{len(args)} numbers]" if all(a is float for a in args) else "tuple"
     if origin is list:
         (arg,) = get_args(annotation) or (Any,)
-        return f"list of {_type_name(arg)}"
+        return f"list of {type_name(arg)}"
     if origin is dict:
         return "mapping"
     if annotation is type(None):
@@ -65,11 +66,12 @@ def _type_name(annotation: Any) -> str:
             annotation.__name__, annotation.__name__
         )
     if getattr(annotation, "__metadata__", None) is not None:  # Annotated
-        return _type_name(get_args(annotation)[0])
+        return type_name(get_args(annotation)[0])
     return str(annotation).replace("typing.", "")
 
 
-def _default(field: Any) -> str:
+def default_text(field: Any) -> str:
+    """A pydantic field's default as the reference shows it (JSON, or **required**)."""
     if field.default is PydanticUndefined and field.default_factory is None:
         return "**required**"
     if field.default_factory is not None:
@@ -98,7 +100,7 @@ def recipe_reference_markdown() -> str:
         for name, field in model.model_fields.items():
             desc = (field.description or "").replace("|", "\\|").replace("\n", " ")
             out.append(
-                f"| `{name}` | {_type_name(field.annotation)} | {_default(field)} | {desc} |"
+                f"| `{name}` | {type_name(field.annotation)} | {default_text(field)} | {desc} |"
             )
     out.append("")
     return "\n".join(out)
