@@ -13,6 +13,7 @@ error), and the job's ``dpc_on_cycle`` hook sees it.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from abc import ABC, abstractmethod
@@ -136,6 +137,14 @@ class _Abort(Exception):
         self.reason = reason
 
 
+@functools.cache
+def _t_quantile(confidence: float, dof: int) -> float:
+    """One-sided Student-t quantile (scipy, cached: the loop asks for a few values)."""
+    from scipy.stats import t
+
+    return float(t.ppf(confidence, max(dof, 1)))
+
+
 def _grown(window, kind: str, length: int):
     """A longer window holding the frames of ``window`` (oldest first)."""
     out = make_window(kind, length)
@@ -247,7 +256,8 @@ class CorrectionLoop:
                 if part_w is not None:
                     self._add_part(part_w, frame.pose(s.part_model), frame.timestamp)
                 frames_since += 1
-                if not tool_w.full:
+                early = fine and s.filter.early_decision > 0
+                if not tool_w.full and not (early and tool_w.count >= window_n):
                     continue
                 if (
                     s.wait.strategy == "fixed"
@@ -267,12 +277,9 @@ class CorrectionLoop:
                 if not np.all(np.isfinite(err_vec)):
                     raise _Abort("non-finite pose error (NaN in the filtered measurement)")
                 margin = self._noise_margin(tool_w, part_w)
-                in_tol = self._within(err_vec, tol.position_mm, tol.orientation_deg, margin)
-                in_goal = self._within(
-                    err_vec,
+                goal = (
                     tol.goal_position_mm or tol.position_mm,
                     tol.goal_orientation_deg or tol.orientation_deg,
-                    margin,
                 )
                 near = self._within(err_vec, 2 * tol.position_mm, 2 * tol.orientation_deg, 0.0)
                 if near and s.filter.fine_window and tool_w.length < s.filter.fine_window:
@@ -280,7 +287,19 @@ class CorrectionLoop:
                     # (keeping its frames) and decide on the longer average
                     fine = True
                     tool_w = _grown(tool_w, s.filter.kind, s.filter.fine_window)
-                    continue
+                    if s.filter.early_decision <= 0 or tool_w.full:
+                        continue
+                if fine and s.filter.early_decision > 0 and not tool_w.full:
+                    # sequential decision: clearly inside or clearly outside the band
+                    se = self._margins(tool_w, part_w, s.filter.early_decision)
+                    in_tol = self._within_se(err_vec, tol.position_mm, tol.orientation_deg, se)
+                    outside = self._outside_se(err_vec, tol.position_mm, tol.orientation_deg, se)
+                    if not in_tol and not outside:
+                        continue  # undecided: one more frame
+                    in_goal = self._within_se(err_vec, *goal, se)
+                else:
+                    in_tol = self._within(err_vec, tol.position_mm, tol.orientation_deg, margin)
+                    in_goal = self._within(err_vec, *goal, margin)
                 compute = time.perf_counter() - c0
 
                 now = self.clock.now()
@@ -392,6 +411,32 @@ class CorrectionLoop:
         if part_w is not None and part_w.count >= 2:
             var = var + np.square(part_w.spread_mm()) / part_w.count
         return k * float(np.sqrt(np.max(var)))
+
+    @staticmethod
+    def _margins(tool_w, part_w, confidence: float) -> np.ndarray:
+        """Per-axis margins (mm ×3, deg ×3) of a one-sided Student-t test on the window
+        means: t(confidence, n − 1) · standard error, tool and part noise combined."""
+        n = tool_w.count
+        var = np.concatenate([np.square(tool_w.spread_mm()), np.square(tool_w.spread_deg())]) / n
+        if part_w is not None and part_w.count >= 2:
+            var = (
+                var
+                + np.concatenate([np.square(part_w.spread_mm()), np.square(part_w.spread_deg())])
+                / part_w.count
+            )
+        return _t_quantile(confidence, n - 1) * np.sqrt(var)
+
+    def _within_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
+        a = np.abs(err) + m
+        if self.settings.position_only:
+            return bool(np.all(a[:3] <= tol_mm))
+        return bool(np.all(a[:3] <= tol_mm) and np.all(a[3:] <= tol_deg))
+
+    def _outside_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
+        a = np.abs(err) - m
+        if self.settings.position_only:
+            return bool(np.any(a[:3] > tol_mm))
+        return bool(np.any(a[:3] > tol_mm) or np.any(a[3:] > tol_deg))
 
     def _within(self, err: np.ndarray, tol_mm: float, tol_deg: float, margin_mm: float) -> bool:
         pos_ok = bool(np.all(np.abs(err[:3]) + margin_mm <= tol_mm))

@@ -44,11 +44,22 @@ class DeviceContext:
     def build(self, kind: str, ref: Any) -> Any:
         """Another device of ``kind`` ("controller", ...) from a plugin reference
         ``{plugin, config}``, validated and built by the job's plugin manager."""
-        if self.builder is None:
-            from dpc.errors import ConfigError
+        if self.builder is not None:
+            return self.builder(kind, ref)
+        # outside a job (tests, conformance checks): the process-wide plugin manager
+        from pydantic import ValidationError
 
-            raise ConfigError(f"cannot build a {kind} here: this context has no job builder")
-        return self.builder(kind, ref)
+        from dpc.errors import ConfigError
+        from dpc.manager import get_manager
+        from dpc.recipe.schema import PluginRef
+
+        ref = ref if isinstance(ref, PluginRef) else PluginRef.model_validate(ref)
+        registered = get_manager().get(kind, ref.plugin)
+        try:
+            config = registered.type.config.model_validate(ref.config)
+        except ValidationError as exc:
+            raise ConfigError(f"{kind} plugin {ref.plugin!r}: invalid config: {exc}") from None
+        return registered.type.factory(config, self)
 
     def shared(self, key: str, factory: Callable[[], Any]) -> Any:
         """The per-job object under ``key``, created by ``factory()`` on first use."""

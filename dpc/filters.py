@@ -195,6 +195,19 @@ class PoseWindow:
             return np.full(3, math.inf)
         return np.std(self._poses[: self._count, :3, 3], axis=0, ddof=1)
 
+    def spread_deg(self) -> np.ndarray:
+        """Sample standard deviation (ddof = 1) of the orientations about their mean,
+        (3,) degrees (small-angle rotation vectors); infinity with one sample."""
+        self._require("spread_deg")
+        if self._count < 2:
+            return np.full(3, math.inf)
+        R = self._poses[: self._count, :3, :3]
+        d = R @ R.mean(axis=0).T  # near identity: the chordal mean is close enough here
+        v = 0.5 * np.stack(
+            [d[:, 2, 1] - d[:, 1, 2], d[:, 0, 2] - d[:, 2, 0], d[:, 1, 0] - d[:, 0, 1]], 1
+        )
+        return np.degrees(np.std(v, axis=0, ddof=1))
+
     def __repr__(self) -> str:
         return f"PoseWindow(kind={self._kind!r}, length={self._length}, count={self._count})"
 

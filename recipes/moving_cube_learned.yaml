@@ -20,9 +20,12 @@ devices:
     plugin: sim
     config:
       part_motion:
-        step_between_holes_mm: 3.0     # the operator nudges the cube between holes
-        step_between_holes_deg: 0.4
-        drift_mm_s: [0.002, -0.002, 0.0]  # and it creeps (10 mm/h)
+        # the cube creeps (10 mm/h) and turns slowly; the learned corrections follow it.
+        # (With the operator nudging it at every approach, as in moving_cube_pose, the
+        # step happens after the start is aimed and must be corrected every round:
+        # learning cannot remove that part — see benchmarks/bench_learned.py.)
+        drift_mm_s: [0.002, -0.002, 0.0]
+        drift_deg_s: 0.001
   robot:
     plugin: sim
 
@@ -42,6 +45,7 @@ filter:
   window: 4          # short window while far from the target
   fine_window: 16    # near the target decide on a long window: the tracker noise averages down
   part_window: 60    # the cube is still most of the time; restarts when it jumps
+  early_decision: 0.95  # decide on the fine window as soon as the mean is clearly in or out (t-test)
 wait:
   strategy: until_consumed
   settle_frames: 0

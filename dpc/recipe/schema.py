@@ -97,6 +97,14 @@ class FilterSpec(Strict):
         gt=0,
         description="a part sample this far from its window mean restarts the window (mm)",
     )
+    early_decision: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="confidence (e.g. 0.95) of a sequential decision on the fine window: from `window` "
+        "frames on, decide as soon as the mean is inside the band, or outside it, by a Student-t "
+        "margin of that one-sided confidence; 0: always fill the fine window",
+    )
 
 
 class WaitSpec(Strict):

@@ -149,6 +149,25 @@ def _hole_row(h: Mapping[str, Any]) -> list[str]:
     ]
 
 
+def _round_line(holes: list[Mapping[str, Any]]) -> str:
+    """The figures of one round under its table."""
+    inserted = [h for h in holes if h.get("status") == "inserted"]
+    stats = summary_stats(_num(h.get("time_to_tolerance_s")) for h in inserted)
+    out = f"  inserted {len(inserted)}/{len(holes)}"
+    if stats["median"] is not None:
+        out += f", time to tolerance median {stats['median']:.2f} s (max {stats['max']:.2f} s)"
+    starts = [
+        (h.get("learned") or {}).get("start")
+        for h in holes
+        if isinstance(h.get("learned"), Mapping)
+    ]
+    if starts:
+        out += f", learned starts {starts.count('learned')}/{len(holes)}" + (
+            f" ({starts.count('discarded')} discarded)" if "discarded" in starts else ""
+        )
+    return out
+
+
 def format_summary(report: Mapping[str, Any]) -> str:
     """A fixed-width text summary of a report (as :func:`load_report` returns it).
 
@@ -187,6 +206,7 @@ def format_summary(report: Mapping[str, Any]) -> str:
         lines.append(f"round {rnd.get('round', '?')}")
         if rholes:
             lines.extend(_table(_HEADER, [_hole_row(h) for h in rholes], _RIGHT))
+            lines.append(_round_line(rholes))
         else:
             lines.append("  (no holes finished)")
 

@@ -77,6 +77,23 @@ def write_json_atomic(path: Path, data: Any) -> None:
         raise
 
 
+def round_stats(holes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Figures of one round from its hole entries: holes inserted of total, time to
+    tolerance (median, p95, max, s) of the inserted ones, and how many holes started
+    from a learned pose (``learned_starts``) or discarded one (``learned_discarded``)."""
+    from dpc.report.metrics import summary_stats
+
+    inserted = [h for h in holes if h.get("status") == "inserted"]
+    starts = [(h.get("learned") or {}).get("start") for h in holes]
+    return {
+        "holes": len(holes),
+        "inserted": len(inserted),
+        "time_to_tolerance_s": summary_stats(h.get("time_to_tolerance_s") for h in inserted),
+        "learned_starts": starts.count("learned"),
+        "learned_discarded": starts.count("discarded"),
+    }
+
+
 def error_text(exc: BaseException) -> str:
     """The text a report gives for an exception: a DpcError's own message, else
     ``Type: message``."""
@@ -337,7 +354,10 @@ class RunReport:
                 "inserted": sum(1 for h in self.holes if h.status == "inserted"),
                 "time_to_tolerance_s": summary_stats(times),
             },
-            "rounds": [{"round": r, "holes": holes} for r, holes in sorted(rounds.items())],
+            "rounds": [
+                {"round": r, "holes": holes, "stats": round_stats(holes)}
+                for r, holes in sorted(rounds.items())
+            ],
             "plots": [self._rel(p) for p in self._plots],
             "log": LOG_FILE,
             "meta": self.meta,
