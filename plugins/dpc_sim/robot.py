@@ -129,6 +129,15 @@ class SimRobotConfig(BaseModel):
     jog_s: float = Field(
         5.0, ge=0.0, description="time an operator takes to jog to a teaching target (s)"
     )
+    joint_offset_deg: Joints = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        description="a change of the real joint zeros J1..J6 (deg) the controller does not know "
+        "(a crash, an encoder swap): injects drift that learned poses and taught frames miss",
+    )
+    joint_drift_deg_per_h: Joints = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        description="thermal creep of the real joint zeros J1..J6 (deg per hour of job clock)",
+    )
     start_joints_deg: Joints = Field(
         (0.0, 0.0, 0.0, 0.0, -90.0, 0.0),
         description="joint angles J1..J6 (deg) at start; default: upper arm vertical, tool down",
@@ -248,6 +257,11 @@ class SimRobot:
         self._tcp_inv = invert(self._tcp)
         self._true_tcp = pose_from_xyzwpr(config.true_tcp)
 
+        shift = np.asarray(config.joint_offset_deg, dtype=float)
+        rate = np.asarray(config.joint_drift_deg_per_h, dtype=float) / 3600.0
+        drifting = bool(shift.any() or rate.any())
+        self._joint_shift: np.ndarray | None = shift if drifting else None
+        self._joint_rate: np.ndarray | None = rate if drifting else None
         self._q = np.asarray(config.start_joints_deg, dtype=float)
         self._cmd = self._world2uframe @ self.nominal.flange2world(self._q) @ self._tcp
         self._q_valid = True
@@ -435,6 +449,10 @@ class SimRobot:
                 hint="kinds: tip_on_point, hole_approach",
             )
         q1 = self.true.ik_unwound(tool2world @ invert(self._true_tcp), self.joints())
+        if self._joint_shift is not None:  # the real joint zeros moved: the operator sees it
+            q1 = q1 - (
+                self._joint_shift + self._joint_rate * (self.clock.now() + self.config.jog_s)
+            )
         cmd1 = self._world2uframe @ self.nominal.flange2world(q1) @ self._tcp
         self._run_motion("jog", cmd1, q1, np.zeros(3), linear=False, duration_s=self.config.jog_s)
 
@@ -496,7 +514,7 @@ class SimRobot:
             _, q, settle = self._motion_state(m, need_cmd=False)
             return self._true_flange_at(q, settle)
         q = self.joints()
-        if self._true_flange is None:
+        if self._true_flange is None or (self._joint_rate is not None and self._joint_rate.any()):
             self._true_flange = self._true_flange_at(q, self._settle)
         return self._true_flange.copy()
 
@@ -507,6 +525,16 @@ class SimRobot:
     def true_tool2uframe(self) -> np.ndarray:
         """The real tool pose in the user frame as realised in the cell (mm)."""
         return self._world2uframe @ self.true_tool2world()
+
+    @property
+    def identity(self) -> str:
+        """Which arm this is, for learned poses: the simulated M-20iA with these kinematic
+        errors (a serial number on a real robot). Another seed is another robot."""
+        import hashlib
+        import json
+
+        text = json.dumps(self.errors.as_dict(), sort_keys=True)
+        return f"sim-m20ia-{hashlib.sha256(text.encode()).hexdigest()[:10]}"
 
     @property
     def tracking(self) -> bool:
@@ -585,6 +613,8 @@ class SimRobot:
         return cmd, q, settle
 
     def _true_flange_at(self, q: np.ndarray, settle: np.ndarray) -> np.ndarray:
+        if self._joint_shift is not None:
+            q = q + self._joint_shift + self._joint_rate * self.clock.now()
         T = self.true.flange2world(q)
         T[:3, 3] += settle
         return T
