@@ -670,6 +670,7 @@ class Job:
         recall: Recall | None = learner.recall(key, start)
         assert self.uframe2sensor is not None
         aimed2sensor = self.uframe2sensor @ start
+        position_only = loop.settings.position_only
         info: dict[str, Any] = {"start": "nominal"}
         outcome: LoopResult | None = None
         if recall is not None:
@@ -683,7 +684,7 @@ class Job:
                 assert self.uframe2sensor is not None
                 err = uframe_error(tool2sensor, aimed2sensor, self.uframe2sensor)
                 pos = max(abs(err.x), abs(err.y), abs(err.z))
-                rot = max(abs(err.w), abs(err.p), abs(err.r))
+                rot = 0.0 if position_only else max(abs(err.w), abs(err.p), abs(err.r))
                 if pos > r.max_error_mm or rot > r.max_error_deg:
                     return (
                         f"learned start off by {pos:.3f} mm / {rot:.3f}° "
@@ -722,10 +723,14 @@ class Job:
             assert self.uframe2sensor is not None
             nominal = invert(self.uframe2sensor) @ outcome.final_desired2sensor
             assert outcome.final_error_measured is not None
-            corrected = apply_correction(
-                self.robot.pose(), Correction(*outcome.final_error_measured.as_array())
-            )
-            learner.learn(key, nominal, corrected)
+            pending = self.robot.pending()
+            commanded = apply_correction(self.robot.pose(), pending)
+            if pending.position_mm < 1e-6 and pending.orientation_deg < 1e-6:
+                # the last estimate saw the robot at rest here: its residual is real
+                commanded = apply_correction(
+                    commanded, Correction(*outcome.final_error_measured.as_array())
+                )
+            learner.learn(key, nominal, commanded)
         notes = self._learner_notes(learner)
         if notes:
             info["notes"] = notes
