@@ -336,8 +336,9 @@ def matrix_from_angles(eta_deg: float, theta_deg: float, phi_deg: float) -> np.n
 def angles_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
     """DTrack's η, θ, φ (deg) of a rotation (inverse of :func:`matrix_from_angles`;
     θ in ±90°, η and φ in ±180°)."""
-    theta = math.asin(max(-1.0, min(1.0, float(R[0, 2]))))
-    if abs(R[0, 2]) < 1.0 - 1e-12:
+    cos_theta = math.hypot(float(R[0, 0]), float(R[0, 1]))
+    theta = math.atan2(float(R[0, 2]), cos_theta)  # precise also near ±90°
+    if cos_theta > 1e-12:
         eta = math.atan2(-float(R[0, 1]), float(R[0, 0]))
         phi = math.atan2(-float(R[1, 2]), float(R[2, 2]))
     else:  # gimbal lock: only φ ± η is defined; put it all in η

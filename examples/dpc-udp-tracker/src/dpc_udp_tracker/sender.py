@@ -141,18 +141,17 @@ def serialise(robot: Any, lock: CellLock) -> None:
 
 class SimCell:
     """The true ``model2sensor`` poses (mm) of the tool and the part of the job's
-    simulated cell, placed by a ``sim`` tracker built from ``cell`` (its config keys)."""
+    simulated cell, placed by a ``sim`` tracker built from ``cell`` (its config keys).
+
+    The job builds its robot before its tracker, so the ``sim`` robot is normally in
+    the world already; :meth:`require_robot` (called when the tracker connects) says
+    clearly when the recipe has none.
+    """
 
     def __init__(self, context: Any, cell: dict[str, Any]) -> None:
         from dpc.manager import get_manager
         from pydantic import ValidationError
 
-        world = context.resources.get(WORLD_KEY)
-        if world is None or getattr(world, "robot", None) is None:
-            raise ConfigError(
-                "udp_tracker sender: it serves the job's simulated cell, but the recipe has no `sim` robot",
-                hint="use `robot: {plugin: sim}`, or remove `sender` and point DTrack at this computer",
-            )
         if context.part is None:
             raise ConfigError("udp_tracker sender: the simulated cell needs the recipe's part")
         registered = get_manager().get("tracker", "sim")
@@ -165,12 +164,27 @@ class SimCell:
             )
             raise ConfigError(f"udp_tracker sender.cell: {problems}") from None
         self.clock: Clock = context.clock
-        self.world = world
         self.tool_model: str = sim_config.tool_model
         self.part_model: str = sim_config.part_model
-        self._sim = registered.type.factory(sim_config, context)  # places the part and sensor
+        # joins (or starts) the job's world and places the part and the sensor in it
+        self._sim = registered.type.factory(sim_config, context)
+        self.world = context.resources[WORLD_KEY]
         self.lock = CellLock()
-        serialise(world.robot, self.lock)
+        self.serialise()
+
+    def serialise(self) -> None:
+        """Put the world's robot (once there is one) under the cell lock."""
+        if self.world.robot is not None:
+            serialise(self.world.robot, self.lock)
+
+    def require_robot(self) -> None:
+        """ConfigError unless the world has a robot (the recipe's ``sim`` robot)."""
+        if self.world.robot is None:
+            raise ConfigError(
+                "udp_tracker sender: it serves the job's simulated cell, but the recipe has no `sim` robot",
+                hint="use `robot: {plugin: sim}`, or remove `sender` and point DTrack at this computer",
+            )
+        self.serialise()
 
     @property
     def models(self) -> list[str]:
@@ -178,6 +192,7 @@ class SimCell:
 
     def sample(self) -> tuple[float, dict[str, np.ndarray]]:
         """``(t, {model: model2sensor})``: the true poses at clock time ``t`` (s)."""
+        self.serialise()
         with self.lock:
             return self.clock.now(), self._sim.true_poses()
 
@@ -365,6 +380,7 @@ class LoopbackUdpTracker(UdpTracker):
     def connect(self) -> None:
         if self._sock is not None:
             return
+        self.cell.require_robot()
         super().connect()
         assert self.port is not None
         self.sender.start(self.config.host, self.port)
