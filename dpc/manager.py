@@ -146,9 +146,7 @@ class PluginManager:
         records, what = self._registration_records(provider.plugin)
         if what is not None:
             self.pm.unregister(name=provider.plugin)
-            return self._quarantine(
-                provider, what, "see docs/hooks.md for what each registration hook returns"
-            )
+            return self._quarantine(provider, what)
         self.providers[provider.plugin] = provider
         self._records[provider.plugin] = records
         self._types = None
