@@ -94,6 +94,24 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="print the summary table of a run")
     rep.add_argument("directory", type=Path)
 
+    new = sub.add_parser(
+        "new-plugin",
+        help="write a ready plugin project (entry point, config schema, device, conformance tests)",
+        description="Write a plugin project providing one device: pip install -e it and `dpc "
+        "plugins` lists it; its tests run dpc's conformance suite (docs/plugin-testing.md).",
+    )
+    new.add_argument("name", help="package, entry-point and device name, e.g. acme_tracker")
+    new.add_argument(
+        "--kind", required=True, choices=("tracker", "robot", "controller", "registrar")
+    )
+    new.add_argument(
+        "--dir",
+        dest="directory",
+        type=Path,
+        default=None,
+        help="the project folder to create (default ./NAME); must be new or empty",
+    )
+
     if with_plugins:
         _plugin_commands(sub)
     return p
@@ -290,6 +308,32 @@ def _plugins_markdown(args: argparse.Namespace, manager: PluginManager) -> int:
     return 0
 
 
+def _cmd_new_plugin(args: argparse.Namespace) -> int:
+    from dpc.scaffold import ScaffoldError, check_name, new_plugin
+
+    check_name(args.name)
+    try:
+        from dpc.manager import get_manager
+
+        taken = args.name in get_manager().types(args.kind)
+    except DpcError:  # a broken installed plugin must not stop the scaffold
+        taken = False
+    if taken:
+        raise ScaffoldError(
+            f"a {args.kind} named {args.name!r} is already installed (`dpc plugins`)",
+            hint="device names are unique across plugins: pick another name",
+        )
+    made = new_plugin(args.name, args.kind, args.directory)
+    print(f"wrote {args.kind} plugin {made.name} in {made.root}:")
+    for rel in made.files:
+        print(f"  {rel}")
+    print(
+        f"next: pip install -e {made.root}  &&  dpc plugins  &&  pytest {made.root}"
+        "   (the conformance suite, docs/plugin-testing.md)"
+    )
+    return 0
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from dpc.report.summary import format_summary, load_report
 
@@ -303,6 +347,7 @@ _COMMANDS = {
     "schema": _cmd_schema,
     "plugins": _cmd_plugins,
     "report": _cmd_report,
+    "new-plugin": _cmd_new_plugin,
 }
 
 

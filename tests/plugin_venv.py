@@ -27,7 +27,7 @@ __all__ = ["make_plugin_venv", "plugin_env", "venv_python"]
 
 _LAUNCHERS = {
     "dpc": "from dpc.cli import main\nsys.exit(main())",
-    "pytest": "import pytest\nsys.exit(pytest.console_main())",
+    "pytest": "import pytest\nsys.exit(int(pytest.main()))",
 }
 
 
