@@ -34,7 +34,6 @@ filter:
   window: 4          # short window while far from the target
   fine_window: 16    # near the target decide on a long window: the tracker noise averages down
   part_window: 60    # the cube is still most of the time; restarts when it jumps
-  early_decision: 0.95  # decide on the fine window as soon as the mean is clearly in or out (t-test)
 wait:
   strategy: until_consumed
   settle_frames: 0
