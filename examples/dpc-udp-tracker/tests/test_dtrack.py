@@ -241,6 +241,22 @@ def test_an_id_given_twice_makes_both_entries_unusable() -> None:
     assert dg.bodies[4].valid
 
 
+def test_print_rounding_is_removed_from_accepted_rotations() -> None:
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(50):
+        R = quat_matrix(tuple(rng.normal(size=4)))
+        noisy = R + rng.uniform(-2.5e-4, 2.5e-4, (3, 3))  # |RᵀR − I| up to ~1e-3
+        if np.max(np.abs(noisy.T @ noisy - np.eye(3))) > 1e-3:
+            continue
+        mat = "[" + " ".join(f"{v:.9f}" for v in noisy.T.reshape(9)) + "]"
+        got = parse_datagram(six_d(body(mat=mat))).bodies[0].rotation
+        U, _, Vt = np.linalg.svd(noisy)
+        assert is_rotation(got, 1e-9) and np.max(np.abs(got - U @ Vt)) < 1e-9
+        checked += 1
+    assert checked >= 20
+
+
 def test_limits_are_configurable() -> None:
     data = six_d(body(loc="1500 0 0 0 0 0", mat="[1 0.002 0 0 1 0 0 0 1]"))
     assert parse_datagram(data).bodies[0].problem is not None  # 2e-3 > default 1e-3

@@ -38,6 +38,17 @@ def test_poses_and_timestamps(make_tracker) -> None:
     assert tracker.last_frame.frame == 1
 
 
+def test_frames_are_stamped_when_they_arrive_not_when_read(make_tracker) -> None:
+    tracker, sender = make_tracker()
+    sent = tracker.clock.now()
+    sender.frame(1)
+    time.sleep(0.1)
+    reading = tracker.clock.now()
+    m = tracker.read(timeout_s=1.0)
+    assert m.received - sent < 0.02  # loopback: well under a millisecond, typically
+    assert reading - m.received > 0.08
+
+
 def test_the_manual_example_over_the_wire(make_tracker) -> None:
     from test_dtrack import MANUAL
 

@@ -284,8 +284,8 @@ def _parse_body(blocks: list[str], where: str, limits: Limits) -> Body:
     )
     if det < 0:
         return Body(body_id, quality, position, None, "rotation matrix is a reflection (det −1)")
-    R = np.array(mat, dtype=float).reshape(3, 3).T
-    return Body(body_id, quality, position, nearest_rotation(R))
+    R = np.array(_polar_columns(mat), dtype=float).reshape(3, 3).T
+    return Body(body_id, quality, position, R)
 
 
 def _dot(a: list[float], b: list[float]) -> float:
@@ -307,10 +307,34 @@ def nearest_rotation(R: np.ndarray) -> np.ndarray:
     """The proper rotation nearest to ``R``, a rotation matrix up to print rounding
     (|RᵀR − I| ≤ 1e-3, det > 0): two steps of the Newton iteration of the polar
     decomposition, ``R ← R·(3I − RᵀR)/2``, each squaring the error (1e-6 → 1e-24)."""
-    I3 = np.eye(3)
+    cols = [float(v) for v in np.asarray(R, dtype=float).T.reshape(9)]
+    return np.array(_polar_columns(cols)).reshape(3, 3).T
+
+
+def _polar_columns(m: list[float]) -> list[float]:
+    """:func:`nearest_rotation` on the 9 values of a matrix listed column by column
+    (plain floats: 4× faster than numpy on a 3×3)."""
     for _ in range(2):
-        R = R @ (1.5 * I3 - 0.5 * (R.T @ R))
-    return R
+        a0, a1, a2, b0, b1, b2, c0, c1, c2 = m
+        # N = (3I − RᵀR)/2 (symmetric); column j of R·N is Σ_k column_k · N[k][j]
+        n00 = 1.5 - 0.5 * (a0 * a0 + a1 * a1 + a2 * a2)
+        n11 = 1.5 - 0.5 * (b0 * b0 + b1 * b1 + b2 * b2)
+        n22 = 1.5 - 0.5 * (c0 * c0 + c1 * c1 + c2 * c2)
+        n01 = -0.5 * (a0 * b0 + a1 * b1 + a2 * b2)
+        n02 = -0.5 * (a0 * c0 + a1 * c1 + a2 * c2)
+        n12 = -0.5 * (b0 * c0 + b1 * c1 + b2 * c2)
+        m = [
+            a0 * n00 + b0 * n01 + c0 * n02,
+            a1 * n00 + b1 * n01 + c1 * n02,
+            a2 * n00 + b2 * n01 + c2 * n02,
+            a0 * n01 + b0 * n11 + c0 * n12,
+            a1 * n01 + b1 * n11 + c1 * n12,
+            a2 * n01 + b2 * n11 + c2 * n12,
+            a0 * n02 + b0 * n12 + c0 * n22,
+            a1 * n02 + b1 * n12 + c1 * n22,
+            a2 * n02 + b2 * n12 + c2 * n22,
+        ]
+    return m
 
 
 # -- angles -----------------------------------------------------------------------------
