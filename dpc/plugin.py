@@ -1,9 +1,13 @@
-"""Writing a dpc plugin — the author quickstart.
+"""Writing a dpc plugin — the author quickstart in brief.
 
-A plugin is a Python module that implements some of dpc's hooks
-(:mod:`dpc.hookspecs`), marked with :data:`hookimpl`, and is made known to dpc
-through the ``dpc`` entry-point group. dpc's own built-ins (the simulated cell,
-the controllers) are registered in exactly this way.
+The full quickstart, with a complete tracker plugin, its tests and recipe, is
+``docs/plugins/quickstart.md``; every hook is in ``docs/hooks.md`` (generated from
+:mod:`dpc.hookspecs`). ``tests/test_docs.py`` runs the examples of both.
+
+A plugin is a Python module that implements some of dpc's hooks, marked with
+:data:`hookimpl`, and is made known to dpc through the ``dpc`` entry-point group.
+dpc's own built-ins (the simulated cell, the controllers) are registered in exactly
+this way.
 
 1. Write the module::
 
@@ -16,7 +20,8 @@ the controllers) are registered in exactly this way.
            port: int = Field(5000, ge=1, le=65535, description="TCP port")
 
        def make_tracker(config: MyTrackerConfig, context):
-           return MyTracker(config, clock=context.clock)   # satisfies dpc.devices.Tracker
+           from my_tracker.client import MyTracker   # satisfies dpc.devices.Tracker
+           return MyTracker(config.host, config.port, clock=context.clock)
 
        @hookimpl
        def dpc_trackers():
@@ -35,10 +40,14 @@ the controllers) are registered in exactly this way.
          tracker: {plugin: my_tracker, config: {host: 10.0.0.5}}
 
 Rules the manager enforces: hook names must exist (a misspelled ``dpc_*`` function
-is an error, not silently ignored); a device name may be registered by one plugin
-only (a clash names both distributions); ``DPC_DISABLED_PLUGINS=name1,name2``
-(entry-point names) keeps plugins from loading. The config model is validated
-before your factory runs: a recipe with a bad key never reaches your code. Raise
+is an error, not silently ignored) and carry ``@hookimpl``; a registration hook
+returns a list of its record type. A plugin that breaks a rule, cannot be imported
+or raises in a registration hook is quarantined — left out, named with its
+distribution by ``dpc plugins`` (exit 2) and in warnings of ``dpc run`` — while the
+other plugins keep working; a device name two plugins register is ambiguous and
+cannot be used. ``DPC_DISABLED_PLUGINS=name1,name2`` (entry-point names) keeps
+plugins from loading. The config model is validated before your factory runs: a
+recipe with a bad key never reaches your code. Raise
 :class:`dpc.errors.ConfigError` from a factory for errors only the device can see.
 """
 
