@@ -39,7 +39,7 @@ from dpc.devices import (
     Robot,
     Tracker,
 )
-from dpc.errors import ConfigError, DpcError
+from dpc.errors import ConfigError, DpcError, PluginError
 from dpc.plugin import ControllerType, DeviceType, RegistrarType, RobotType, TrackerType
 from dpc.records import Correction, Measurement, PoseError
 
@@ -509,7 +509,8 @@ def _check_bad_configs(
     cleanup: Callable[[Any], None],
 ) -> None:
     """Rule ``config.errors``: each bad config fails with dpc's documented kinds —
-    a ValidationError of the schema, or a ConfigError from the factory."""
+    a ValidationError of the schema, or a ConfigError from the factory (a PluginError
+    for a config naming an unknown plugin, e.g. a wrapping controller's inner one)."""
     bad = list(bad_configs)
     if not bad:
         ck.skip("config.errors", "no bad_configs given (device-level config errors unchecked)")
@@ -522,18 +523,20 @@ def _check_bad_configs(
             continue
         try:
             device = record.factory(config, _fresh(context))
-        except ConfigError as exc:
+        except (ConfigError, PluginError) as exc:
             ck.require(
                 bool(exc.message.strip()),
                 "config.errors",
-                f"{raw!r}: ConfigError without a message",
+                f"{raw!r}: {type(exc).__name__} without a message",
             )
             continue
         except Exception as exc:
+            kind = "a DpcError but" if isinstance(exc, DpcError) else "not a DpcError, and"
             ck.fail(
                 "config.errors",
-                f"bad config {dict(raw)!r}: the factory raised {type(exc).__name__}: {exc}; raise "
-                "dpc.errors.ConfigError (exit code 2, a message saying what is wrong) instead",
+                f"bad config {dict(raw)!r}: the factory raised {type(exc).__name__} ({kind} not "
+                f"dpc.errors.ConfigError): {exc}; raise ConfigError (exit code 2, a message "
+                "saying what is wrong) for a config only the device can judge",
             )
         cleanup(device)
         ck.fail("config.errors", f"bad config {dict(raw)!r} was accepted by schema and factory")
@@ -1565,27 +1568,29 @@ def _check_in_cloud(ck: _Checker, T: np.ndarray, points: Any, part: Any) -> None
 
 
 def check_plugin_module(module: ModuleType | object, name: str | None = None) -> ConformanceReport:
-    """Check a plugin module as the plugin manager loads it: every ``dpc_*`` function is
-    a known hook marked with ``@hookimpl`` (rule ``plugin.hooks``), the registration
-    hooks return well-formed records with unique names (``plugin.records``), and every
-    record passes :func:`check_record`. Devices are not built: use the
-    ``check_<kind>_type`` functions with a config and context for that."""
+    """Check a plugin module as the plugin manager loads it (rule ``plugin.loads``):
+    every ``dpc_*`` function is a known hook marked with ``@hookimpl``, the
+    registration hooks return lists of the right records with unique names — else the
+    manager would quarantine the plugin; then every record passes
+    :func:`check_record` (rules prefixed ``"<kind> '<name>': "``). Devices are not
+    built: use the ``check_<kind>_type`` functions with a config and context for that."""
     from dpc.manager import KINDS, PluginManager, Provider
 
     plugin = name or getattr(module, "__name__", type(module).__name__)
     ck = _Checker(f"plugin {plugin!r}")
     manager = PluginManager()
     try:
-        manager.register(module, Provider(plugin, "(tested)", "", plugin))
-    except DpcError as exc:
-        ck.fail("plugin.hooks", str(exc))
-    ck.ok("plugin.hooks")
+        problem = manager.register(module, Provider(plugin, "(tested)", "", plugin))
+    except DpcError as exc:  # a manager that raises instead of quarantining
+        ck.fail("plugin.loads", str(exc))
+    if problem is not None:
+        ck.fail(
+            "plugin.loads", f"the plugin manager quarantines it: {problem.what} ({problem.hint})"
+        )
+    ck.ok("plugin.loads")
     for kind in KINDS:
-        try:
+        with ck.rule("plugin.loads", f"listing its {kind}s"):
             registered = manager.types(kind)
-        except DpcError as exc:
-            ck.fail("plugin.records", str(exc))
         for reg in registered.values():
             ck.report.merge(check_record(reg.type, kind), prefix=f"{kind} {reg.type.name!r}: ")
-    ck.ok("plugin.records")
     return ck.report
