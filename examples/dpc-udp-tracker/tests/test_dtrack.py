@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from dpc_udp_tracker.dtrack import (
@@ -124,8 +124,11 @@ def test_encode_then_parse_gives_the_pose_back(q, pos, body_id, frame, ts) -> No
     assert is_rotation(got[:3, :3])
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(q=quaternions)
+@example(q=(5.960464477539063e-08, 0.75, 0.0, 0.75))  # θ within 1e-7 rad of 90°
+@example(q=(0.0, 1.0, 0.0, 1.0))  # θ = 90° exactly
+@example(q=(1.0, 0.0, 0.0, 0.0))
 def test_angles_round_trip(q) -> None:
     R = quat_matrix(q)
     assert np.max(np.abs(matrix_from_angles(*angles_from_matrix(R)) - R)) < 1e-9

@@ -359,15 +359,18 @@ def matrix_from_angles(eta_deg: float, theta_deg: float, phi_deg: float) -> np.n
 
 def angles_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
     """DTrack's η, θ, φ (deg) of a rotation (inverse of :func:`matrix_from_angles`;
-    θ in ±90°, η and φ in ±180°)."""
-    cos_theta = math.hypot(float(R[0, 0]), float(R[0, 1]))
-    theta = math.atan2(float(R[0, 2]), cos_theta)  # precise also near ±90°
-    if cos_theta > 1e-12:
-        eta = math.atan2(-float(R[0, 1]), float(R[0, 0]))
-        phi = math.atan2(-float(R[1, 2]), float(R[2, 2]))
-    else:  # gimbal lock: only φ ± η is defined; put it all in η
-        eta = math.atan2(float(R[1, 0]), float(R[1, 1]))
-        phi = 0.0
+    θ in ±90°, η and φ in ±180°; in gimbal lock, θ = ±90°, η takes the rotation)."""
+    R = np.asarray(R, dtype=float)
+    theta = math.atan2(float(R[0, 2]), math.hypot(float(R[0, 0]), float(R[0, 1])))
+    eta = math.atan2(-float(R[0, 1]), float(R[0, 0]))  # 0 in exact gimbal lock
+    # φ from what η and θ leave, Rx(φ) = R·Rz(η)ᵀ·Ry(θ)ᵀ: consistent even where η
+    # is ill-conditioned (θ near ±90°), since there φ and η compensate each other
+    e, t = eta, theta
+    ce, se, ct, st = math.cos(e), math.sin(e), math.cos(t), math.sin(t)
+    Rz_t = np.array([[ce, se, 0.0], [-se, ce, 0.0], [0.0, 0.0, 1.0]])
+    Ry_t = np.array([[ct, 0.0, -st], [0.0, 1.0, 0.0], [st, 0.0, ct]])
+    M = R @ Rz_t @ Ry_t
+    phi = math.atan2(float(M[2, 1]), float(M[1, 1]))
     return math.degrees(eta), math.degrees(theta), math.degrees(phi)
 
 
