@@ -129,7 +129,8 @@ class PluginManager:
             return self._quarantine(
                 provider,
                 f"the plugin name {provider.plugin!r} is taken by {other}",
-                "uninstall one of the two distributions or rename its entry point",
+                "uninstall one of the two distributions or rename its entry point "
+                f"({disable_hint(provider.plugin)} would switch off both)",
             )
         bad = _check_names(module)
         if bad is not None:
@@ -393,14 +394,15 @@ def _check_names(module: object) -> tuple[str, str] | None:
         obj = getattr(module, name, None)
         if not name.startswith("dpc_") or not callable(obj) or isinstance(obj, type):
             continue
-        if name not in hooks:
+        opts = getattr(obj, f"{PROJECT}_impl", None)
+        if name not in hooks and (opts or {}).get("specname") not in hooks:
             close = difflib.get_close_matches(name, sorted(hooks), n=1)
             maybe = f"did you mean {close[0]}? " if close else ""
             return (
                 f"unknown hook {name!r}",
                 f"{maybe}hooks are {', '.join(sorted(hooks))}; see docs/hooks.md",
             )
-        if getattr(obj, f"{PROJECT}_impl", None) is None:
+        if opts is None:
             return (
                 f"{name} is not marked as a hook implementation",
                 "decorate it with @dpc.plugin.hookimpl",

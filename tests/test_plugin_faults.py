@@ -201,6 +201,17 @@ def test_a_working_plugin_registers_its_types() -> None:
     assert manager.problems == []
 
 
+def test_a_hook_under_another_name_with_specname_is_no_misspelling() -> None:
+    @hookimpl(specname="dpc_controllers")
+    def dpc_more_controllers() -> list[ControllerType]:
+        return [ControllerType(name="acme_more", factory=_factory)]
+
+    manager = _builtins()
+    module = _module("acme_dpc.plugin", dpc_more_controllers=dpc_more_controllers)
+    assert manager.register(module, BAD) is None, manager.problems
+    assert manager.get("controller", "acme_more").provider == BAD
+
+
 def test_unknown_device_names_the_quarantined_plugins_that_might_provide_it() -> None:
     manager = _builtins()
     manager.register(_module("acme_dpc.plugin", dpc_trackers=_raising_trackers), BAD)
@@ -336,6 +347,7 @@ def test_an_entry_point_name_taken_twice(monkeypatch: pytest.MonkeyPatch) -> Non
     (problem,) = manager.problems
     assert problem.distribution == "acme-dpc 1.2" and problem.quarantined
     assert "the plugin name 'sim' is taken by sim (dpc " in problem.what
+    assert "DPC_DISABLED_PLUGINS=sim would switch off both" in problem.hint
     assert manager.get("robot", "sim").provider.distribution == "dpc"
     assert "acme_ctrl" not in manager.types("controller")
 
