@@ -287,3 +287,19 @@ def test_the_plugin_docstring_example_registers(builtins: PluginManager) -> None
     ref = yaml.safe_load(recipe_text)["devices"]["tracker"]
     assert ref["plugin"] == "my_tracker"
     assert record.config.model_validate(ref["config"]).host == "10.0.0.5"
+
+
+def test_plugins_prints_the_reference_pages(cli, tmp_path: Path) -> None:
+    res = cli("plugins", "--config-markdown", "sim")
+    assert res.code == 0, res.err
+    assert res.out == (DOCS / "plugins" / "sim.md").read_text(encoding="utf-8")
+    target = tmp_path / "hooks.md"
+    res = cli("plugins", "--hooks-markdown", "--out", target)
+    assert res.code == 0 and res.out == f"wrote {target}\n"
+    assert target.read_text(encoding="utf-8") == (DOCS / "hooks.md").read_text(encoding="utf-8")
+    res = cli("plugins", "--index-markdown")
+    assert res.code == 0 and "| [`sim`](sim.md) | `dpc` (`dpc_sim.plugin`) |" in res.out
+    res = cli("plugins", "--config-markdown", "simm")
+    assert res.code == 2 and "dpc: error: no plugin 'simm' is loaded" in res.err
+    assert "loaded plugins: " in res.err and "sim" in res.err
+    assert cli("plugins", "--hooks-markdown", "--index-markdown").code == 2  # one page at a time
