@@ -141,6 +141,9 @@ def test_a_stream_that_stops_is_tracking_lost(make_tracker) -> None:
             frames += 1
     thread.join()
     assert frames >= 5
+    deadline = time.monotonic() + 2.0
+    while tracker.stats.frames < 20 and time.monotonic() < deadline:
+        time.sleep(0.01)
     assert tracker.stats.frames == 20
 
 
@@ -197,11 +200,11 @@ def test_rate_from_dtrack_timestamps_across_midnight(make_tracker) -> None:
 def test_rate_from_receive_times_without_ts(make_tracker) -> None:
     tracker, sender = make_tracker()
     t0 = time.monotonic()
-    for k in range(21):
+    for k in range(41):  # 50 Hz on a fixed schedule: one late datagram barely matters
         time.sleep(max(0.0, t0 + k * 0.02 - time.monotonic()))
         sender.frame(k)
     time.sleep(0.05)
-    assert tracker.stats.rate_hz == pytest.approx(50.0, rel=0.25)
+    assert tracker.stats.rate_hz == pytest.approx(50.0, rel=0.2)
     assert tracker.stats.parse_us is not None and tracker.stats.parse_us > 0
 
 
