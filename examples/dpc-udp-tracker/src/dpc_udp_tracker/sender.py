@@ -305,9 +305,12 @@ class UdpSender:
             self._sleep_until(t_k)
             if self._stop.is_set():
                 return
-            t, truth = self.sample()
-            stopped = faults.stop_after_s is not None and t - t_start >= faults.stop_after_s
+            stopped = (
+                faults.stop_after_s is not None
+                and self.clock.now() - t_start >= faults.stop_after_s
+            )
             if not stopped:
+                t, truth = self.sample()
                 data = self.datagram(k, t, truth)
                 self._sleep_until(t + self.config.latency_s)
                 self._send(data)
@@ -319,9 +322,11 @@ class UdpSender:
             self._stop.wait(dt)
 
     def _send(self, data: bytes) -> None:
-        assert self._sock is not None and self.destination is not None
+        sock, destination = self._sock, self.destination
+        if sock is None or destination is None:  # stopped meanwhile
+            return
         try:
-            self._sock.sendto(data, self.destination)
+            sock.sendto(data, destination)
             self.sent += 1
         except OSError as exc:  # nobody listening yet, a full buffer: UDP loses it
             self.send_errors += 1
