@@ -249,8 +249,9 @@ class Job:
         kind = step_kind(step)
         params = step_params(step)
         call_hook = self.manager.call_hook  # an exception names the plugin that raised it
-        call_hook("dpc_before_step", step=step, index=index, job=self)
         try:
+            # inside the try: an interlock refusing the step is a step error like any other
+            call_hook("dpc_before_step", step=step, index=index, job=self)
             handler = getattr(self, f"_step_{kind}")
             result = handler(params, index)
         except BaseException as exc:

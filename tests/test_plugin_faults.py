@@ -454,7 +454,7 @@ def test_a_lifecycle_hook_that_raises_stops_the_run_naming_the_plugin(
     assert res.code == 1, res.err
     assert_no_traceback(res.err)
     assert (
-        "dpc: failed: dpc_before_step of plugin acme (acme-dpc 1.2, "
+        "dpc: failed: steps[0] teach_uframe: dpc_before_step of plugin acme (acme-dpc 1.2, "
         "module acme_dpc.plugin) raised RuntimeError: sensor offline" in res.err
     ), res.err
     assert "DPC_DISABLED_PLUGINS=acme" in res.err
