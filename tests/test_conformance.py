@@ -18,8 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from dpc.clock import RealClock, SimClock
 from dpc.devices import Registration
-from dpc.errors import ConfigError, DeviceError, TrackingLost
-from dpc.manager import get_manager
+from dpc.errors import ConfigError, DeviceError, PluginError, TrackingLost
+from dpc.manager import PluginManager, get_manager
 from dpc.part import THESIS_CUBE, HoleSpec, PartSpec, load_part
 from dpc.plugin import ControllerType, RegistrarType, RobotType, TrackerType, hookimpl
 from dpc.records import Correction, Measurement, PoseError
@@ -882,13 +882,20 @@ def test_broken_registrars_fail():
 
 def test_make_context():
     ctx = make_context(seed=7, part=ROOT / "recipes/parts/thesis_cube.yaml")
-    assert isinstance(ctx.clock, SimClock) and ctx.seed == 7 and ctx.part.name
+    assert isinstance(ctx.clock, SimClock) and ctx.seed == 7 and ctx.part.name == "cube"
     assert make_context(clock=RealClock()).clock.simulated is False
-    if hasattr(ctx, "build"):  # a wrapping controller builds its inner one through it
-        inner = ctx.build("controller", {"plugin": "direct", "config": {"max_step_mm": 1.0}})
-        assert inner.update(PoseError(5, 0, 0, 0, 0, 0), 0.0).x == pytest.approx(1.0)
-        with pytest.raises(ConfigError, match="invalid config"):
-            ctx.build("controller", {"plugin": "direct", "config": {"bogus": 1}})
+    # a wrapping controller builds its inner one through the context
+    inner = ctx.build("controller", {"plugin": "direct", "config": {"max_step_mm": 1.0}})
+    assert inner.update(PoseError(5, 0, 0, 0, 0, 0), 0.0).x == pytest.approx(1.0)
+    with pytest.raises(ConfigError, match="invalid config"):
+        ctx.build("controller", {"plugin": "direct", "config": {"bogus": 1}})
+    # ... through a plugin manager of the test's choosing
+    manager = PluginManager()
+    assert manager.load_module("dpc_controllers.plugin", "controllers") is None
+    own = make_context(manager=manager)
+    assert own.build("controller", {"plugin": "pid"}).update(PoseError(1, 0, 0, 0, 0, 0), 0).x > 0
+    with pytest.raises(PluginError, match="unknown robot plugin 'sim'"):
+        own.build("robot", {"plugin": "sim"})
 
 
 def test_check_rigid_mm():

@@ -25,6 +25,7 @@ This package imports no plugin: it knows devices only through :mod:`dpc.devices`
 from __future__ import annotations
 
 from dpc.testing.conformance import (
+    DEFAULT_RANGE_MM,
     ConformanceError,
     ConformanceReport,
     RobotLimits,
@@ -40,6 +41,7 @@ from dpc.testing.conformance import (
 )
 
 __all__ = [
+    "DEFAULT_RANGE_MM",
     "ConformanceError",
     "ConformanceReport",
     "RobotLimits",

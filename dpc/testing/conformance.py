@@ -167,19 +167,15 @@ class _Checker:
 
 
 class _ManagerBuilder:
-    """``DeviceContext.builder`` of a test context: builds another device (e.g. the inner
-    controller of a wrapping one) from ``{plugin, config}`` through the installed
-    plugins, with the same context."""
+    """``DeviceContext.builder`` of a test context with its own plugin manager: builds
+    another device (e.g. the inner controller of a wrapping one) from ``{plugin,
+    config}`` through that manager, with the same context."""
 
-    def __init__(self, context: DeviceContext, manager: Any = None) -> None:
+    def __init__(self, context: DeviceContext, manager: Any) -> None:
         self.context = context
         self.manager = manager
 
     def __call__(self, kind: str, ref: Any) -> Any:
-        if self.manager is None:
-            from dpc.manager import get_manager
-
-            self.manager = get_manager()
         if isinstance(ref, Mapping):
             name, raw = ref.get("plugin"), ref.get("config") or {}
         else:
@@ -192,10 +188,6 @@ class _ManagerBuilder:
         except ValidationError as exc:
             raise ConfigError(f"{kind} {name!r}: invalid config: {exc}") from None
         return registered.type.factory(config, self.context)
-
-
-def _has_builder() -> bool:
-    return "builder" in {f.name for f in dataclasses.fields(DeviceContext)}
 
 
 def make_context(
@@ -217,7 +209,7 @@ def make_context(
         (YAML, mm) or None.
     :param base_dir: the recipe's folder, against which plugins resolve file names.
     :param manager: the plugin manager a wrapping device builds inner devices with
-        (``context.build``); default the installed plugins.
+        (``context.build``); default the process-wide one (the installed plugins).
     """
     if isinstance(part, str | Path):
         from dpc.part import load_part
@@ -230,7 +222,7 @@ def make_context(
         base_dir=Path(base_dir) if base_dir is not None else None,
         log=log or logging.getLogger("dpc.testing"),
     )
-    if _has_builder():
+    if manager is not None:
         context.builder = _ManagerBuilder(context, manager)
     return context
 
@@ -299,11 +291,6 @@ def check_rigid_mm(
 def _angle_deg(R: np.ndarray) -> float:
     c = (float(np.trace(R[:3, :3])) - 1.0) / 2.0
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
-
-
-def _rot_x(deg: float) -> np.ndarray:
-    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _wpr_matrix(w: float, p: float, r: float) -> np.ndarray:
