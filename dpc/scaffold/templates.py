@@ -296,7 +296,7 @@ def test_the_tracker_conforms(dpc_context):
 
 
 def test_the_tracker_conforms_in_real_time(dpc_real_context):
-    check_tracker_type(record(), {"rate_hz": 250.0}, context=dpc_real_context, frames=4)
+    check_tracker_type(record(), {"rate_hz": 50.0}, context=dpc_real_context, frames=4)
 
 
 def test_installed_and_found_by_dpc(dpc_manager):

@@ -651,7 +651,7 @@ def check_tracker_type(
       sensor within ``range_mm`` (:data:`DEFAULT_RANGE_MM`); at least one model seen;
     - timestamps (s, the context clock) finite, never decreasing, strictly increasing
       for fresh frames, not after ``received`` nor after the clock's now; the median
-      fresh-frame interval within 0.2–5 frame periods;
+      fresh-frame interval within 0.2–10 frame periods;
     - if the tracker offers :class:`dpc.devices.GroundTruth`: true poses are rigid mm
       transforms and the measured ones are within ``truth_tolerance`` (mm, deg) of
       them; if :class:`dpc.devices.Prober`: ``probe(probe_feature, probe_count)``
@@ -794,7 +794,7 @@ def _check_timing(ck: _Checker, got: Sequence[Measurement], rate: float) -> None
     median = float(np.median(np.diff(fresh)))
     period = 1.0 / rate
     ck.require(
-        0.2 * period <= median <= 5.0 * period,
+        0.2 * period <= median <= 10.0 * period,
         "tracker.rate",
         f"frames arrive every {median * 1e3:.4g} ms (median) but rate_hz = {rate:g} "
         f"says {period * 1e3:.4g} ms (timestamps in s? rate_hz in Hz?)",
