@@ -126,12 +126,15 @@ def test_from_new_plugin_to_listed_and_conforming(cli, tmp_path):
         projects[kind] = tmp_path / name
     bin_dir = make_plugin_venv(tmp_path, *projects.values())
     env = plugin_env(DPC_PLUGIN_AUTOLOAD="1")
+    # the generated tests need no pytest plugin but dpc's own (their addopts load it);
+    # not autoloading the others (hypothesis, benchmark, xdist) saves ~3 s per run
+    test_env = {**env, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
 
     runs = {
         kind: subprocess.Popen(
             [str(bin_dir / "pytest"), "-q", "-rs", "-p", "no:cacheprovider"],
             cwd=root,
-            env=env,
+            env=test_env,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
