@@ -41,6 +41,15 @@ class DeviceContext:
     """Set by the job: ``builder(kind, ref)`` makes another device from a
     :class:`dpc.recipe.schema.PluginRef` (a wrapping controller builds its inner one)."""
 
+    def path(self, name: str | Path) -> Path:
+        """A file name from a plugin config as a path: ``~`` expanded, and a relative
+        name taken relative to the recipe's folder (the working directory when the
+        context has no ``base_dir``), like the recipe's own ``part:`` and ``cloud:``."""
+        p = Path(name).expanduser()
+        if p.is_absolute() or self.base_dir is None:
+            return p
+        return Path(self.base_dir) / p
+
     def build(self, kind: str, ref: Any) -> Any:
         """Another device of ``kind`` ("controller", ...) from a plugin reference
         ``{plugin, config}``, validated and built by the job's plugin manager."""

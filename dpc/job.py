@@ -324,7 +324,14 @@ class Job:
         for pose in (A, B, C):  # thesis §5.2.4: A, then −x to B, then +y to C
             self.robot.move_to(pose)
             points.append(self.measure([tool], p.samples)[tool][:3, 3])
-        res = frames.uframe_from_points(*points)
+        try:
+            res = frames.uframe_from_points(*points)
+        except ValueError as exc:  # degenerate measured points: the data, not a bug
+            raise DpcError(
+                f"cannot teach the user frame from the measured points: {exc}",
+                hint="check that the tracker sees the tool follow the robot (A, B, C "
+                f"{p.distance_mm:g} mm apart were commanded)",
+            ) from None
         # The taught frame has its origin at B and (ideally) the axes of the robot's
         # uframe; the same construction on the commanded points gives taught2uframe,
         # so uframe2sensor = taught2sensor · inv(taught2uframe) carries the robot's origin.
@@ -351,7 +358,12 @@ class Job:
                 )
             )
             flanges.append(self.robot.flange_pose())
-        res = frames.tcp_from_flange_poses(flanges)
+        try:
+            res = frames.tcp_from_flange_poses(flanges)
+        except ValueError as exc:
+            raise DpcError(
+                f"cannot fit the TCP: {exc}", hint="use orientations that differ more"
+            ) from None
         if res.rms_mm > p.max_rms_mm:
             raise DpcError(
                 f"TCP fit residual {res.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g} mm",

@@ -107,7 +107,7 @@ class ColumnMapping(_Strict):
 class ReplayConfig(_Strict):
     """Play a recording (``dpc record`` JSONL, or a CSV export with ``columns``)."""
 
-    path: str = Field(description="the recording file (relative to the working directory)")
+    path: str = Field(description="the recording file (relative to the recipe's folder)")
     timing: Literal["original", "fast"] = Field(
         "original",
         description="'original': frames at their recorded intervals on the job's clock (instant in simulated time); "

@@ -75,7 +75,11 @@ class CTrackTracker:
         self._last_seq: int | None = None
         self._offset = SlidingMin(256)
         self._warned: set[str] = set()
-        self._accept_names = set(config.models) | ({config.reference} if config.reference else set()) if config.models else None
+        self._accept_names = (
+            set(config.models) | ({config.reference} if config.reference else set())
+            if config.models
+            else None
+        )
         self._recorder = None
         if hasattr(source, "on_connect"):
             source.on_connect.append(self._on_connect)
@@ -100,7 +104,9 @@ class CTrackTracker:
             from .recording import RecordingWriter
 
             self._recorder = RecordingWriter(
-                self.config.record, rate_hz=self.rate_hz, models=self.config.models or (),
+                self.config.record,
+                rate_hz=self.rate_hz,
+                models=self.config.models or (),
                 source=self.source.description,
             )
             self.listeners.append(self._recorder.write)
@@ -132,7 +138,9 @@ class CTrackTracker:
                 return self.measurement(frame)
             now = self.clock.now()
             if getattr(self.source, "ended", False):
-                raise TrackingLost(f"{self.source.description}: end of the recording ({len(self.source.recording.frames)} frames)")
+                raise TrackingLost(
+                    f"{self.source.description}: end of the recording ({len(self.source.recording.frames)} frames)"
+                )
             if now >= deadline or now - self._last_fresh >= timeout_s:
                 raise TrackingLost(self._lost_message(timeout_s))
             stale_at = self._last_event + self.stale_s
@@ -184,12 +192,18 @@ class CTrackTracker:
         """The :class:`Measurement` of a frame (referenced if configured)."""
         ts = frame.timestamp if frame.timestamp is not None else frame.t
         ref = self.config.reference
-        residual = {n: s.residual_mm for n, s in frame.models.items() if s.residual_mm is not None and n != ref}
+        residual = {
+            n: s.residual_mm
+            for n, s in frame.models.items()
+            if s.residual_mm is not None and n != ref
+        }
         inv_ref = None
         if ref is not None:
             r = frame.models.get(ref)
             if r is None or not r.visible or r.pose is None:
-                return Measurement(timestamp=ts, poses={}, received=frame.received, residual_mm=residual)
+                return Measurement(
+                    timestamp=ts, poses={}, received=frame.received, residual_mm=residual
+                )
             inv_ref = invert(r.pose)
         poses: dict[str, np.ndarray] = {}
         for name, s in frame.models.items():
@@ -229,7 +243,9 @@ class CTrackTracker:
             if self.shared_clock:
                 frame.timestamp = frame.t
             else:
-                frame.timestamp = frame.t + self._offset.add(received - frame.t) - self.config.latency_s
+                frame.timestamp = (
+                    frame.t + self._offset.add(received - frame.t) - self.config.latency_s
+                )
             self.stats.add_frame(frame.t)
             for listener in self.listeners:
                 listener(frame)
@@ -259,7 +275,9 @@ class CTrackTracker:
                 self.stats.ignored_models += 1
                 if new not in self._warned:
                     self._warned.add(new)
-                    self.log.warning("ctrack: ignoring model %r (not in models: %s)", new, sorted(accept))
+                    self.log.warning(
+                        "ctrack: ignoring model %r (not in models: %s)", new, sorted(accept)
+                    )
                 continue
             if new != name:
                 s.name = new
@@ -286,7 +304,16 @@ class LoopbackCTrackTracker(CTrackTracker):
     for reports only) and its hand probe (:class:`dpc.devices.Prober`), in the frame
     the measurements use."""
 
-    def __init__(self, config: CTrackConfig, clock: Clock, source: TcpSource, *, emulator: Any, cell: Any, **kw: Any) -> None:
+    def __init__(
+        self,
+        config: CTrackConfig,
+        clock: Clock,
+        source: TcpSource,
+        *,
+        emulator: Any,
+        cell: Any,
+        **kw: Any,
+    ) -> None:
         super().__init__(config, clock, source, **kw)
         self.emulator = emulator
         self.cell = cell
@@ -302,7 +329,9 @@ class LoopbackCTrackTracker(CTrackTracker):
     def read(self, timeout_s: float) -> Measurement:
         if self.emulator.error is not None:
             exc = self.emulator.error
-            raise TrackingLost(f"the in-process C-Track emulator failed: {type(exc).__name__}: {exc}")
+            raise TrackingLost(
+                f"the in-process C-Track emulator failed: {type(exc).__name__}: {exc}"
+            )
         return super().read(timeout_s)
 
     def close(self) -> None:
@@ -311,7 +340,9 @@ class LoopbackCTrackTracker(CTrackTracker):
         finally:
             self.emulator.stop()
 
-    def _to_measurement_frame(self, poses: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    def _to_measurement_frame(
+        self, poses: dict[str, np.ndarray]
+    ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
         ref = self.config.reference
         names = {self.config.rename.get(k, k): v for k, v in poses.items()}
         if ref is None:
@@ -331,7 +362,9 @@ class LoopbackCTrackTracker(CTrackTracker):
             return pts
         _, inv_ref = self._to_measurement_frame(self.cell.true_poses())
         if inv_ref is None:
-            raise TrackingLost(f"probing {feature}: the reference {self.config.reference!r} is not in the cell")
+            raise TrackingLost(
+                f"probing {feature}: the reference {self.config.reference!r} is not in the cell"
+            )
         return (inv_ref[:3, :3] @ pts.T).T + inv_ref[:3, 3]
 
 
@@ -349,7 +382,8 @@ def make_ctrack_tracker(config: CTrackConfig, context: Any) -> CTrackTracker:
         from .recording import ReplaySource, load_recording
 
         assert config.replay is not None
-        rec = load_recording(config.replay.path, config.replay.columns, limits)
+        path = context.path(config.replay.path) if hasattr(context, "path") else config.replay.path
+        rec = load_recording(path, config.replay.columns, limits)
         r = config.replay
         source = ReplaySource(rec, context.clock, timing=r.timing, speed=r.speed, loop=r.loop)
         cfg = config.model_copy(update={"rate_hz": rec.rate_hz or config.rate_hz})
@@ -359,21 +393,46 @@ def make_ctrack_tracker(config: CTrackConfig, context: Any) -> CTrackTracker:
             "the ctrack tracker's live stream runs in real time, but the recipe's clock is simulated",
             hint="set `clock: real` in the recipe, or play a recording (source: replay)",
         )
-    shared = config.device_clock == "shared" or (config.device_clock == "auto" and config.emulator is not None)
+    shared = config.device_clock == "shared" or (
+        config.device_clock == "auto" and config.emulator is not None
+    )
     source = TcpSource(
-        config.host, config.port, context.clock, limits=limits, stats=stats,
-        connect_timeout_s=config.connect_timeout_s, reconnect=config.reconnect,
-        reconnect_interval_s=config.reconnect_interval_s, log=log,
+        config.host,
+        config.port,
+        context.clock,
+        limits=limits,
+        stats=stats,
+        connect_timeout_s=config.connect_timeout_s,
+        reconnect=config.reconnect,
+        reconnect_interval_s=config.reconnect_interval_s,
+        log=log,
     )
     if config.emulator is None:
-        return CTrackTracker(config, context.clock, source, stats=stats, shared_clock=shared, log=log)
+        return CTrackTracker(
+            config, context.clock, source, stats=stats, shared_clock=shared, log=log
+        )
     from .emulator import Emulator, SimCell
 
     emu_cfg = config.emulator
     if context.part is None:
         raise ConfigError("the in-process C-Track emulator needs the recipe's part description")
     cell = SimCell(emu_cfg, context)
-    emulator = Emulator(emu_cfg, cell.sample, cell.models, clock=context.clock, rng=context.rng("ctrack.emulator"),
-                        host=config.host, port=config.port)
-    return LoopbackCTrackTracker(config, context.clock, source, emulator=emulator, cell=cell,
-                                 stats=stats, shared_clock=shared, log=log)
+    emulator = Emulator(
+        emu_cfg,
+        cell.sample,
+        cell.models,
+        clock=context.clock,
+        rng=context.rng("ctrack.emulator"),
+        host=config.host,
+        port=config.port,
+    )
+    return LoopbackCTrackTracker(
+        config,
+        context.clock,
+        source,
+        emulator=emulator,
+        cell=cell,
+        stats=stats,
+        shared_clock=shared,
+        log=log,
+    )

@@ -3,12 +3,13 @@ them without a traceback (message naming the file and the problem, plus a hint).
 
 from __future__ import annotations
 
-from dpc.errors import DpcError
+from dpc.errors import ConfigError, DpcError
 
 
-class StereoInputError(DpcError):
+class StereoInputError(ConfigError):
     """Bad input: a missing or unreadable image, a calibration or model file that is
-    malformed, incomplete or in the wrong units. Nothing was measured."""
+    malformed, incomplete or in the wrong units. Nothing was measured. A
+    :class:`dpc.errors.ConfigError`, as the plugin rules ask of a factory."""
 
     exit_code = 2
 

@@ -59,7 +59,9 @@ class ImageSource(BaseModel):
         False, description="start again after the last pair (otherwise tracking is lost)"
     )
     realtime: bool = Field(
-        False, description="deliver pairs at rate_hz on the job's clock (else as fast as read)"
+        False,
+        description="deliver pairs at rate_hz on a real job clock (else as fast as read, stamped "
+        "when read); a simulated clock always advances to each pair's time",
     )
 
 
@@ -82,7 +84,7 @@ class StereoTrackerConfig(BaseModel):
 
     calibration: str = Field(
         ...,
-        description="stereo calibration file (FileStorage YAML: M1 D1 M2 D2 R T image_size, mm)",
+        description="stereo calibration file (FileStorage YAML: M1 D1 M2 D2 R T image_size, mm), relative to the recipe's folder",
     )
     models: dict[str, str] = Field(
         ..., min_length=1, description="model name → model file (YAML, mm)"
@@ -255,12 +257,16 @@ class StereoTracker:
             self._t0 += n / self.rate_hz
         k = self._index
         self._index += 1
+        due = self._t0 + k / self.rate_hz
+        if self.config.images.realtime or getattr(self.clock, "simulated", False):
+            # a simulated clock advances to the pair's time at no wall-clock cost, so a
+            # frame is never stamped ahead of the clock that receives it
+            self.clock.sleep_until(due)
+            stamp = due
+        else:  # as fast as read on a real clock: the pair is exposed when it is read
+            stamp = self.clock.now() - self.latency_s
         if self._stamps is not None:
             stamp = self._stamps[k]
-        else:
-            stamp = self._t0 + k / self.rate_hz
-        if self.config.images.realtime:
-            self.clock.sleep_until(self._t0 + k / self.rate_hz)
         return load_image(self._files[0][k]), load_image(self._files[1][k]), stamp
 
     def _open_cameras(self) -> None:
@@ -319,4 +325,30 @@ def _read_stamps(path: str, n: int) -> list[float]:
 
 
 def make_stereo_tracker(config: StereoTrackerConfig, context: Any) -> StereoTracker:
+    """Factory of the ``stereo`` tracker; file names are relative to the recipe's folder."""
+    if hasattr(context, "path"):
+        config = _resolved(config, lambda name: str(context.path(name)))
     return StereoTracker(config, context.clock, getattr(context, "log", None))
+
+
+def _resolved(config: StereoTrackerConfig, path: Any) -> StereoTrackerConfig:
+    """The config with every file name (calibration, models, images, timestamps) mapped
+    through ``path``."""
+    update: dict[str, Any] = {
+        "calibration": path(config.calibration),
+        "models": {name: path(p) for name, p in config.models.items()},
+    }
+    if config.images is not None:
+        im = config.images
+
+        def side(spec: str | list[str]) -> str | list[str]:
+            return [path(s) for s in spec] if isinstance(spec, list) else path(spec)
+
+        update["images"] = im.model_copy(
+            update={
+                "left": side(im.left),
+                "right": side(im.right),
+                "timestamps": path(im.timestamps) if im.timestamps else im.timestamps,
+            }
+        )
+    return config.model_copy(update=update)

@@ -1,6 +1,6 @@
 # The moving-cube job with the OpenCV stereo tracker reading the sample image pairs
-# in place of the simulated C-Track. Run from the repository root (the tracker's
-# paths are relative to the working directory; `part:` is relative to this file):
+# in place of the simulated C-Track. File names are relative to this file's folder
+# (the tracker's, like `part:`):
 #
 #   dpc validate samples/stereo/stereo_tracker.yaml
 #
@@ -16,13 +16,13 @@ devices:
   tracker:
     plugin: stereo
     config:
-      calibration: samples/stereo/converging/calib.yml
+      calibration: converging/calib.yml
       models:
-        tool: samples/stereo/converging/models/tool.yaml
-        cube: samples/stereo/converging/models/cube.yaml
+        tool: converging/models/tool.yaml
+        cube: converging/models/cube.yaml
       images:
-        left: "samples/stereo/converging/pairs/*_left.png"
-        right: "samples/stereo/converging/pairs/*_right.png"
+        left: "converging/pairs/*_left.png"
+        right: "converging/pairs/*_right.png"
         loop: true
       rate_hz: 29
       # cameras: {left: 0, right: 1, width: 2448, height: 2048}   # live cameras instead of images
