@@ -12,8 +12,9 @@ cell's poses at 29 Hz with the noise of thesis §3.4.
 The simulated cell is single-threaded by design; serving it from a thread next to
 the job means the robot's state can be read while the job changes it. The cell
 therefore *serialises* the robot: each of its public methods runs under one lock
-(:func:`serialise_robot`), which its clock releases while the robot sleeps through a
-move, so the emulator sees the arm on its way and never a half-updated state.
+(:func:`dpc_sim.sharing.serialise_robot`), which its clock releases while the robot
+sleeps through a move, so the emulator sees the arm on its way and never a
+half-updated state.
 """
 
 from __future__ import annotations
@@ -26,11 +27,10 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from contextlib import contextmanager
-from functools import wraps
 from typing import Any
 
 import numpy as np
+from dpc_sim.sharing import CellLock, serialise_robot
 
 from dpc.clock import Clock, RealClock
 from dpc.spatial import invert, make_transform, pose_from_xyzwpr
@@ -40,95 +40,6 @@ from .noise_model import CTrackNoise, rotvec_matrix
 from .protocol import UNITS, ModelSample, encode_frame, encode_hello
 
 log = logging.getLogger("dpc.ctrack.emulator")
-
-
-# -- sharing the simulated cell with a thread ------------------------------------------
-
-
-class CellLock:
-    """A re-entrant lock that its holder can fully release for a while
-    (:meth:`released`), e.g. while the robot sleeps through a move."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._owner: int | None = None
-        self._depth = 0
-
-    def __enter__(self) -> CellLock:
-        me = threading.get_ident()
-        if self._owner == me:
-            self._depth += 1
-            return self
-        self._lock.acquire()
-        self._owner, self._depth = me, 1
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._depth -= 1
-        if self._depth == 0:
-            self._owner = None
-            self._lock.release()
-
-    @contextmanager
-    def released(self):
-        me = threading.get_ident()
-        if self._owner != me:
-            yield
-            return
-        depth = self._depth
-        self._owner, self._depth = None, 0
-        self._lock.release()
-        try:
-            yield
-        finally:
-            self._lock.acquire()
-            self._owner, self._depth = me, depth
-
-
-class _UnlockingClock:
-    """The robot's view of the job clock: sleeping releases the cell lock."""
-
-    def __init__(self, clock: Clock, lock: CellLock) -> None:
-        self._clock = clock
-        self._lock = lock
-        self.simulated = getattr(clock, "simulated", False)
-
-    def now(self) -> float:
-        return self._clock.now()
-
-    def sleep(self, dt_s: float) -> None:
-        with self._lock.released():
-            self._clock.sleep(dt_s)
-
-    def sleep_until(self, t_s: float) -> None:
-        with self._lock.released():
-            self._clock.sleep_until(t_s)
-
-
-def serialise_robot(robot: Any, lock: CellLock) -> None:
-    """Run every public method of ``robot`` under ``lock`` (instance attributes
-    shadow the class's methods) and let its clock release the lock while it sleeps.
-    Idempotent."""
-    if getattr(robot, "_dpc_ctrack_lock", None) is lock:
-        return
-    import inspect
-
-    for name in dir(type(robot)):
-        if name.startswith("_"):
-            continue
-        static = inspect.getattr_static(type(robot), name)
-        if isinstance(static, property | staticmethod | classmethod) or not callable(static):
-            continue
-        method = getattr(robot, name)
-
-        def locked(*args: Any, __m: Callable[..., Any] = method, **kwargs: Any) -> Any:
-            with lock:
-                return __m(*args, **kwargs)
-
-        setattr(robot, name, wraps(method)(locked))
-    if hasattr(robot, "clock"):
-        robot.clock = _UnlockingClock(robot.clock, lock)
-    robot._dpc_ctrack_lock = lock
 
 
 # -- what the emulator sees -------------------------------------------------------------

@@ -12,8 +12,8 @@ knows nothing of it.
 
 - :class:`SimCell` — the true tool and part of the job's cell, safe to read from the
   sender thread: the robot is *serialised* (each of its public methods runs under one
-  lock, which its clock releases while the robot sleeps through a move), the same
-  approach as the C-Track emulator of ``dpc_ctrack``.
+  lock, which its clock releases while the robot sleeps through a move) with
+  :mod:`dpc_sim.sharing`, as the C-Track emulator of ``dpc_ctrack`` does.
 - :class:`UdpSender` — a thread that samples the cell at ``rate_hz``, adds Gaussian
   noise and drop-outs, and sends one datagram per frame, ``latency_s`` after sampling.
 - :class:`LoopbackUdpTracker` — the ``udp_tracker`` with an in-process sender
@@ -22,15 +22,12 @@ knows nothing of it.
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from functools import wraps
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,6 +35,7 @@ from dpc.clock import Clock
 from dpc.errors import ConfigError, TrackingLost
 from dpc.records import Measurement
 from dpc.spatial import matrix_from_angle_axis
+from dpc_sim.sharing import CellLock, serialise_robot
 
 from .config import SenderConfig, UdpTrackerConfig
 from .dtrack import encode_datagram
@@ -53,90 +51,6 @@ log = logging.getLogger("dpc.udp_tracker.sender")
 
 
 # -- the cell, safe to read from a thread --------------------------------------------------
-
-
-class CellLock:
-    """A re-entrant lock whose holder can release it completely for a while
-    (:meth:`released`): the robot holds it through a call and lets go while it sleeps."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._owner: int | None = None
-        self._depth = 0
-
-    def __enter__(self) -> CellLock:
-        me = threading.get_ident()
-        if self._owner == me:
-            self._depth += 1
-            return self
-        self._lock.acquire()
-        self._owner, self._depth = me, 1
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._depth -= 1
-        if self._depth == 0:
-            self._owner = None
-            self._lock.release()
-
-    @contextmanager
-    def released(self) -> Iterator[None]:
-        me = threading.get_ident()
-        if self._owner != me:
-            yield
-            return
-        depth = self._depth
-        self._owner, self._depth = None, 0
-        self._lock.release()
-        try:
-            yield
-        finally:
-            self._lock.acquire()
-            self._owner, self._depth = me, depth
-
-
-class _ReleasingClock:
-    """The robot's view of the job clock: while it sleeps the cell lock is free."""
-
-    def __init__(self, clock: Clock, lock: CellLock) -> None:
-        self._clock = clock
-        self._lock = lock
-        self.simulated = getattr(clock, "simulated", False)
-
-    def now(self) -> float:
-        return self._clock.now()
-
-    def sleep(self, dt_s: float) -> None:
-        with self._lock.released():
-            self._clock.sleep(dt_s)
-
-    def sleep_until(self, t_s: float) -> None:
-        with self._lock.released():
-            self._clock.sleep_until(t_s)
-
-
-def serialise(robot: Any, lock: CellLock) -> None:
-    """Run each public method of ``robot`` under ``lock`` (instance attributes shadow
-    the class's methods) and let its ``clock`` release the lock while it sleeps.
-    Idempotent for one lock."""
-    if getattr(robot, "_dpc_udp_lock", None) is lock:
-        return
-    for name in dir(type(robot)):
-        if name.startswith("_"):
-            continue
-        static = inspect.getattr_static(type(robot), name)
-        if isinstance(static, property | staticmethod | classmethod) or not callable(static):
-            continue
-        method = getattr(robot, name)
-
-        def locked(*args: Any, __m: Callable[..., Any] = method, **kwargs: Any) -> Any:
-            with lock:
-                return __m(*args, **kwargs)
-
-        setattr(robot, name, wraps(method)(locked))
-    if hasattr(robot, "clock"):
-        robot.clock = _ReleasingClock(robot.clock, lock)
-    robot._dpc_udp_lock = lock
 
 
 class SimCell:
@@ -175,7 +89,7 @@ class SimCell:
     def serialise(self) -> None:
         """Put the world's robot (once there is one) under the cell lock."""
         if self.world.robot is not None:
-            serialise(self.world.robot, self.lock)
+            serialise_robot(self.world.robot, self.lock)
 
     def require_robot(self) -> None:
         """ConfigError unless the world has a robot (the recipe's ``sim`` robot)."""
