@@ -47,7 +47,13 @@ def lines_for(n_models: int, count: int, seed: int = 0) -> list[bytes]:
     for k in range(count):
         samples = []
         for i in range(n_models):
-            xyzwpr = [*rng.uniform(-500, 500, 2), rng.uniform(1500, 3000), *rng.uniform(-170, 170, 1), rng.uniform(-80, 80), rng.uniform(-170, 170)]
+            xyzwpr = [
+                *rng.uniform(-500, 500, 2),
+                rng.uniform(1500, 3000),
+                *rng.uniform(-170, 170, 1),
+                rng.uniform(-80, 80),
+                rng.uniform(-170, 170),
+            ]
             samples.append(ModelSample(NAMES[i], True, pose_from_xyzwpr(xyzwpr), 8, 0.012))
         out.append(encode_frame(100.0 + k * PERIOD, samples, seq=k).encode())
     return out
@@ -113,10 +119,16 @@ def bench_loopback(n_frames: int) -> tuple[float, int]:
     for k in range(n_frames):
         line = lines[k % len(lines)]
         # renumber and re-time so that every frame is new
-        script.append(line.replace('"seq":' + line.split('"seq":')[1].split(",")[0], f'"seq":{k}', 1)
-                      .replace('"t":' + line.split('"t":')[1].split(",")[0], f'"t":{k * 1e-4:.6f}', 1))
+        script.append(
+            line.replace('"seq":' + line.split('"seq":')[1].split(",")[0], f'"seq":{k}', 1).replace(
+                '"t":' + line.split('"t":')[1].split(",")[0], f'"t":{k * 1e-4:.6f}', 1
+            )
+        )
     with FakeBridge(script, max_s=60.0) as bridge:
-        tr = make_ctrack_tracker(CTrackConfig(port=bridge.port, max_age_s=30.0, stale_periods=100), DeviceContext(clock=RealClock()))
+        tr = make_ctrack_tracker(
+            CTrackConfig(port=bridge.port, max_age_s=30.0, stale_periods=100),
+            DeviceContext(clock=RealClock()),
+        )
         tr.connect()
         t0 = time.perf_counter()
         while tr.stats.frames < n_frames:
@@ -129,9 +141,13 @@ def bench_loopback(n_frames: int) -> tuple[float, int]:
 def bench_stale(trials: int) -> list[float]:
     delays = []
     for _ in range(trials):
-        script = [hello_line()] + [(PERIOD if k else 0.0, frame_line(k, k * PERIOD)) for k in range(6)]
+        script = [hello_line()] + [
+            (PERIOD if k else 0.0, frame_line(k, k * PERIOD)) for k in range(6)
+        ]
         with FakeBridge(script) as bridge:
-            tr = make_ctrack_tracker(CTrackConfig(port=bridge.port), DeviceContext(clock=RealClock()))
+            tr = make_ctrack_tracker(
+                CTrackConfig(port=bridge.port), DeviceContext(clock=RealClock())
+            )
             tr.connect()
             last = None
             while True:
@@ -150,9 +166,17 @@ def bench_emulator(seconds: float) -> tuple[float | None, dict | None]:
     from dpc_ctrack.emulator import Emulator
 
     T = pose_from_xyzwpr((100, -20, 2400, 179, 1, -90))
-    emu = Emulator(EmulatorConfig(dropout_prob=0.0), lambda: (clock.now(), {"tool": T}), ["tool"], clock=clock, duration_s=seconds + 5)
+    emu = Emulator(
+        EmulatorConfig(dropout_prob=0.0),
+        lambda: (clock.now(), {"tool": T}),
+        ["tool"],
+        clock=clock,
+        duration_s=seconds + 5,
+    )
     port = emu.start()
-    tr = make_ctrack_tracker(CTrackConfig(port=port, device_clock="shared"), DeviceContext(clock=clock))
+    tr = make_ctrack_tracker(
+        CTrackConfig(port=port, device_clock="shared"), DeviceContext(clock=clock)
+    )
     tr.connect()
     t_end = clock.now() + seconds
     while clock.now() < t_end:
@@ -179,22 +203,36 @@ def main(argv: list[str] | None = None) -> int:
     print(f"   relative to 'ref':       {refd[0] * 1e6:7.1f} µs / {refd[1] * 1e6:7.1f} µs")
     n_loop = 1500 if args.quick else 5000
     per, got = bench_loopback(n_loop)
-    print(f"\n3. loopback TCP end to end (sender in the same process): {per * 1e6:.1f} µs per frame over {got} frames")
+    print(
+        f"\n3. loopback TCP end to end (sender in the same process): {per * 1e6:.1f} µs per frame over {got} frames"
+    )
     trials = 8 if args.quick else 20
     delays = np.array(bench_stale(trials)) * 1e3
-    print(f"\n4. stale detection on loopback ({trials} silences, stale_periods 1.5, period {PERIOD * 1e3:.1f} ms):")
-    print(f"   delay after the last frame: min {delays.min():.1f}  median {np.median(delays):.1f}  max {delays.max():.1f} ms"
-          f"  (2 periods = {2 * PERIOD * 1e3:.1f} ms)")
+    print(
+        f"\n4. stale detection on loopback ({trials} silences, stale_periods 1.5, period {PERIOD * 1e3:.1f} ms):"
+    )
+    print(
+        f"   delay after the last frame: min {delays.min():.1f}  median {np.median(delays):.1f}  max {delays.max():.1f} ms"
+        f"  (2 periods = {2 * PERIOD * 1e3:.1f} ms)"
+    )
     rate, lat = bench_emulator(2.0 if args.quick else 4.0)
-    print(f"\n5. in-process emulator: rate {rate:.2f} Hz; age of the frames used (exposure → read, "
-          f"incl. the emulated 15 ms latency): mean {lat['mean'] * 1e3:.1f}  p95 {lat['p95'] * 1e3:.1f}  max {lat['max'] * 1e3:.1f} ms")
+    print(
+        f"\n5. in-process emulator: rate {rate:.2f} Hz; age of the frames used (exposure → read, "
+        f"incl. the emulated 15 ms latency): mean {lat['mean'] * 1e3:.1f}  p95 {lat['p95'] * 1e3:.1f}  max {lat['max'] * 1e3:.1f} ms"
+    )
     ok_parse = parse[3][0] <= 2e-4
     ok_client = plain[0] <= 2e-4
     ok_stale = bool(np.median(delays) <= 2 * PERIOD * 1e3)
     print("\ntargets")
-    print(f"   parse + validate ≤ 0.2 ms per frame (3 models, best): {'PASS' if ok_parse else 'FAIL'} ({parse[3][0] * 1e3:.3f} ms)")
-    print(f"   whole client path ≤ 0.2 ms per frame (3 models, best): {'PASS' if ok_client else 'FAIL'} ({plain[0] * 1e3:.3f} ms)")
-    print(f"   stale within 2 frame periods (median; max {delays.max():.1f} ms): {'PASS' if ok_stale else 'FAIL'}")
+    print(
+        f"   parse + validate ≤ 0.2 ms per frame (3 models, best): {'PASS' if ok_parse else 'FAIL'} ({parse[3][0] * 1e3:.3f} ms)"
+    )
+    print(
+        f"   whole client path ≤ 0.2 ms per frame (3 models, best): {'PASS' if ok_client else 'FAIL'} ({plain[0] * 1e3:.3f} ms)"
+    )
+    print(
+        f"   stale within 2 frame periods (median; max {delays.max():.1f} ms): {'PASS' if ok_stale else 'FAIL'}"
+    )
     return 0
 
 

@@ -28,12 +28,20 @@ TOOL = pose_from_xyzwpr((100.0, -20.0, 2400.0, 179.0, 1.0, -90.0))
 
 def _emulator(clock: RealClock, **cfg) -> Emulator:
     config = EmulatorConfig(dropout_prob=0.0, **cfg)
-    return Emulator(config, lambda: (clock.now(), {"tool": TOOL}), ["tool"], clock=clock,
-                    rng=np.random.default_rng(1), duration_s=10.0)
+    return Emulator(
+        config,
+        lambda: (clock.now(), {"tool": TOOL}),
+        ["tool"],
+        clock=clock,
+        rng=np.random.default_rng(1),
+        duration_s=10.0,
+    )
 
 
 def _tracker(port: int, clock: RealClock, **cfg):
-    return make_ctrack_tracker(CTrackConfig(port=port, connect_timeout_s=1.0, **cfg), DeviceContext(clock=clock))
+    return make_ctrack_tracker(
+        CTrackConfig(port=port, connect_timeout_s=1.0, **cfg), DeviceContext(clock=clock)
+    )
 
 
 def test_emulator_noise_rate_and_fault_injection() -> None:
@@ -128,13 +136,43 @@ def test_dpc_emulate_and_dpc_record(tmp_path: Path, capsys) -> None:
 
     port = _free_port()
     codes: list[int] = []
-    emu = threading.Thread(target=lambda: codes.append(main(
-        ["emulate", "ctrack", "--port", str(port), "--duration", "30", "--frames", "100", "--reference"])))
+    emu = threading.Thread(
+        target=lambda: codes.append(
+            main(
+                [
+                    "emulate",
+                    "ctrack",
+                    "--port",
+                    str(port),
+                    "--duration",
+                    "30",
+                    "--frames",
+                    "100",
+                    "--reference",
+                ]
+            )
+        )
+    )
     emu.start()
     try:
         out = tmp_path / "rec.jsonl"
-        code = main(["record", "--tracker", "ctrack", "--set", f"port={port}", "--set", "connect_timeout_s=10",
-                     "--set", "reference=ref", "--frames", "30", "--out", str(out)])
+        code = main(
+            [
+                "record",
+                "--tracker",
+                "ctrack",
+                "--set",
+                f"port={port}",
+                "--set",
+                "connect_timeout_s=10",
+                "--set",
+                "reference=ref",
+                "--frames",
+                "30",
+                "--out",
+                str(out),
+            ]
+        )
     finally:
         emu.join(30)  # the emulator stops by itself (--frames)
     assert code == 0 and codes == [0] and not emu.is_alive()
@@ -149,8 +187,22 @@ def test_dpc_emulate_and_dpc_record(tmp_path: Path, capsys) -> None:
 
 def test_dpc_emulate_ctrack_command_line() -> None:
     """The installed command: bad options are clear errors (exit 2) before anything listens."""
-    proc = subprocess.run([sys.executable, "-m", "dpc.cli", "emulate", "ctrack", "--set", "rate_hz=-1", "--port", "0"],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dpc.cli",
+            "emulate",
+            "ctrack",
+            "--set",
+            "rate_hz=-1",
+            "--port",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2 and "rate_hz" in proc.stderr
 
 
@@ -158,18 +210,61 @@ def test_dpc_record_from_a_recipe_and_from_a_replay(tmp_path: Path, capsys) -> N
     from dpc.cli import main
 
     out = tmp_path / "sim.jsonl"
-    assert main(["record", "--recipe", str(ROOT / "recipes" / "moving_cube_pose.yaml"), "--frames", "40", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--recipe",
+                str(ROOT / "recipes" / "moving_cube_pose.yaml"),
+                "--frames",
+                "40",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rec = load_recording(out)
     assert len(rec.frames) == 40 and {"tool", "cube"} <= set(rec.models)
     again = tmp_path / "again.jsonl"
-    args = ["record", "--tracker", "ctrack", "--clock", "simulated", "--set", "source=replay",
-            "--set", f"replay.path={out}", "--frames", "25", "--out", str(again)]
+    args = [
+        "record",
+        "--tracker",
+        "ctrack",
+        "--clock",
+        "simulated",
+        "--set",
+        "source=replay",
+        "--set",
+        f"replay.path={out}",
+        "--frames",
+        "25",
+        "--out",
+        str(again),
+    ]
     assert main(args) == 0
     rec2 = load_recording(again)
     assert len(rec2.frames) == 25
-    assert np.allclose(rec2.frames[3].models["tool"].pose, rec.frames[3].models["tool"].pose, atol=1e-5)
+    assert np.allclose(
+        rec2.frames[3].models["tool"].pose, rec.frames[3].models["tool"].pose, atol=1e-5
+    )
     capsys.readouterr()
-    assert main(["record", "--tracker", "ctrack", "--set", "prot=1", "--frames", "1", "--out", str(again)]) == 2
+    assert (
+        main(
+            [
+                "record",
+                "--tracker",
+                "ctrack",
+                "--set",
+                "prot=1",
+                "--frames",
+                "1",
+                "--out",
+                str(again),
+            ]
+        )
+        == 2
+    )
     assert "prot" in capsys.readouterr().err
 
 
@@ -196,10 +291,16 @@ def test_recipe_runs_with_tracker_ctrack_over_loopback(tmp_path: Path) -> None:
     hole = report["rounds"][0]["holes"][0]
     assert hole["status"] == "inserted"
     assert all(abs(v) <= 0.05 for v in hole["final_error_measured"].values())
-    assert all(math_ok(v) for v in hole["final_error_true"].values())  # ground truth from the loopback cell
+    assert all(
+        math_ok(v) for v in hole["final_error_true"].values()
+    )  # ground truth from the loopback cell
     assert report["meta"]["tracker"] == "ctrack"
     time.sleep(0.2)
-    assert not [t for t in threading.enumerate() if t.name.startswith("ctrack-emulator") and t.name not in before]
+    assert not [
+        t
+        for t in threading.enumerate()
+        if t.name.startswith("ctrack-emulator") and t.name not in before
+    ]
 
 
 def math_ok(v: float) -> bool:

@@ -50,7 +50,10 @@ def test_mean_of_n_averages_the_noise_down_and_rms_does_not_near_zero(report) ->
             # near zero it keeps the raw noise (DESIGN §6): ≥ 2.5× the mean's at N=10
             assert row.rms_sigma_near_zero[i] > 0.9 * sigma
     r10 = report.row(10)
-    assert min(a / b for a, b in zip(r10.rms_sigma_near_zero, r10.mean_sigma_near_zero, strict=True)) > 2.5
+    assert (
+        min(a / b for a, b in zip(r10.rms_sigma_near_zero, r10.mean_sigma_near_zero, strict=True))
+        > 2.5
+    )
 
 
 def test_block_rms_of_10_improves_like_the_thesis(report) -> None:
@@ -59,7 +62,13 @@ def test_block_rms_of_10_improves_like_the_thesis(report) -> None:
     pp_z = report.axis("Z").pp
     assert r10.block_pp_rms[2] < 0.35 * pp_z  # the thesis: 0.03 vs 0.12 (75 % better)
     text = format_noise(report)
-    for needle in ("static noise (thesis §3.4", "thesis p-p", "RMS of N", "Fig. 3.14", "noisier than the mean"):
+    for needle in (
+        "static noise (thesis §3.4",
+        "thesis p-p",
+        "RMS of N",
+        "Fig. 3.14",
+        "noisier than the mean",
+    ):
         assert needle in text
 
 
@@ -81,23 +90,32 @@ def _generator():
 
 def test_generator_is_deterministic(tmp_path: Path) -> None:
     gen = _generator()
-    a, b = gen.generate(tmp_path / "a.jsonl", frames=200), gen.generate(tmp_path / "b.jsonl", frames=200)
+    a, b = (
+        gen.generate(tmp_path / "a.jsonl", frames=200),
+        gen.generate(tmp_path / "b.jsonl", frames=200),
+    )
     assert a.read_bytes() == b.read_bytes()
     first = json.loads(a.read_text().splitlines()[1])
     committed = json.loads(SAMPLE.read_text().splitlines()[1])
-    assert first == committed, "samples/ctrack/static_tool_1000.jsonl is stale: run samples/ctrack/generate.py"
+    assert first == committed, (
+        "samples/ctrack/static_tool_1000.jsonl is stale: run samples/ctrack/generate.py"
+    )
 
 
 def test_dpc_noise_command(tmp_path: Path, capsys) -> None:
     from dpc.cli import main
 
     png, js = tmp_path / "n.png", tmp_path / "n.json"
-    assert main(["noise", str(SAMPLE), "--model", "tool", "--plot", str(png), "--json", str(js)]) == 0
+    assert (
+        main(["noise", str(SAMPLE), "--model", "tool", "--plot", str(png), "--json", str(js)]) == 0
+    )
     out = capsys.readouterr().out
     assert "static noise" in out and f"plot: {png}" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(js.read_text())
-    assert [a["axis"] for a in data["axes"]] == ["X", "Y", "Z", "W", "P", "R"] and len(data["filters"]) == 20
+    assert [a["axis"] for a in data["axes"]] == ["X", "Y", "Z", "W", "P", "R"] and len(
+        data["filters"]
+    ) == 20
 
 
 def test_dpc_noise_on_a_csv_export(tmp_path: Path, capsys) -> None:
@@ -110,12 +128,16 @@ def test_dpc_noise_on_a_csv_export(tmp_path: Path, capsys) -> None:
     for f in rec.frames[:300]:
         s = f.models["tool"]
         if s.visible:
-            rows.append(";".join([f"{f.t:.6f}", "Tool"] + [f"{v:.6f}" for v in xyzwpr_from_pose(s.pose)]))
+            rows.append(
+                ";".join([f"{f.t:.6f}", "Tool"] + [f"{v:.6f}" for v in xyzwpr_from_pose(s.pose)])
+            )
     csv_path = tmp_path / "export.csv"
     csv_path.write_text("\n".join(rows) + "\n")
     mapping = tmp_path / "map.yaml"
     mapping.write_text("delimiter: ';'\ntime: time\nmodel: body\nrename: {Tool: tool}\n")
     assert main(["noise", str(csv_path), "--columns", str(mapping), "--no-plot"]) == 0
     assert "model 'tool'" in capsys.readouterr().out
-    assert main(["noise", str(csv_path), "--no-plot"]) == 2  # a CSV without a mapping: a clear error
+    assert (
+        main(["noise", str(csv_path), "--no-plot"]) == 2
+    )  # a CSV without a mapping: a clear error
     assert "column mapping" in capsys.readouterr().err

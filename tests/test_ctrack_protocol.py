@@ -34,7 +34,14 @@ def frame_line(*models: dict, t: float = 1.0, seq: int | None = 3) -> str:
 
 
 def tool(**kw) -> dict:
-    item = {"name": "tool", "visible": True, "pos": [100.0, -20.0, 2400.0], "wpr": [179.0, 1.0, -90.0], "targets": 8, "residual": 0.01}
+    item = {
+        "name": "tool",
+        "visible": True,
+        "pos": [100.0, -20.0, 2400.0],
+        "wpr": [179.0, 1.0, -90.0],
+        "targets": 8,
+        "residual": 0.01,
+    }
     item.update(kw)
     return {k: v for k, v in item.items() if v is not None}
 
@@ -60,7 +67,12 @@ def test_quaternion_orientation() -> None:
 
 def test_hello_and_other_messages() -> None:
     h = parse_line(encode_hello(29.0, ["tool", "cube"], device="x"))
-    assert isinstance(h, Hello) and h.rate_hz == 29.0 and h.models == ["tool", "cube"] and h.info["device"] == "x"
+    assert (
+        isinstance(h, Hello)
+        and h.rate_hz == 29.0
+        and h.models == ["tool", "cube"]
+        and h.info["device"] == "x"
+    )
     o = parse_line('{"type": "status", "temperature": 21}')
     assert isinstance(o, Other) and o.type == "status"
 
@@ -125,7 +137,9 @@ def test_over_long_line() -> None:
     ],
 )
 def test_bad_models_are_invisible_with_a_reason(model: dict, problem: str) -> None:
-    f = parse_line(frame_line(model, {"name": "cube", "visible": True, "pos": [0, 0, 2000], "wpr": [0, 0, 0]}))
+    f = parse_line(
+        frame_line(model, {"name": "cube", "visible": True, "pos": [0, 0, 2000], "wpr": [0, 0, 0]})
+    )
     s = f.models["tool"]
     assert not s.visible and s.pose is None
     assert problem in s.problem
@@ -138,7 +152,13 @@ def test_nan_token_on_the_wire() -> None:
 
 
 def test_duplicate_model_is_invisible() -> None:
-    f = parse_line(frame_line(tool(), tool(pos=[0.0, 0.0, 1.0]), {"name": "cube", "visible": True, "pos": [0, 0, 2000], "wpr": [0, 0, 0]}))
+    f = parse_line(
+        frame_line(
+            tool(),
+            tool(pos=[0.0, 0.0, 1.0]),
+            {"name": "cube", "visible": True, "pos": [0, 0, 2000], "wpr": [0, 0, 0]},
+        )
+    )
     assert not f.models["tool"].visible and "twice" in f.models["tool"].problem
     assert np.allclose(f.models["cube"].pose[:3, 3], [0, 0, 2000])
 
@@ -156,10 +176,17 @@ angles = st.tuples(st.floats(-180, 180), st.floats(-89.9, 89.9), st.floats(-180,
 
 
 @settings(max_examples=100, deadline=None)
-@given(xyz=st.tuples(finite, finite, finite), wpr=angles, t=st.floats(0, 1e6), seq=st.integers(0, 2**40))
+@given(
+    xyz=st.tuples(finite, finite, finite),
+    wpr=angles,
+    t=st.floats(0, 1e6),
+    seq=st.integers(0, 2**40),
+)
 def test_encode_parse_round_trip(xyz, wpr, t, seq) -> None:
     T = pose_from_xyzwpr([*xyz, *wpr])
-    line = encode_frame(t, [ModelSample("tool", True, T, 7, 0.02), ModelSample("cube", False, targets=0)], seq=seq)
+    line = encode_frame(
+        t, [ModelSample("tool", True, T, 7, 0.02), ModelSample("cube", False, targets=0)], seq=seq
+    )
     f = parse_line(line)
     assert f.seq == seq and abs(f.t - round(t, 6)) < 1e-9
     got = f.models["tool"].pose
@@ -170,14 +197,17 @@ def test_encode_parse_round_trip(xyz, wpr, t, seq) -> None:
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
     max_leaves=12,
 )
 model_items = st.fixed_dictionaries(
     {"name": st.sampled_from(["tool", "cube", "ref"])},
     optional={
         "visible": st.booleans() | json_values,
-        "pos": st.lists(st.floats() | st.integers() | st.none(), min_size=0, max_size=4) | json_values,
+        "pos": st.lists(st.floats() | st.integers() | st.none(), min_size=0, max_size=4)
+        | json_values,
         "wpr": st.lists(st.floats(), min_size=0, max_size=4) | json_values,
         "quat": st.lists(st.floats(-2, 2), min_size=0, max_size=5),
         "targets": st.integers(-3, 30) | json_values,
@@ -202,7 +232,10 @@ def test_fuzzed_frames_never_yield_a_bad_pose(items, t) -> None:
             continue
         T = s.pose
         assert T.shape == (4, 4) and np.all(np.isfinite(T))
-        assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6) and np.linalg.det(T[:3, :3]) > 0
+        assert (
+            np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6)
+            and np.linalg.det(T[:3, :3]) > 0
+        )
         assert np.all(np.abs(T[:3, 3]) <= 20000.0)
 
 

@@ -35,11 +35,24 @@ def write_recording(path: Path, n: int = 20, dt: float = PERIOD, t0: float = 50.
     with RecordingWriter(path, rate_hz=29.0, models=["tool", "cube"], source="test") as w:
         for k in range(n):
             cube_seen = k % 5 != 4
-            w.write(Frame(t0 + k * dt, {
-                "tool": ModelSample("tool", True, tool, 8, 0.01),
-                "cube": ModelSample("cube", cube_seen, cube if cube_seen else None, 18 if cube_seen else 2, None,
-                                    None if cube_seen else "2 targets seen, fewer than 3"),
-            }, seq=k, received=t0 + k * dt + 0.02))
+            w.write(
+                Frame(
+                    t0 + k * dt,
+                    {
+                        "tool": ModelSample("tool", True, tool, 8, 0.01),
+                        "cube": ModelSample(
+                            "cube",
+                            cube_seen,
+                            cube if cube_seen else None,
+                            18 if cube_seen else 2,
+                            None,
+                            None if cube_seen else "2 targets seen, fewer than 3",
+                        ),
+                    },
+                    seq=k,
+                    received=t0 + k * dt + 0.02,
+                )
+            )
     return path
 
 
@@ -50,7 +63,11 @@ def test_round_trip_and_header(tmp_path: Path) -> None:
     assert header["format"] == "dpc-ctrack-recording" and header["protocol"] == "dpc-ctrack/1"
     assert header["models"] == ["tool", "cube"] and header["rate_hz"] == 29.0
     assert header["units"]["position"] == "mm" and "W,P,R" in header["units"]["orientation"]
-    assert end["type"] == "end" and end["frames"] == 20 and end["rate_hz"] == pytest.approx(29.0, rel=1e-4)
+    assert (
+        end["type"] == "end"
+        and end["frames"] == 20
+        and end["rate_hz"] == pytest.approx(29.0, rel=1e-4)
+    )
     rec = load_recording(p)
     assert len(rec.frames) == 20 and rec.models == ["tool", "cube"] and rec.rate_hz == 29.0
     f = rec.frames[4]
@@ -62,7 +79,9 @@ def test_round_trip_and_header(tmp_path: Path) -> None:
 def test_replay_original_timing_on_a_simulated_clock(tmp_path: Path) -> None:
     p = write_recording(tmp_path / "r.jsonl", n=10, dt=0.05)
     clock = SimClock(start_s=7.0)
-    tr = make_ctrack_tracker(CTrackConfig(source="replay", replay={"path": str(p)}), DeviceContext(clock=clock))
+    tr = make_ctrack_tracker(
+        CTrackConfig(source="replay", replay={"path": str(p)}), DeviceContext(clock=clock)
+    )
     assert tr.rate_hz == 29.0
     tr.connect()
     got = [tr.read(1.0) for _ in range(10)]
@@ -76,17 +95,26 @@ def test_replay_original_timing_on_a_simulated_clock(tmp_path: Path) -> None:
 def test_replay_speed_fast_and_loop(tmp_path: Path) -> None:
     p = write_recording(tmp_path / "r.jsonl", n=10, dt=0.1)
     clock = SimClock()
-    tr = make_ctrack_tracker(CTrackConfig(source="replay", replay={"path": str(p), "speed": 2.0}), DeviceContext(clock=clock))
+    tr = make_ctrack_tracker(
+        CTrackConfig(source="replay", replay={"path": str(p), "speed": 2.0}),
+        DeviceContext(clock=clock),
+    )
     for _ in range(10):
         tr.read(1.0)
     assert clock.now() == pytest.approx(0.45)
     clock = SimClock()
-    fast = make_ctrack_tracker(CTrackConfig(source="replay", replay={"path": str(p), "timing": "fast"}), DeviceContext(clock=clock))
+    fast = make_ctrack_tracker(
+        CTrackConfig(source="replay", replay={"path": str(p), "timing": "fast"}),
+        DeviceContext(clock=clock),
+    )
     ts = [fast.read(1.0).timestamp for _ in range(10)]
     assert clock.now() == 0.0 and all(b > a for a, b in pairwise(ts))
     clock = SimClock()
     p29 = write_recording(tmp_path / "r29.jsonl", n=10)
-    loop = make_ctrack_tracker(CTrackConfig(source="replay", replay={"path": str(p29), "loop": True}), DeviceContext(clock=clock))
+    loop = make_ctrack_tracker(
+        CTrackConfig(source="replay", replay={"path": str(p29), "loop": True}),
+        DeviceContext(clock=clock),
+    )
     got = [loop.read(1.0) for _ in range(25)]
     ts = [m.timestamp for m in got]
     assert not any(m.stale for m in got) and loop.source.loops == 2
@@ -120,13 +148,30 @@ def _write(tmp_path: Path, text: str, name: str = "bad.jsonl") -> Path:
         (frame_line(0, 0.0), ":1: bad header: expected a 'hello' line"),
         ("", "empty recording (no header line)"),
         ("x,y,z\n1,2,3\n", ":1: not a dpc-ctrack recording"),
-        ('{"type": "hello", "protocol": "dpc-ctrack/7", "models": []}\n', ":1: bad header: hello: unsupported protocol version"),
-        ('{"type": "hello", "protocol": "dpc-ctrack/1", "format": "other"}\n' + frame_line(0, 0.0), ":1: bad header: format 'other'"),
-        ('{"type": "hello", "protocol": "dpc-ctrack/1", "format": "dpc-ctrack-recording", "version": 3}\n', "recording version 3"),
-        ('{"type": "hello", "protocol": "dpc-ctrack/1", "units": {"position": "m"}}\n' + frame_line(0, 0.0), "position unit 'm'"),
+        (
+            '{"type": "hello", "protocol": "dpc-ctrack/7", "models": []}\n',
+            ":1: bad header: hello: unsupported protocol version",
+        ),
+        (
+            '{"type": "hello", "protocol": "dpc-ctrack/1", "format": "other"}\n'
+            + frame_line(0, 0.0),
+            ":1: bad header: format 'other'",
+        ),
+        (
+            '{"type": "hello", "protocol": "dpc-ctrack/1", "format": "dpc-ctrack-recording", "version": 3}\n',
+            "recording version 3",
+        ),
+        (
+            '{"type": "hello", "protocol": "dpc-ctrack/1", "units": {"position": "m"}}\n'
+            + frame_line(0, 0.0),
+            "position unit 'm'",
+        ),
         (hello_line(), "has a header but no frames"),
         (hello_line() + frame_line(0, 0.0) + "{oops\n", ":3: not JSON"),
-        (hello_line() + frame_line(0, 1.0) + frame_line(1, 1.0), ":3: frame time 1.0 does not increase"),
+        (
+            hello_line() + frame_line(0, 1.0) + frame_line(1, 1.0),
+            ":3: frame time 1.0 does not increase",
+        ),
         (hello_line() + frame_line(0, 1.0) + hello_line(), ":3: a second header line"),
     ],
 )
@@ -154,7 +199,10 @@ def test_missing_file_and_binary(tmp_path: Path) -> None:
 def test_bad_values_in_a_recording_make_the_model_invisible(tmp_path: Path) -> None:
     bad = '{"t": 1.0, "models": [{"name": "tool", "visible": true, "pos": [NaN, 1, 2], "wpr": [0, 0, 0]}]}\n'
     rec = load_recording(_write(tmp_path, hello_line() + frame_line(0, 0.0) + bad))
-    assert not rec.frames[1].models["tool"].visible and "non-finite" in rec.frames[1].models["tool"].problem
+    assert (
+        not rec.frames[1].models["tool"].visible
+        and "non-finite" in rec.frames[1].models["tool"].problem
+    )
 
 
 # -- CSV import ---------------------------------------------------------------------------
@@ -168,11 +216,29 @@ def test_import_long_layout_quaternions_metres_ms(tmp_path: Path) -> None:
     for k in range(4):
         t = 1000 + 40 * k
         rows.append(f"{t};Tool-1;OK;0.1;-0.02;2.4;{q[3]};{q[0]};{q[1]};{q[2]};7;0.011")
-        rows.append(f"{t};Cube;{'LOST' if k == 2 else 'OK'};0;0.05;2.5;1;0;0;0;{2 if k == 2 else 18};")
+        rows.append(
+            f"{t};Cube;{'LOST' if k == 2 else 'OK'};0;0.05;2.5;1;0;0;0;{2 if k == 2 else 18};"
+        )
     p = _write(tmp_path, "\n".join(rows) + "\n", "export.csv")
-    m = ColumnMapping(delimiter=";", time="Time", time_unit="ms", model="Body", x="PX", y="PY", z="PZ", position_unit="m",
-                      orientation="quat", qw="QW", qx="QX", qy="QY", qz="QZ", visible="Status", targets="Markers",
-                      residual="Err", rename={"Tool-1": "tool", "Cube": "cube"})
+    m = ColumnMapping(
+        delimiter=";",
+        time="Time",
+        time_unit="ms",
+        model="Body",
+        x="PX",
+        y="PY",
+        z="PZ",
+        position_unit="m",
+        orientation="quat",
+        qw="QW",
+        qx="QX",
+        qy="QY",
+        qz="QZ",
+        visible="Status",
+        targets="Markers",
+        residual="Err",
+        rename={"Tool-1": "tool", "Cube": "cube"},
+    )
     rec = load_recording(p, m)
     assert len(rec.frames) == 4 and rec.models == ["tool", "cube"]
     assert rec.rate_hz == pytest.approx(25.0)
@@ -185,30 +251,51 @@ def test_import_long_layout_quaternions_metres_ms(tmp_path: Path) -> None:
 
 
 def test_import_wide_layout_and_euler(tmp_path: Path) -> None:
-    rows = ["frame_time,tool X,tool Y,tool Z,tool A,tool B,tool C,ref X,ref Y,ref Z,ref A,ref B,ref C"]
+    rows = [
+        "frame_time,tool X,tool Y,tool Z,tool A,tool B,tool C,ref X,ref Y,ref Z,ref A,ref B,ref C"
+    ]
     for k in range(5):
         ref = "1,2,3,0,0,0" if k != 3 else ",,,,,"
         rows.append(f"{k * 0.0345},100,-20,2400,0.1,0.2,0.3,{ref}")
     p = _write(tmp_path, "\n".join(rows) + "\n", "wide.csv")
-    m = ColumnMapping(layout="wide", models=["tool", "ref"], time="frame_time", x="{model} X", y="{model} Y", z="{model} Z",
-                      orientation="euler", euler="ZYX", angle_unit="rad", w="{model} A", p="{model} B", r="{model} C")
+    m = ColumnMapping(
+        layout="wide",
+        models=["tool", "ref"],
+        time="frame_time",
+        x="{model} X",
+        y="{model} Y",
+        z="{model} Z",
+        orientation="euler",
+        euler="ZYX",
+        angle_unit="rad",
+        w="{model} A",
+        p="{model} B",
+        r="{model} C",
+    )
     rec = load_recording(p, m)
     from scipy.spatial.transform import Rotation
 
     R = Rotation.from_euler("ZYX", [0.1, 0.2, 0.3]).as_matrix()
     assert np.allclose(rec.frames[0].models["tool"].pose[:3, :3], R, atol=1e-9)
-    assert not rec.frames[3].models["ref"].visible and rec.frames[3].models["ref"].problem == "empty cells"
+    assert (
+        not rec.frames[3].models["ref"].visible
+        and rec.frames[3].models["ref"].problem == "empty cells"
+    )
     assert rec.frames[4].models["ref"].visible
 
 
 def test_import_errors_name_file_line_and_columns(tmp_path: Path) -> None:
     p = _write(tmp_path, "t,name,x,y,z,w,p,r\n0,tool,1,2,3,0,0,0\nsoon,tool,1,2,3,0,0,0\n", "e.csv")
-    with pytest.raises(RecordingError, match=_re("e.csv:3: column 't': expected a number, got 'soon'")):
+    with pytest.raises(
+        RecordingError, match=_re("e.csv:3: column 't': expected a number, got 'soon'")
+    ):
         load_recording(p, ColumnMapping(model="name"))
     with pytest.raises(RecordingError, match=_re("column(s) 'Body' not found")) as exc:
         load_recording(p, ColumnMapping(model="Body"))
     assert "'name'" in exc.value.hint
-    p2 = _write(tmp_path, "t,name,x,y,z,w,p,r\n1,tool,1,2,3,0,0,0\n0,tool,1,2,3,0,0,0\n", "order.csv")
+    p2 = _write(
+        tmp_path, "t,name,x,y,z,w,p,r\n1,tool,1,2,3,0,0,0\n0,tool,1,2,3,0,0,0\n", "order.csv"
+    )
     with pytest.raises(RecordingError, match="does not increase"):
         load_recording(p2, ColumnMapping(model="name"))
     with pytest.raises(RecordingError, match="column mapping"):

@@ -89,14 +89,20 @@ def test_stale_detected_within_two_frame_periods_on_loopback() -> None:
 
 
 def _replay(frames: list[Frame], clock: SimClock, **cfg) -> CTrackTracker:
-    rec = Recording(path=__import__("pathlib").Path("scripted"), header=Hello("dpc-ctrack/1", 29.0, ["tool"]), frames=frames)
+    rec = Recording(
+        path=__import__("pathlib").Path("scripted"),
+        header=Hello("dpc-ctrack/1", 29.0, ["tool"]),
+        frames=frames,
+    )
     config = CTrackConfig(source="replay", replay={"path": "scripted"}, **cfg)
     return CTrackTracker(config, clock, ReplaySource(rec, clock), shared_clock=True)
 
 
 def _frames(times: list[float]) -> list[Frame]:
     T = pose_from_xyzwpr(TOOL_XYZWPR)
-    return [Frame(t, {"tool": ModelSample("tool", True, T, 8, 0.01)}, k) for k, t in enumerate(times)]
+    return [
+        Frame(t, {"tool": ModelSample("tool", True, T, 8, 0.01)}, k) for k, t in enumerate(times)
+    ]
 
 
 @pytest.mark.parametrize("stale_periods", [1.0, 1.5, 2.0])
@@ -135,8 +141,16 @@ def test_malformed_lines_nan_and_unknown_models(caplog) -> None:
         hello_line(),
         frame_line(0, 0.00),
         (0.03, "this is not json\n"),
-        (0.03, '{"t": 0.07, "models": [{"name": "tool", "visible": true, "pos": [NaN, 0, 0], "wpr": [0, 0, 0]}]}\n'),
-        (0.03, frame_line(2, 0.10, poses={"tool": TOOL_XYZWPR, "cube": CUBE_XYZWPR, "stranger": CUBE_XYZWPR})),
+        (
+            0.03,
+            '{"t": 0.07, "models": [{"name": "tool", "visible": true, "pos": [NaN, 0, 0], "wpr": [0, 0, 0]}]}\n',
+        ),
+        (
+            0.03,
+            frame_line(
+                2, 0.10, poses={"tool": TOOL_XYZWPR, "cube": CUBE_XYZWPR, "stranger": CUBE_XYZWPR}
+            ),
+        ),
         (0.03, frame_line(3, 0.05)),  # time goes back: dropped
         (0.03, frame_line(4, 0.14)),
     ]
@@ -162,7 +176,13 @@ def test_malformed_lines_nan_and_unknown_models(caplog) -> None:
 
 
 def test_reconnects_after_the_bridge_drops_the_connection() -> None:
-    script = [hello_line(), *stream(5, t0=100.0), CLOSE, hello_line(), *stream(10, t0=0.0)]  # device clock restarts
+    script = [
+        hello_line(),
+        *stream(5, t0=100.0),
+        CLOSE,
+        hello_line(),
+        *stream(10, t0=0.0),
+    ]  # device clock restarts
     with FakeBridge(script) as bridge:
         tr = tracker_for(bridge.port, reconnect_interval_s=0.05)
         tr.connect()
@@ -179,7 +199,9 @@ def test_connection_refused_is_a_clear_device_error() -> None:
     port = s.getsockname()[1]
     s.close()  # nothing listens there now
     tr = tracker_for(port, connect_timeout_s=0.2)
-    with pytest.raises(DeviceError, match=f"cannot connect to the C-Track bridge at 127.0.0.1:{port}") as exc:
+    with pytest.raises(
+        DeviceError, match=f"cannot connect to the C-Track bridge at 127.0.0.1:{port}"
+    ) as exc:
         tr.connect()
     assert "dpc emulate ctrack" in exc.value.hint
 
@@ -199,7 +221,9 @@ def test_silent_bridge_ends_in_tracking_lost_with_the_reason() -> None:
 
 
 def test_wrong_protocol_version_is_fatal() -> None:
-    with FakeBridge(['{"type": "hello", "protocol": "dpc-ctrack/2", "models": []}\n', *stream(3)]) as bridge:
+    with FakeBridge(
+        ['{"type": "hello", "protocol": "dpc-ctrack/2", "models": []}\n', *stream(3)]
+    ) as bridge:
         tr = tracker_for(bridge.port)
         tr.connect()
         with pytest.raises(HelloError, match="unsupported protocol version"):
@@ -225,7 +249,14 @@ def test_frames_that_waited_too_long_are_not_used() -> None:
 
 
 def test_seq_gaps_are_counted() -> None:
-    with FakeBridge([hello_line(), frame_line(0, 0.0), (PERIOD, frame_line(3, 3 * PERIOD)), (PERIOD, frame_line(4, 4 * PERIOD))]) as bridge:
+    with FakeBridge(
+        [
+            hello_line(),
+            frame_line(0, 0.0),
+            (PERIOD, frame_line(3, 3 * PERIOD)),
+            (PERIOD, frame_line(4, 4 * PERIOD)),
+        ]
+    ) as bridge:
         tr = tracker_for(bridge.port)
         tr.connect()
         read_fresh(tr, 2)
@@ -261,17 +292,28 @@ def test_config_checks() -> None:
 def test_reference_expresses_poses_relative_to_it() -> None:
     tool2s = pose_from_xyzwpr(TOOL_XYZWPR)
     ref2s = pose_from_xyzwpr((300.0, 90.0, 2000.0, 10.0, -5.0, 30.0))
-    frame = Frame(1.0, {
-        "tool": ModelSample("tool", True, tool2s, 8, 0.01),
-        "ref": ModelSample("ref", True, ref2s, 6, 0.02),
-        "cube": ModelSample("cube", False, problem="2 targets seen, fewer than 3"),
-    }, received=1.01, timestamp=1.0)
-    tr = CTrackTracker(CTrackConfig(reference="ref", models=["tool", "cube", "probe"]), RealClock(), source=None)
+    frame = Frame(
+        1.0,
+        {
+            "tool": ModelSample("tool", True, tool2s, 8, 0.01),
+            "ref": ModelSample("ref", True, ref2s, 6, 0.02),
+            "cube": ModelSample("cube", False, problem="2 targets seen, fewer than 3"),
+        },
+        received=1.01,
+        timestamp=1.0,
+    )
+    tr = CTrackTracker(
+        CTrackConfig(reference="ref", models=["tool", "cube", "probe"]), RealClock(), source=None
+    )
     m = tr.measurement(frame)
     assert set(m.poses) == {"tool"}
     assert np.allclose(m.pose("tool"), invert(ref2s) @ tool2s, atol=1e-9)
     tr.last_frame = frame
-    assert tr.visibility() == {"tool": None, "cube": "2 targets seen, fewer than 3", "probe": "not reported by the bridge"}
+    assert tr.visibility() == {
+        "tool": None,
+        "cube": "2 targets seen, fewer than 3",
+        "probe": "not reported by the bridge",
+    }
     # no reference in the frame: nothing is visible (never a pose in the wrong frame)
     frame.models["ref"] = ModelSample("ref", False)
     assert tr.measurement(frame).poses == {}
@@ -283,8 +325,15 @@ def test_reference_removes_sensor_motion_on_the_emulated_cell() -> None:
     from dpc_ctrack.cli import _default_part
 
     context = DeviceContext(clock=RealClock(), seed=3, part=_default_part())
-    cfg = {"models": ["cube", "ref"], "port": 0, "emulator": {
-        "reference": {"name": "ref"}, "sensor_motion": {"drift_mm_s": [40.0, 0.0, 0.0]}, "dropout_prob": 0.0}}
+    cfg = {
+        "models": ["cube", "ref"],
+        "port": 0,
+        "emulator": {
+            "reference": {"name": "ref"},
+            "sensor_motion": {"drift_mm_s": [40.0, 0.0, 0.0]},
+            "dropout_prob": 0.0,
+        },
+    }
     raw = make_ctrack_tracker(CTrackConfig(**cfg), context)
     context2 = DeviceContext(clock=RealClock(), seed=3, part=_default_part())
     refd = make_ctrack_tracker(CTrackConfig(reference="ref", **cfg), context2)

@@ -81,7 +81,9 @@ class NoiseReport:
         return asdict(self)
 
 
-def model_series(rec: Recording, model: str, reference: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def model_series(
+    rec: Recording, model: str, reference: str | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(t, xyz (M×3, mm), rotations (M×3×3))`` of the frames where the model is visible."""
     items = list(iter_model_poses(rec, model, reference))
     if not items:
@@ -123,24 +125,47 @@ def _blocks(x: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _std(a: np.ndarray) -> list[float]:
-    return [float(v) for v in (a.std(axis=0, ddof=1) if len(a) > 1 else np.full(a.shape[1], math.nan))]
+    return [
+        float(v) for v in (a.std(axis=0, ddof=1) if len(a) > 1 else np.full(a.shape[1], math.nan))
+    ]
 
 
-def analyse(rec: Recording, model: str = "tool", *, reference: str | None = None, max_n: int = 20, first: int = 100) -> NoiseReport:
+def analyse(
+    rec: Recording,
+    model: str = "tool",
+    *,
+    reference: str | None = None,
+    max_n: int = 20,
+    first: int = 100,
+) -> NoiseReport:
     """The §3.4 analysis of ``model`` in a (static) recording."""
     from .recording import RecordingError
 
     if model not in rec.models:
-        raise RecordingError(f"{rec.path}: no model {model!r} in the recording", hint=f"its models: {', '.join(rec.models) or 'none'}")
+        raise RecordingError(
+            f"{rec.path}: no model {model!r} in the recording",
+            hint=f"its models: {', '.join(rec.models) or 'none'}",
+        )
     if reference is not None and reference not in rec.models:
-        raise RecordingError(f"{rec.path}: no reference model {reference!r}", hint=f"its models: {', '.join(rec.models)}")
+        raise RecordingError(
+            f"{rec.path}: no reference model {reference!r}",
+            hint=f"its models: {', '.join(rec.models)}",
+        )
     t, xyz, Rs = model_series(rec, model, reference)
     if len(t) < 3:
-        raise RecordingError(f"{rec.path}: model {model!r} is visible in {len(t)} frames; the analysis needs at least 3")
+        raise RecordingError(
+            f"{rec.path}: model {model!r} is visible in {len(t)} frames; the analysis needs at least 3"
+        )
     wpr = _wpr_unwrapped(Rs)
     values = np.hstack([xyz, wpr])
     axes = [
-        AxisStats(a, u, float(values[:, i].mean()), float(np.ptp(values[:, i])), float(values[:, i].std(ddof=1)))
+        AxisStats(
+            a,
+            u,
+            float(values[:, i].mean()),
+            float(np.ptp(values[:, i])),
+            float(values[:, i].std(ddof=1)),
+        )
         for i, (a, u) in enumerate(zip(AXES, UNITS, strict=True))
     ]
     Rm = _mean_rotation(Rs)
@@ -155,19 +180,39 @@ def analyse(rec: Recording, model: str = "tool", *, reference: str | None = None
         bp_m = bp_r = None
         if len(head) // n >= 2:
             bm, br = _blocks(head, n)
-            bp_m, bp_r = [float(v) for v in np.ptp(bm, axis=0)], [float(v) for v in np.ptp(br, axis=0)]
+            bp_m, bp_r = (
+                [float(v) for v in np.ptp(bm, axis=0)],
+                [float(v) for v in np.ptp(br, axis=0)],
+            )
         rows.append(FilterRow(n, _std(m_raw), _std(r_raw), _std(m_dev), _std(r_dev), bp_m, bp_r))
     notes = []
     gaps = np.diff(t)
     if len(gaps) and rec.rate_hz and np.max(gaps) > 1.5 / rec.rate_hz:
-        notes.append(f"{int(np.sum(gaps > 1.5 / rec.rate_hz))} gaps longer than 1.5 frame periods (occlusions)")
-    drift = float(np.max(np.abs(np.polyfit(t - t[0], xyz, 1)[0]))) * (t[-1] - t[0]) if len(t) > 10 and t[-1] > t[0] else 0.0
+        notes.append(
+            f"{int(np.sum(gaps > 1.5 / rec.rate_hz))} gaps longer than 1.5 frame periods (occlusions)"
+        )
+    drift = (
+        float(np.max(np.abs(np.polyfit(t - t[0], xyz, 1)[0]))) * (t[-1] - t[0])
+        if len(t) > 10 and t[-1] > t[0]
+        else 0.0
+    )
     if drift > 0.5 * min(a.pp for a in axes[:3]):
-        notes.append(f"a linear drift of up to {drift:.3f} mm over the recording: is the model really static?")
+        notes.append(
+            f"a linear drift of up to {drift:.3f} mm over the recording: is the model really static?"
+        )
     return NoiseReport(
-        path=str(rec.path), model=model, reference=reference, frames=len(rec.frames), visible=len(t),
-        rate_hz=rec.rate_hz, duration_s=float(t[-1] - t[0]), axes=axes, rotation_sigma_deg=rot_sigma,
-        filters=rows, first=min(first, len(xyz)), notes=notes,
+        path=str(rec.path),
+        model=model,
+        reference=reference,
+        frames=len(rec.frames),
+        visible=len(t),
+        rate_hz=rec.rate_hz,
+        duration_s=float(t[-1] - t[0]),
+        axes=axes,
+        rotation_sigma_deg=rot_sigma,
+        filters=rows,
+        first=min(first, len(xyz)),
+        notes=notes,
     )
 
 
@@ -184,7 +229,9 @@ def format_noise(rep: NoiseReport, rows: tuple[int, ...] = (1, 2, 5, 10, 15, 20)
     for i, a in enumerate(rep.axes):
         thesis = f"{rep.thesis_pp_mm[i]:.2f}" if i < 3 else ""
         ratio = a.pp / a.sigma if a.sigma > 0 else math.nan
-        lines.append(f"{a.axis + ' ' + a.unit:<6} {a.mean:>12.4f} {a.pp:>9.4f} {a.sigma:>9.5f} {ratio:>6.2f} {thesis:>11}")
+        lines.append(
+            f"{a.axis + ' ' + a.unit:<6} {a.mean:>12.4f} {a.pp:>9.4f} {a.sigma:>9.5f} {ratio:>6.2f} {thesis:>11}"
+        )
     lines.append(f"rotation σ (angle from the mean orientation): {rep.rotation_sigma_deg:.5f}°")
     lines += [
         "",
@@ -202,7 +249,10 @@ def format_noise(rep: NoiseReport, rows: tuple[int, ...] = (1, 2, 5, 10, 15, 20)
     n10 = next((r for r in rep.filters if r.n == 10 and r.block_pp_rms), None)
     if n10 is not None and n10.block_pp_rms is not None and n10.block_pp_mean is not None:
         pp = [a.pp for a in rep.axes[:3]]
-        red = [100.0 * (1.0 - b / p) if p > 0 else math.nan for b, p in zip(n10.block_pp_rms, pp, strict=True)]
+        red = [
+            100.0 * (1.0 - b / p) if p > 0 else math.nan
+            for b, p in zip(n10.block_pp_rms, pp, strict=True)
+        ]
         lines += [
             "",
             f"thesis Fig. 3.14: first {rep.first} frames in blocks of 10, p-p of the block values (mm)",
@@ -239,7 +289,10 @@ def plot_noise(rec: Recording, rep: NoiseReport, path: str | Path) -> Path:
         ax = fig.add_subplot(gs[0, i])
         ax.plot(t, dev[:, i], lw=0.6, color=colors[i])
         ax.axvspan(t[0], t[min(n_first, len(t)) - 1], color="0.9", zorder=0)
-        ax.set_title(f"{axis}: p-p {rep.axes[i].pp:.3f} mm, σ {rep.axes[i].sigma:.4f} (thesis p-p {rep.thesis_pp_mm[i]:.2f})", fontsize=9)
+        ax.set_title(
+            f"{axis}: p-p {rep.axes[i].pp:.3f} mm, σ {rep.axes[i].sigma:.4f} (thesis p-p {rep.thesis_pp_mm[i]:.2f})",
+            fontsize=9,
+        )
         ax.set_xlabel("time (s)")
         ax.set_ylabel(f"{axis} − mean (mm)")
         ax2 = fig.add_subplot(gs[1, i])
@@ -251,7 +304,9 @@ def plot_noise(rec: Recording, rep: NoiseReport, path: str | Path) -> Path:
             centre = xyz[:, i].mean()
             edges = np.arange(len(bm) + 1) * 10
             ax2.stairs(br[:, 0] - centre, edges, color="k", lw=1.5, label="RMS of 10 (eq. 3.36)")
-            ax2.stairs(bm[:, 0] - centre, edges, color="tab:orange", lw=1.0, ls="--", label="mean of 10")
+            ax2.stairs(
+                bm[:, 0] - centre, edges, color="tab:orange", lw=1.0, ls="--", label="mean of 10"
+            )
         ax2.set_title(f"first {len(head)} frames (Fig. 3.13–3.15)", fontsize=9)
         ax2.set_xlabel("frame")
         ax2.set_ylabel(f"{axis} − mean (mm)")
@@ -260,9 +315,24 @@ def plot_noise(rec: Recording, rep: NoiseReport, path: str | Path) -> Path:
     ax3 = fig.add_subplot(gs[2, :])
     ns = np.array([r.n for r in rep.filters])
     for i, axis in enumerate("XYZ"):
-        ax3.plot(ns, [r.mean_sigma[i] for r in rep.filters], "o-", color=colors[i], label=f"{axis} mean")
-        ax3.plot(ns, [r.rms_sigma[i] for r in rep.filters], "x:", color=colors[i], label=f"{axis} RMS (raw coordinates)")
-        ax3.plot(ns, [r.rms_sigma_near_zero[i] for r in rep.filters], "s--", color=colors[i], mfc="none", label=f"{axis} RMS near zero")
+        ax3.plot(
+            ns, [r.mean_sigma[i] for r in rep.filters], "o-", color=colors[i], label=f"{axis} mean"
+        )
+        ax3.plot(
+            ns,
+            [r.rms_sigma[i] for r in rep.filters],
+            "x:",
+            color=colors[i],
+            label=f"{axis} RMS (raw coordinates)",
+        )
+        ax3.plot(
+            ns,
+            [r.rms_sigma_near_zero[i] for r in rep.filters],
+            "s--",
+            color=colors[i],
+            mfc="none",
+            label=f"{axis} RMS near zero",
+        )
         ax3.plot(ns, rep.axes[i].sigma / np.sqrt(ns), color=colors[i], lw=0.5, alpha=0.6)
     ax3.set_xlabel("filter length N (frames)")
     ax3.set_ylabel("σ of the filtered position (mm)")
@@ -271,7 +341,9 @@ def plot_noise(rec: Recording, rep: NoiseReport, path: str | Path) -> Path:
     ax3.grid(alpha=0.3)
     ax3.legend(fontsize=7, ncol=3, loc="center right")
     frame = f" relative to {rep.reference}" if rep.reference else ""
-    fig.suptitle(f"C-Track static noise: model {rep.model}{frame}, {rep.visible} frames ({Path(rep.path).name})")
+    fig.suptitle(
+        f"C-Track static noise: model {rep.model}{frame}, {rep.visible} frames ({Path(rep.path).name})"
+    )
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

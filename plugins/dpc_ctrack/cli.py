@@ -22,16 +22,42 @@ def add_commands(subparsers: Any) -> None:
         description="Record the frames of a tracker (any tracker plugin; every frame of a ctrack stream, "
         "with targets and residuals) to a JSONL recording: a header line (models, units, rate), then one line per frame.",
     )
-    rec.add_argument("--tracker", default=None, help="tracker plugin name (e.g. ctrack, sim); default: the recipe's, else ctrack")
-    rec.add_argument("--recipe", type=Path, default=None, help="take the tracker (and robot, part, clock) from a recipe")
-    rec.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="tracker config value, e.g. --set port=5757 or --set replay.path=x.csv (repeatable)")
+    rec.add_argument(
+        "--tracker",
+        default=None,
+        help="tracker plugin name (e.g. ctrack, sim); default: the recipe's, else ctrack",
+    )
+    rec.add_argument(
+        "--recipe",
+        type=Path,
+        default=None,
+        help="take the tracker (and robot, part, clock) from a recipe",
+    )
+    rec.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="tracker config value, e.g. --set port=5757 or --set replay.path=x.csv (repeatable)",
+    )
     rec.add_argument("--config", type=Path, default=None, help="tracker config as a YAML file")
-    rec.add_argument("--part", type=Path, default=None, help="part description YAML (trackers that need one)")
-    rec.add_argument("--clock", choices=("real", "simulated"), default=None, help="default: the recipe's, else real")
+    rec.add_argument(
+        "--part", type=Path, default=None, help="part description YAML (trackers that need one)"
+    )
+    rec.add_argument(
+        "--clock",
+        choices=("real", "simulated"),
+        default=None,
+        help="default: the recipe's, else real",
+    )
     rec.add_argument("--frames", type=int, default=None, help="stop after this many frames")
-    rec.add_argument("--duration", type=float, default=None, help="stop after this many seconds (clock time)")
-    rec.add_argument("--timeout", type=float, default=2.0, help="give up when no frame comes for this long (s)")
+    rec.add_argument(
+        "--duration", type=float, default=None, help="stop after this many seconds (clock time)"
+    )
+    rec.add_argument(
+        "--timeout", type=float, default=2.0, help="give up when no frame comes for this long (s)"
+    )
     rec.add_argument("--seed", type=int, default=0, help="simulation seed")
     rec.add_argument("--out", type=Path, required=True, help="the recording to write (.jsonl)")
     rec.set_defaults(handler=cmd_record)
@@ -43,18 +69,43 @@ def add_commands(subparsers: Any) -> None:
         description="A C-Track emulator: the simulated cell (sim robot holding the tool over a hole of the cube) "
         "seen at 29 Hz with the static noise of thesis §3.4, served over TCP. Stops by itself after --duration.",
     )
-    emu.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)")
-    emu.add_argument("--port", type=int, default=5757, help="TCP port (0: any free port; the port is printed)")
-    emu.add_argument("--duration", type=float, default=600.0, help="stop after this many seconds (default 600)")
+    emu.add_argument(
+        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)"
+    )
+    emu.add_argument(
+        "--port", type=int, default=5757, help="TCP port (0: any free port; the port is printed)"
+    )
+    emu.add_argument(
+        "--duration", type=float, default=600.0, help="stop after this many seconds (default 600)"
+    )
     emu.add_argument("--frames", type=int, default=None, help="stop after this many frames")
     emu.add_argument("--rate", type=float, default=None, help="frame rate (Hz; default 29)")
     emu.add_argument("--seed", type=int, default=0, help="noise seed")
-    emu.add_argument("--config", type=Path, default=None, help="emulator config YAML (see dpc_ctrack.config.EmulatorConfig)")
-    emu.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="emulator config value, e.g. --set noise_scale=0 or --set sensor_motion.drift_mm_s=[0.1,0,0]")
-    emu.add_argument("--reference", action="store_true", help="add a dynamic-reference model 'ref' fixed in the cell")
-    emu.add_argument("--part", type=Path, default=None, help="part description YAML (default: the thesis cube)")
-    emu.add_argument("--hole", default=None, help="hole the tool is held over (default: the part's first)")
+    emu.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="emulator config YAML (see dpc_ctrack.config.EmulatorConfig)",
+    )
+    emu.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="emulator config value, e.g. --set noise_scale=0 or --set sensor_motion.drift_mm_s=[0.1,0,0]",
+    )
+    emu.add_argument(
+        "--reference",
+        action="store_true",
+        help="add a dynamic-reference model 'ref' fixed in the cell",
+    )
+    emu.add_argument(
+        "--part", type=Path, default=None, help="part description YAML (default: the thesis cube)"
+    )
+    emu.add_argument(
+        "--hole", default=None, help="hole the tool is held over (default: the part's first)"
+    )
     emu.set_defaults(handler=cmd_emulate_ctrack)
 
     noise = subparsers.add_parser(
@@ -63,13 +114,27 @@ def add_commands(subparsers: Any) -> None:
         description="Analyse a recording of a static model like thesis §3.4: per-axis peak-to-peak and σ, "
         "the RMS-of-N filter (eq. 3.36) against a plain mean for N = 1..20, and a plot like Fig. 3.12-3.15.",
     )
-    noise.add_argument("recording", type=Path, help="a dpc recording (.jsonl) or, with --columns, a CSV export")
+    noise.add_argument(
+        "recording", type=Path, help="a dpc recording (.jsonl) or, with --columns, a CSV export"
+    )
     noise.add_argument("--model", default="tool", help="model to analyse (default tool)")
     noise.add_argument("--reference", default=None, help="analyse the pose relative to this model")
-    noise.add_argument("--columns", type=Path, default=None, help="column mapping YAML to read another program's CSV export")
+    noise.add_argument(
+        "--columns",
+        type=Path,
+        default=None,
+        help="column mapping YAML to read another program's CSV export",
+    )
     noise.add_argument("--max-n", type=int, default=20, help="longest filter (default 20)")
-    noise.add_argument("--first", type=int, default=100, help="frames of the block analysis (default 100, as the thesis)")
-    noise.add_argument("--plot", type=Path, default=None, help="PNG to write (default noise-<model>.png)")
+    noise.add_argument(
+        "--first",
+        type=int,
+        default=100,
+        help="frames of the block analysis (default 100, as the thesis)",
+    )
+    noise.add_argument(
+        "--plot", type=Path, default=None, help="PNG to write (default noise-<model>.png)"
+    )
     noise.add_argument("--no-plot", action="store_true", help="no figure")
     noise.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     noise.set_defaults(handler=cmd_noise)
@@ -83,7 +148,9 @@ def _emulate_subparsers(subparsers: Any) -> Any:
             if isinstance(action, argparse._SubParsersAction):
                 return action
         return parser.add_subparsers(dest="emulator", metavar="DEVICE")
-    parser = subparsers.add_parser("emulate", help="run a device emulator (e.g. `dpc emulate ctrack --port 5757`)")
+    parser = subparsers.add_parser(
+        "emulate", help="run a device emulator (e.g. `dpc emulate ctrack --port 5757`)"
+    )
     sub = parser.add_subparsers(dest="emulator", metavar="DEVICE")
     parser.set_defaults(handler=lambda args: (parser.print_help(), 2)[1])
     return sub
@@ -135,9 +202,17 @@ def _default_part() -> Any:
 # -- dpc emulate ctrack -------------------------------------------------------------------
 
 
-def build_standalone_emulator(config: Any, *, seed: int = 0, part: Any = None, hole: str | None = None,
-                              host: str = "127.0.0.1", port: int = 0, duration_s: float | None = None,
-                              max_frames: int | None = None) -> Any:
+def build_standalone_emulator(
+    config: Any,
+    *,
+    seed: int = 0,
+    part: Any = None,
+    hole: str | None = None,
+    host: str = "127.0.0.1",
+    port: int = 0,
+    duration_s: float | None = None,
+    max_frames: int | None = None,
+) -> Any:
     """An :class:`~dpc_ctrack.emulator.Emulator` of a stand-alone simulated cell: the
     ``sim`` robot (no settling, instant jog) holding the tool 5 mm over a hole of the part."""
     from dpc_sim.robot import SimRobotConfig, make_sim_robot
@@ -153,9 +228,27 @@ def build_standalone_emulator(config: Any, *, seed: int = 0, part: Any = None, h
     robot.connect()
     cell = SimCell(config, context)
     hole_id = hole or part.holes[0].id
-    robot.jog(JogTarget(kind="hole_approach", description="hold the tool over a hole", part=part.name, hole=hole_id, standoff_mm=5.0))
-    return Emulator(config, cell.sample, cell.models, clock=context.clock, rng=context.rng("ctrack.emulator"),
-                    host=host, port=port, duration_s=duration_s, idle_s=None, max_frames=max_frames)
+    robot.jog(
+        JogTarget(
+            kind="hole_approach",
+            description="hold the tool over a hole",
+            part=part.name,
+            hole=hole_id,
+            standoff_mm=5.0,
+        )
+    )
+    return Emulator(
+        config,
+        cell.sample,
+        cell.models,
+        clock=context.clock,
+        rng=context.rng("ctrack.emulator"),
+        host=host,
+        port=port,
+        duration_s=duration_s,
+        idle_s=None,
+        max_frames=max_frames,
+    )
 
 
 def cmd_emulate_ctrack(args: argparse.Namespace) -> int:
@@ -172,21 +265,35 @@ def cmd_emulate_ctrack(args: argparse.Namespace) -> int:
         from dpc.part import load_part
 
         part = load_part(args.part)
-    emu = build_standalone_emulator(config, seed=args.seed, part=part, hole=args.hole, host=args.host, port=args.port,
-                                    duration_s=args.duration, max_frames=args.frames)
+    emu = build_standalone_emulator(
+        config,
+        seed=args.seed,
+        part=part,
+        hole=args.hole,
+        host=args.host,
+        port=args.port,
+        duration_s=args.duration,
+        max_frames=args.frames,
+    )
     try:
         port = emu.bind()
     except OSError as exc:
         raise DeviceError(f"cannot listen on {args.host}:{args.port}: {exc}") from None
-    print(f"dpc emulate ctrack: listening on {args.host}:{port} ({config.rate_hz:g} Hz, models {', '.join(emu.models)}; "
-          f"stops after {args.duration:g} s)", flush=True)
+    print(
+        f"dpc emulate ctrack: listening on {args.host}:{port} ({config.rate_hz:g} Hz, models {', '.join(emu.models)}; "
+        f"stops after {args.duration:g} s)",
+        flush=True,
+    )
     try:
         emu.serve()
     except KeyboardInterrupt:
         pass
     finally:
         emu.stop()
-    print(f"dpc emulate ctrack: sent {emu.frames_sent} frames to {emu.clients_served} client(s)", flush=True)
+    print(
+        f"dpc emulate ctrack: sent {emu.frames_sent} frames to {emu.clients_served} client(s)",
+        flush=True,
+    )
     return 0
 
 
@@ -220,7 +327,9 @@ def cmd_record(args: argparse.Namespace) -> int:
     else:
         name = args.tracker or "ctrack"
         reg = manager.get("tracker", name)
-        config = _validate(reg.type.config, _config_data(args.config, args.overrides), f"tracker {name!r} config")
+        config = _validate(
+            reg.type.config, _config_data(args.config, args.overrides), f"tracker {name!r} config"
+        )
         clock = SimClock() if args.clock == "simulated" else RealClock()
         part = None
         if args.part is not None:
@@ -238,7 +347,9 @@ def cmd_record(args: argparse.Namespace) -> int:
         raise ConfigError("say how long to record", hint="give --frames N or --duration S")
     tracker = manager.get("tracker", name).type.factory(config, context)
     if not isinstance(tracker, Tracker):
-        raise ConfigError(f"tracker plugin {name!r} returned {type(tracker).__name__}, not a dpc Tracker")
+        raise ConfigError(
+            f"tracker plugin {name!r} returned {type(tracker).__name__}, not a dpc Tracker"
+        )
     models = list(getattr(config, "models", None) or [])
     is_ctrack = isinstance(tracker, CTrackTracker)
     try:
@@ -253,8 +364,13 @@ def cmd_record(args: argparse.Namespace) -> int:
                 except Exception:
                     pass
         raise
-    writer = RecordingWriter(args.out, rate_hz=getattr(tracker, "rate_hz", None), models=models,
-                             source=f"dpc record --tracker {name}", extra={"tracker": name})
+    writer = RecordingWriter(
+        args.out,
+        rate_hz=getattr(tracker, "rate_hz", None),
+        models=models,
+        source=f"dpc record --tracker {name}",
+        extra={"tracker": name},
+    )
     if is_ctrack:
         tracker.listeners.append(writer.write)
     status = 0
@@ -292,7 +408,11 @@ def cmd_record(args: argparse.Namespace) -> int:
         s = tracker.stats
         rate = f"{s.rate_hz:.2f} Hz" if s.rate_hz else "rate ?"
         lat = s.latency_s()
-        lat_txt = f", latency {1e3 * lat['mean']:.1f} ms mean / {1e3 * lat['p95']:.1f} ms p95" if lat else ""
+        lat_txt = (
+            f", latency {1e3 * lat['mean']:.1f} ms mean / {1e3 * lat['p95']:.1f} ms p95"
+            if lat
+            else ""
+        )
         line += f"; {rate}{lat_txt}; dropped lines {s.invalid_lines}, stale {s.stale_events}, reconnects {max(0, s.connects - 1)}"
     print(line)
     return status

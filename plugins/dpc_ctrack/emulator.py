@@ -48,7 +48,13 @@ log = logging.getLogger("dpc.ctrack.emulator")
 class SensorMotion:
     """``sensor_t2sensor_0``: where the (moving) sensor is, relative to where it started."""
 
-    def __init__(self, drift_mm_s: tuple[float, float, float], drift_deg_s: float, vibration_mm: float, vibration_hz: float) -> None:
+    def __init__(
+        self,
+        drift_mm_s: tuple[float, float, float],
+        drift_deg_s: float,
+        vibration_mm: float,
+        vibration_hz: float,
+    ) -> None:
         self.drift = np.asarray(drift_mm_s, dtype=float)
         self.drift_rad_s = math.radians(drift_deg_s)
         self.vibration_mm = vibration_mm
@@ -56,7 +62,9 @@ class SensorMotion:
         self.moving = bool(np.any(self.drift) or drift_deg_s or vibration_mm)
 
     def at(self, dt_s: float) -> np.ndarray:
-        T = make_transform(rotvec_matrix(np.array([0.0, self.drift_rad_s * dt_s, 0.0])), self.drift * dt_s)
+        T = make_transform(
+            rotvec_matrix(np.array([0.0, self.drift_rad_s * dt_s, 0.0])), self.drift * dt_s
+        )
         T[0, 3] += self.vibration_mm * math.sin(2 * math.pi * self.vibration_hz * dt_s)
         return T
 
@@ -216,7 +224,9 @@ class Emulator:
         """Bind and serve in a daemon thread; returns the port."""
         port = self.bind()
         if self._thread is None:
-            self._thread = threading.Thread(target=self._run_safely, name=f"ctrack-emulator:{port}", daemon=True)
+            self._thread = threading.Thread(
+                target=self._run_safely, name=f"ctrack-emulator:{port}", daemon=True
+            )
             self._thread.start()
         return port
 
@@ -281,13 +291,21 @@ class Emulator:
                 log.info("ctrack emulator: no client for %.0f s, stopping", self.idle_s)
                 break
             if c.faults.disconnect_after_s is not None:
-                self._clients = [(s, t) for s, t in self._clients if not self._expire(s, t, now, c.faults.disconnect_after_s)]
+                self._clients = [
+                    (s, t)
+                    for s, t in self._clients
+                    if not self._expire(s, t, now, c.faults.disconnect_after_s)
+                ]
             if now >= next_exposure:
-                stopped = c.faults.stop_after_s is not None and now - t_start >= c.faults.stop_after_s
+                stopped = (
+                    c.faults.stop_after_s is not None and now - t_start >= c.faults.stop_after_s
+                )
                 if not stopped and (self.max_frames is None or k < self.max_frames):
                     t_exp, truth = self.sample()
                     outbox.append((t_exp + c.latency_s, self._frame_line(k, t_exp, truth)))
-                k = max(k + 1, int((self.clock.now() - t_start) / period) + 1)  # skip exposures missed
+                k = max(
+                    k + 1, int((self.clock.now() - t_start) / period) + 1
+                )  # skip exposures missed
                 next_exposure = t_start + k * period
             now = self.clock.now()
             while outbox and outbox[0][0] <= now:
@@ -325,7 +343,13 @@ class Emulator:
                 return
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             sock.settimeout(1.0)
-            hello = encode_hello(self.config.rate_hz, self.models, device="dpc C-Track emulator", units=UNITS, frame="sensor")
+            hello = encode_hello(
+                self.config.rate_hz,
+                self.models,
+                device="dpc C-Track emulator",
+                units=UNITS,
+                frame="sensor",
+            )
             try:
                 sock.sendall(hello.encode())
             except OSError:
@@ -361,7 +385,15 @@ class Emulator:
             T = truth.get(name)
             seen = T is not None and self.noise.visible(name)
             pose = self.noise.perturb(T) if seen and T is not None else None
-            samples.append(ModelSample(name, seen, pose, self.noise.targets_seen(name, seen), self.noise.residual() if seen else None))
+            samples.append(
+                ModelSample(
+                    name,
+                    seen,
+                    pose,
+                    self.noise.targets_seen(name, seen),
+                    self.noise.residual() if seen else None,
+                )
+            )
         line = encode_frame(t, samples, seq=k)
         if c.faults.nan_every and (k + 1) % c.faults.nan_every == 0 and c.tool_model in truth:
             # a NaN on the wire (Python's json writes the bare token NaN)

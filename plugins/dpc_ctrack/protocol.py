@@ -148,7 +148,9 @@ def parse_hello(obj: dict[str, Any]) -> Hello:
         raise ProtocolError(f"hello: 'protocol' must be '{PROTOCOL}', got {protocol!r}")
     major = protocol.partition("/")[2].split(".")[0]
     if major != PROTOCOL.partition("/")[2]:
-        raise ProtocolError(f"hello: unsupported protocol version {protocol!r} (this client speaks {PROTOCOL})")
+        raise ProtocolError(
+            f"hello: unsupported protocol version {protocol!r} (this client speaks {PROTOCOL})"
+        )
     rate = obj.get("rate_hz")
     if rate is not None and not (_finite(rate) and 0 < rate <= 10000):
         raise ProtocolError(f"hello: 'rate_hz' must be a positive number, got {rate!r}")
@@ -178,7 +180,9 @@ def parse_frame(obj: dict[str, Any], limits: Limits = DEFAULT_LIMITS) -> Frame:
             raise ProtocolError(f"frame: models[{i}] must be an object")
         name = item.get("name")
         if type(name) is not str or not name or len(name) > 64:
-            raise ProtocolError(f"frame: models[{i}].name must be a non-empty string (≤ 64 characters)")
+            raise ProtocolError(
+                f"frame: models[{i}].name must be a non-empty string (≤ 64 characters)"
+            )
         sample = _parse_model(name, item, limits, flat)
         if sample.visible:  # its 4×4 is the next 16 numbers of flat
             posed.append(sample)
@@ -203,23 +207,51 @@ def _parse_model(name: str, item: dict[str, Any], limits: Limits, flat: list[flo
     targets = item.get("targets")
     residual = item.get("residual")
     if targets is not None and (type(targets) is not int or targets < 0):
-        return ModelSample(name, False, problem=f"'targets' must be a non-negative integer, got {targets!r}")
+        return ModelSample(
+            name, False, problem=f"'targets' must be a non-negative integer, got {targets!r}"
+        )
     if residual is not None:
         if not _finite(residual) or residual < 0:
-            return ModelSample(name, False, targets=targets, problem=f"'residual' must be a finite number ≥ 0, got {residual!r}")
+            return ModelSample(
+                name,
+                False,
+                targets=targets,
+                problem=f"'residual' must be a finite number ≥ 0, got {residual!r}",
+            )
         residual = float(residual)
     if visible is not True:
         if visible is not False:
-            return ModelSample(name, False, targets=targets, residual_mm=residual, problem=f"'visible' must be true or false, got {visible!r}")
+            return ModelSample(
+                name,
+                False,
+                targets=targets,
+                residual_mm=residual,
+                problem=f"'visible' must be true or false, got {visible!r}",
+            )
         why = item.get("problem")  # a recording keeps why a model was invisible
-        return ModelSample(name, False, targets=targets, residual_mm=residual,
-                           problem=why[:200] if type(why) is str else None)
+        return ModelSample(
+            name,
+            False,
+            targets=targets,
+            residual_mm=residual,
+            problem=why[:200] if type(why) is str else None,
+        )
     if targets is not None and targets < limits.min_targets:
-        return ModelSample(name, False, targets=targets, residual_mm=residual,
-                           problem=f"{targets} targets seen, fewer than {limits.min_targets}")
+        return ModelSample(
+            name,
+            False,
+            targets=targets,
+            residual_mm=residual,
+            problem=f"{targets} targets seen, fewer than {limits.min_targets}",
+        )
     if residual is not None and residual > limits.max_residual_mm:
-        return ModelSample(name, False, targets=targets, residual_mm=residual,
-                           problem=f"residual {residual:g} mm exceeds {limits.max_residual_mm:g} mm")
+        return ModelSample(
+            name,
+            False,
+            targets=targets,
+            residual_mm=residual,
+            problem=f"residual {residual:g} mm exceeds {limits.max_residual_mm:g} mm",
+        )
     pos = item.get("pos")
     problem = _check_vector(pos, 3, "pos")
     if problem is None:
@@ -236,7 +268,11 @@ def _parse_model(name: str, item: dict[str, Any], limits: Limits, flat: list[flo
             problem = _check_vector(wpr, 3, "wpr")
             if problem is None:
                 w, p, r = wpr
-                if abs(w) > 180 + _ANGLE_EPS or abs(r) > 180 + _ANGLE_EPS or abs(p) > 90 + _ANGLE_EPS:
+                if (
+                    abs(w) > 180 + _ANGLE_EPS
+                    or abs(r) > 180 + _ANGLE_EPS
+                    or abs(p) > 90 + _ANGLE_EPS
+                ):
                     problem = f"W,P,R {wpr} out of range (W,R in ±180°, P in ±90°)"
                 else:
                     R = _wpr_flat(w, p, r, x, y, z)
@@ -278,26 +314,61 @@ def _short(exc: Exception) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
-def _wpr_flat(w_deg: float, p_deg: float, r_deg: float, x: float, y: float, z: float) -> list[float]:
+def _wpr_flat(
+    w_deg: float, p_deg: float, r_deg: float, x: float, y: float, z: float
+) -> list[float]:
     """Row-major 4×4 of ``Rz(r)·Ry(p)·Rx(w)`` and the translation (same as
     :func:`dpc.spatial.pose_from_xyzwpr`)."""
     w, p, r = math.radians(w_deg), math.radians(p_deg), math.radians(r_deg)
-    cw, sw, cp, sp, cr, sr = math.cos(w), math.sin(w), math.cos(p), math.sin(p), math.cos(r), math.sin(r)
+    cw, sw, cp, sp, cr, sr = (
+        math.cos(w),
+        math.sin(w),
+        math.cos(p),
+        math.sin(p),
+        math.cos(r),
+        math.sin(r),
+    )
     return [
-        cr * cp, cr * sp * sw - sr * cw, cr * sp * cw + sr * sw, x,
-        sr * cp, sr * sp * sw + cr * cw, sr * sp * cw - cr * sw, y,
-        -sp, cp * sw, cp * cw, z,
-        0.0, 0.0, 0.0, 1.0,
+        cr * cp,
+        cr * sp * sw - sr * cw,
+        cr * sp * cw + sr * sw,
+        x,
+        sr * cp,
+        sr * sp * sw + cr * cw,
+        sr * sp * cw - cr * sw,
+        y,
+        -sp,
+        cp * sw,
+        cp * cw,
+        z,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
     ]
 
 
-def _quat_flat(w: float, x: float, y: float, z: float, px: float, py: float, pz: float) -> list[float]:
+def _quat_flat(
+    w: float, x: float, y: float, z: float, px: float, py: float, pz: float
+) -> list[float]:
     """Row-major 4×4 of a unit quaternion (scalar first) and a translation."""
     return [
-        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), px,
-        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), py,
-        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), pz,
-        0.0, 0.0, 0.0, 1.0,
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - z * w),
+        2 * (x * z + y * w),
+        px,
+        2 * (x * y + z * w),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - x * w),
+        py,
+        2 * (x * z - y * w),
+        2 * (y * z + x * w),
+        1 - 2 * (x * x + y * y),
+        pz,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
     ]
 
 
@@ -313,7 +384,10 @@ def wpr_of(R: np.ndarray) -> tuple[float, float, float]:
 
 def model_dict(sample: ModelSample, digits: int = 6) -> dict[str, Any]:
     """The wire form of one model (W,P,R orientation)."""
-    out: dict[str, Any] = {"name": sample.name, "visible": bool(sample.visible and sample.pose is not None)}
+    out: dict[str, Any] = {
+        "name": sample.name,
+        "visible": bool(sample.visible and sample.pose is not None),
+    }
     if out["visible"]:
         T = sample.pose
         assert T is not None
@@ -328,7 +402,9 @@ def model_dict(sample: ModelSample, digits: int = 6) -> dict[str, Any]:
     return out
 
 
-def encode_frame(t: float, models: Iterable[ModelSample], seq: int | None = None, digits: int = 6) -> str:
+def encode_frame(
+    t: float, models: Iterable[ModelSample], seq: int | None = None, digits: int = 6
+) -> str:
     """One ``frame`` line (with the trailing newline)."""
     obj: dict[str, Any] = {"type": "frame"}
     if seq is not None:

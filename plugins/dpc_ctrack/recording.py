@@ -183,12 +183,17 @@ class Recording:
         return self.frames[-1].t - self.frames[0].t if self.frames else 0.0
 
 
-def load_recording(path: str | Path, columns: ColumnMapping | None = None, limits: Limits = DEFAULT_LIMITS) -> Recording:
+def load_recording(
+    path: str | Path, columns: ColumnMapping | None = None, limits: Limits = DEFAULT_LIMITS
+) -> Recording:
     """Load a dpc recording (JSONL), or a CSV export read through ``columns``.
     Raises :class:`RecordingError` naming the file and line of any defect."""
     p = Path(path)
     if not p.is_file():
-        raise RecordingError(f"{p}: no such recording", hint="record one with `dpc record --tracker ctrack --out FILE`")
+        raise RecordingError(
+            f"{p}: no such recording",
+            hint="record one with `dpc record --tracker ctrack --out FILE`",
+        )
     if columns is not None:
         return import_csv(p, columns, limits)
     with p.open("rb") as f:
@@ -236,7 +241,9 @@ def _load_jsonl(p: Path, limits: Limits) -> Recording:
             continue
         if isinstance(msg, Frame):
             if msg.t <= last_t:
-                raise RecordingError(f"{p}:{no}: frame time {msg.t} does not increase (previous {last_t})")
+                raise RecordingError(
+                    f"{p}:{no}: frame time {msg.t} does not increase (previous {last_t})"
+                )
             last_t = msg.t
             frames.append(msg)
         elif isinstance(msg, Other) and msg.type == "end":
@@ -256,7 +263,9 @@ def _check_header(p: Path, no: int, hello: Hello) -> None:
         raise RecordingError(f"{p}:{no}: bad header: format {fmt!r}, expected {RECORDING_FORMAT!r}")
     version = hello.info.get("version", 1)
     if fmt is not None and version != 1:
-        raise RecordingError(f"{p}:{no}: bad header: recording version {version!r}; this dpc reads version 1")
+        raise RecordingError(
+            f"{p}:{no}: bad header: recording version {version!r}; this dpc reads version 1"
+        )
     units = hello.info.get("units")
     if units is not None:
         if not isinstance(units, dict):
@@ -286,7 +295,9 @@ def import_csv(p: Path, m: ColumnMapping, limits: Limits = DEFAULT_LIMITS) -> Re
     needed = _needed_columns(m)
     templates = [c for c in needed if "{model}" in c]
     if m.layout == "wide":
-        wanted = [c for c in needed if "{model}" not in c] + [t.replace("{model}", n) for t in templates for n in m.models]
+        wanted = [c for c in needed if "{model}" not in c] + [
+            t.replace("{model}", n) for t in templates for n in m.models
+        ]
     else:
         if templates:
             raise RecordingError(f"{p}: '{{model}}' in column names needs layout 'wide'")
@@ -303,7 +314,10 @@ def import_csv(p: Path, m: ColumnMapping, limits: Limits = DEFAULT_LIMITS) -> Re
     for no, row in enumerate(rows, 2):
         t = _number(row[m.time], p, no, m.time) * _TIME_SCALE[m.time_unit]
         if m.layout == "wide":
-            items = [_row_model(row, m, src, dst, p, no) for src, dst in zip(m.models, names, strict=True)]
+            items = [
+                _row_model(row, m, src, dst, p, no)
+                for src, dst in zip(m.models, names, strict=True)
+            ]
             frames.append(_frame(t, items, p, no, limits, last_t))
             last_t = t
             continue
@@ -315,7 +329,9 @@ def import_csv(p: Path, m: ColumnMapping, limits: Limits = DEFAULT_LIMITS) -> Re
             current["models"].append(item)
             continue
         if current is not None:
-            frames.append(_frame(current["t"], current["models"], p, current["line"], limits, last_t))
+            frames.append(
+                _frame(current["t"], current["models"], p, current["line"], limits, last_t)
+            )
             last_t = current["t"]
         current = {"t": t, "models": [item], "line": no}
     if current is not None:
@@ -325,7 +341,12 @@ def import_csv(p: Path, m: ColumnMapping, limits: Limits = DEFAULT_LIMITS) -> Re
     seen: list[str] = []
     for f in frames:
         seen += [n for n in f.models if n not in seen]
-    header = Hello(PROTOCOL, m.rate_hz, seen, {"format": RECORDING_FORMAT, "source": f"import of {p.name}", "units": UNITS})
+    header = Hello(
+        PROTOCOL,
+        m.rate_hz,
+        seen,
+        {"format": RECORDING_FORMAT, "source": f"import of {p.name}", "units": UNITS},
+    )
     rec = Recording(p, header, frames)
     if header.rate_hz is None:
         header.rate_hz = _median_rate(frames)
@@ -348,7 +369,9 @@ def _number(text: str | None, p: Path, no: int, col: str) -> float:
         raise RecordingError(f"{p}:{no}: column {col!r}: expected a number, got {text!r}") from None
 
 
-def _row_model(row: dict[str, str], m: ColumnMapping, src: str | None, name: str, p: Path, no: int) -> dict[str, Any]:
+def _row_model(
+    row: dict[str, str], m: ColumnMapping, src: str | None, name: str, p: Path, no: int
+) -> dict[str, Any]:
     def col(c: str) -> str:
         return c.replace("{model}", src) if src is not None else c
 
@@ -387,7 +410,9 @@ def _row_model(row: dict[str, str], m: ColumnMapping, src: str | None, name: str
         else:
             from scipy.spatial.transform import Rotation
 
-            q = Rotation.from_euler(m.euler, angles, degrees=m.angle_unit == "deg").as_quat()  # x, y, z, w
+            q = Rotation.from_euler(
+                m.euler, angles, degrees=m.angle_unit == "deg"
+            ).as_quat()  # x, y, z, w
             item["quat"] = [float(q[3]), float(q[0]), float(q[1]), float(q[2])]
     return item
 
@@ -399,11 +424,15 @@ def _float_or_nan(text: str) -> float:
         return math.nan
 
 
-def _frame(t: float, items: list[dict[str, Any]], p: Path, no: int, limits: Limits, last_t: float) -> Frame:
+def _frame(
+    t: float, items: list[dict[str, Any]], p: Path, no: int, limits: Limits, last_t: float
+) -> Frame:
     if not math.isfinite(t):
         raise RecordingError(f"{p}:{no}: non-finite time {t}")
     if t <= last_t:
-        raise RecordingError(f"{p}:{no}: time {t} does not increase (previous frame {last_t}); sort the export by time")
+        raise RecordingError(
+            f"{p}:{no}: time {t} does not increase (previous frame {last_t}); sort the export by time"
+        )
     try:
         return parse_frame({"t": t, "models": items}, limits)
     except ProtocolError as exc:
@@ -430,7 +459,15 @@ class ReplaySource:
     clock (``t`` = the time they are delivered), so the tracker treats the clock as shared.
     """
 
-    def __init__(self, recording: Recording, clock: Clock, *, timing: str = "original", speed: float = 1.0, loop: bool = False) -> None:
+    def __init__(
+        self,
+        recording: Recording,
+        clock: Clock,
+        *,
+        timing: str = "original",
+        speed: float = 1.0,
+        loop: bool = False,
+    ) -> None:
         self.recording = recording
         self.clock = clock
         self.timing = timing
@@ -482,7 +519,9 @@ class ReplaySource:
         return [Frame(t, dict(src.models), src.seq, received=t)]
 
 
-def iter_model_poses(rec: Recording, model: str, reference: str | None = None) -> Iterator[tuple[float, Any]]:
+def iter_model_poses(
+    rec: Recording, model: str, reference: str | None = None
+) -> Iterator[tuple[float, Any]]:
     """``(t, model2sensor)`` — or ``model2reference`` — of every frame where the model
     (and the reference) is visible."""
     from dpc.spatial import invert
@@ -500,7 +539,9 @@ def iter_model_poses(rec: Recording, model: str, reference: str | None = None) -
         yield f.t, invert(r.pose) @ s.pose
 
 
-def frame_from_measurement(measurement: Any, models: Iterable[str] = (), seq: int | None = None) -> Frame:
+def frame_from_measurement(
+    measurement: Any, models: Iterable[str] = (), seq: int | None = None
+) -> Frame:
     """A :class:`Frame` from any tracker's :class:`dpc.records.Measurement` (for
     ``dpc record`` with trackers other than ``ctrack``); ``models`` not in the
     measurement are recorded as invisible."""

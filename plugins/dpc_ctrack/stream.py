@@ -116,7 +116,9 @@ class StreamStats:
         out = {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
         out["rate_hz"] = self.rate_hz
         out["latency_s"] = self.latency_s()
-        out["parse_us_per_line"] = 1e6 * self.parse_s / self.parsed_lines if self.parsed_lines else None
+        out["parse_us_per_line"] = (
+            1e6 * self.parse_s / self.parsed_lines if self.parsed_lines else None
+        )
         return out
 
 
@@ -210,8 +212,12 @@ class TcpSource:
             self._sock = None
             self.stats.disconnects += 1
             self.stats.last_problem = f"connection lost: {why}"
-            self.log.warning("ctrack: connection to %s lost (%s)%s", self.description, why,
-                             "; reconnecting" if self.reconnect else "")
+            self.log.warning(
+                "ctrack: connection to %s lost (%s)%s",
+                self.description,
+                why,
+                "; reconnecting" if self.reconnect else "",
+            )
         self._next_attempt = self.clock.now() + self.reconnect_interval_s
 
     def close(self) -> None:
@@ -329,7 +335,8 @@ class TcpSource:
             self.stats.parsed_lines += 1
             if str(exc).startswith("hello:"):
                 self.fatal = HelloError(
-                    f"{self.description}: {exc}", hint="update the bridge or dpc so both speak the same protocol"
+                    f"{self.description}: {exc}",
+                    hint="update the bridge or dpc so both speak the same protocol",
                 )
                 return None
             self._invalid(str(exc))
@@ -350,4 +357,6 @@ class TcpSource:
         now = time.monotonic()
         if now - self._last_warn > 1.0:  # at most one warning a second
             self._last_warn = now
-            self.log.warning("ctrack: dropped a line from %s: %s", self.description, self.stats.last_problem)
+            self.log.warning(
+                "ctrack: dropped a line from %s: %s", self.description, self.stats.last_problem
+            )

@@ -34,7 +34,9 @@ def hello_line(rate_hz: float = 29.0, models: Sequence[str] = ("tool", "cube"), 
     return encode_hello(rate_hz, models, **info)
 
 
-def frame_line(seq: int, t: float, poses: dict[str, Any] | None = None, invisible: Iterable[str] = ()) -> str:
+def frame_line(
+    seq: int, t: float, poses: dict[str, Any] | None = None, invisible: Iterable[str] = ()
+) -> str:
     """A frame with the given ``{model: [X,Y,Z,W,P,R] or 4×4}`` (default: tool and cube)."""
     poses = poses if poses is not None else {"tool": TOOL_XYZWPR, "cube": CUBE_XYZWPR}
     samples = []
@@ -50,7 +52,9 @@ def frame_line(seq: int, t: float, poses: dict[str, Any] | None = None, invisibl
 class FakeBridge:
     """A scripted ``dpc-ctrack/1`` server on 127.0.0.1 (an ephemeral port)."""
 
-    def __init__(self, script: Sequence[Any], *, max_s: float = 10.0, repeat_hello: str | None = None) -> None:
+    def __init__(
+        self, script: Sequence[Any], *, max_s: float = 10.0, repeat_hello: str | None = None
+    ) -> None:
         self.script = list(script)
         self.max_s = max_s
         self.repeat_hello = repeat_hello

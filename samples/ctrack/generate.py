@@ -36,28 +36,44 @@ def generate(out: Path, frames: int = 1000, seed: int = SEED, rate_hz: float = 2
     from dpc.spatial import invert, make_transform, pose_from_xyzwpr
 
     rng = np.random.default_rng(seed)
-    noise = CTrackNoise(rng, dropout_prob=0.002, dropout_frames=3, targets={"tool": 8, "cube": 18, "ref": 6})
+    noise = CTrackNoise(
+        rng, dropout_prob=0.002, dropout_frames=3, targets={"tool": 8, "cube": 18, "ref": 6}
+    )
     world2sensor = invert(default_sensor2world())
     cube2world = make_transform(translation_mm=(1100.0, 0.0, -250.0))
     # the robot holds the tool still beside the cube, pointing down (as in Fig. 3.12)
     tool2world = pose_from_xyzwpr((1050.0, -180.0, -120.0, 180.0, 0.0, 0.0))
     ref2world = pose_from_xyzwpr((1000.0, 300.0, -400.0, 0.0, 0.0, 0.0))
-    truth = {"tool": world2sensor @ tool2world, "cube": world2sensor @ cube2world, "ref": world2sensor @ ref2world}
+    truth = {
+        "tool": world2sensor @ tool2world,
+        "cube": world2sensor @ cube2world,
+        "ref": world2sensor @ ref2world,
+    }
     t0 = 1000.0  # the bridge's clock does not start at zero
     with RecordingWriter(
         out,
         rate_hz=rate_hz,
         models=list(truth),
         source=f"samples/ctrack/generate.py --seed {seed} (synthetic, thesis §3.4 noise)",
-        extra={"created": "generated", "note": "static tool, cube and reference; σ = 0.0092/0.0077/0.0185 mm"},
+        extra={
+            "created": "generated",
+            "note": "static tool, cube and reference; σ = 0.0092/0.0077/0.0185 mm",
+        },
     ) as writer:
         for k in range(frames):
             t = t0 + k / rate_hz + float(rng.normal(0.0, 0.0005))
             samples = []
             for name, T in truth.items():
                 seen = noise.visible(name)
-                samples.append(ModelSample(name, seen, noise.perturb(T) if seen else None,
-                                           noise.targets_seen(name, seen), round(noise.residual(), 6) if seen else None))
+                samples.append(
+                    ModelSample(
+                        name,
+                        seen,
+                        noise.perturb(T) if seen else None,
+                        noise.targets_seen(name, seen),
+                        round(noise.residual(), 6) if seen else None,
+                    )
+                )
             writer.write(Frame(t, {s.name: s for s in samples}, seq=k))
     return out
 
