@@ -168,7 +168,7 @@ class LearnedController:
                     )
                 self._writable = False
                 self._notes.append(
-                    f"learned poses not used: {got.problem}; learning is off for this run "
+                    f"learned poses not used: {got.problem}; this run learns in memory only "
                     "and the file is left as it is"
                 )
             else:
