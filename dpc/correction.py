@@ -216,7 +216,8 @@ class CorrectionLoop:
         last_update: float | None = None
         last_good = self._t0
         frames_since = 0
-        discard_before = -math.inf
+        # frames exposed before tracking started may be buffered from the gross move
+        discard_before = self._t0
         skip = 0
         goal_cycles = 0
         fine = False
