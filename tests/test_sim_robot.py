@@ -130,19 +130,20 @@ def test_true_robot_misses_by_the_kinematic_and_tcp_error():
     np.testing.assert_allclose(robot.true_tool2world(), expected, atol=1e-9)
 
 
-def test_repeatability_scatters_within_its_radius():
+def test_repeatability_is_iso9283_rp():
     robot, _ = make(seed=5)
     other = pose_from_xyzwpr([250.0, 350.0, 300.0, 180.0, 0.0, 0.0])
     tips = []
-    for _ in range(12):
+    for _ in range(6):
         robot.move_to(other)
         robot.move_to(ABOVE_CUBE)
         tips.append(robot.true_tool2world()[:3, 3])
     tips = np.array(tips)
-    spread = np.linalg.norm(tips - tips.mean(axis=0), axis=1)
-    assert spread.max() <= 2 * 0.08 + 1e-9
-    assert spread.max() > 0.01
+    assert np.linalg.norm(tips - tips.mean(axis=0), axis=1).max() > 0.005  # it scatters
     np.testing.assert_allclose(robot.pose(), ABOVE_CUBE, atol=1e-9)  # commanded is exact
+    # the drawn settling errors have ISO 9283 RP = l̄ + 3·S_l = repeatability_mm
+    l = np.linalg.norm([robot._draw_settle() for _ in range(20000)], axis=1)
+    assert l.mean() + 3 * l.std() == pytest.approx(0.08, rel=0.02)
 
 
 def test_determinism_from_the_seed():

@@ -8,8 +8,9 @@ the nominal tool ``tcp``; the *arm* is the true kinematics (D-H and joint-zero e
   nominal IK of the commanded flange pose ``uframe2world · tool2uframe · tcp⁻¹``.
 - The true tool pose is the true forward kinematics at those joints, times the true
   TCP, plus the repeatability error drawn at the end of every gross move
-  (``move_to``/``move_tool``; a uniform random translation in a ball of radius
-  ``repeatability_mm``, held until the next move — DPM offsets do not add to it).
+  (``move_to``/``move_tool``; an isotropic normal translation whose ISO 9283 pose
+  repeatability RP = l̄ + 3·S_l is ``repeatability_mm``, held until the next move —
+  DPM offsets do not add to it).
 - DPM (stationary tracking): ``start_tracking()`` holds the robot at its FINE point and
   sets DO[1]; ``apply(correction)`` queues an incremental uframe offset (DPM
   semantics of :func:`dpc.spatial.apply_correction`: position added, rotation
@@ -64,6 +65,10 @@ XYZWPR = Annotated[
 ]
 Joints = tuple[float, float, float, float, float, float]
 
+ISO9283_RP_PER_SIGMA = 2 * math.sqrt(2 / math.pi) + 3 * math.sqrt(3 - 8 / math.pi)
+"""RP / σ of an isotropic 3-D normal position error (≈ 3.616): ISO 9283's pose
+repeatability l̄ + 3·S_l for l = |error|."""
+
 _EPS_MM = 1e-9
 _EPS_RAD = 1e-11
 _LIMITS_DEG = (
@@ -92,8 +97,10 @@ class SimRobotConfig(BaseModel):
     repeatability_mm: float = Field(
         0.08,
         ge=0.0,
-        description="repeatability (mm): radius of the random position error the robot settles "
-        "with at the end of every move_to/move_tool (not applied to DPM offsets)",
+        description="pose repeatability RP (mm) as ISO 9283 and robot data sheets state it "
+        "(mean distance + 3 standard deviations; 0.08 for the M-20iA): the random position "
+        "error the robot settles with at the end of every move_to/move_tool is normal with "
+        "σ = RP/3.616 per axis (not applied to DPM offsets)",
     )
     itp_s: float = Field(0.008, gt=0.0, description="DPM interpolation period (s); 8 ms on a Fanuc")
     max_mm_per_itp: float = Field(
@@ -620,12 +627,10 @@ class SimRobot:
         return T
 
     def _draw_settle(self) -> np.ndarray:
-        v = self._rng.normal(size=3)
-        n = float(np.linalg.norm(v))
-        u = float(self._rng.random())
-        if n == 0.0:
-            return np.zeros(3)
-        return v / n * self.config.repeatability_mm * u ** (1.0 / 3.0)
+        """The settling error of one move (mm): isotropic normal with ISO 9283 RP =
+        ``repeatability_mm``. The distance l = σ·χ₃ has mean 1.596σ and standard
+        deviation 0.673σ, so RP = l̄ + 3·S_l = 3.616σ."""
+        return self._rng.normal(size=3) * (self.config.repeatability_mm / ISO9283_RP_PER_SIGMA)
 
     def _duration(
         self, cmd0: np.ndarray, cmd1: np.ndarray, q0: np.ndarray, q1: np.ndarray
