@@ -14,7 +14,6 @@ error), and the job's ``dpc_on_cycle`` hook sees it.
 from __future__ import annotations
 
 import functools
-import math
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
