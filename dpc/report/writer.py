@@ -297,6 +297,9 @@ class RunReport:
             result = results.get((rnd, hole))
             status = result.status if result else "unfinished"
             title = f"{self.recipe} — round {rnd}, hole {hole}: {status}"
+            start = (result.learned or {}).get("start") if result else None
+            if start in ("learned", "discarded"):
+                title += f" ({start} start)"
             try:
                 path = plot_hole(
                     rows,
