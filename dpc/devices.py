@@ -56,18 +56,9 @@ class DeviceContext:
         if self.builder is not None:
             return self.builder(kind, ref)
         # outside a job (tests, conformance checks): the process-wide plugin manager
-        from pydantic import ValidationError
-
-        from dpc.errors import ConfigError
         from dpc.manager import get_manager
-        from dpc.recipe.schema import PluginRef
 
-        ref = ref if isinstance(ref, PluginRef) else PluginRef.model_validate(ref)
-        registered = get_manager().get(kind, ref.plugin)
-        try:
-            config = registered.type.config.model_validate(ref.config)
-        except ValidationError as exc:
-            raise ConfigError(f"{kind} plugin {ref.plugin!r}: invalid config: {exc}") from None
+        registered, config = get_manager().resolve(kind, ref)
         return registered.type.factory(config, self)
 
     def shared(self, key: str, factory: Callable[[], Any]) -> Any:

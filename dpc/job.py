@@ -126,30 +126,24 @@ class Job:
 
     # -- building -----------------------------------------------------------------
 
-    def _build(self, kind: str, ref: PluginRef, config: Any) -> Any:
-        registered = self.manager.get(kind, ref.plugin)
+    def _build(self, kind: str, ref: PluginRef | str, config: Any) -> Any:
+        """Call the factory of plugin ``ref`` (a reference or its name) with a validated
+        config; a factory that fails unexpectedly is a DeviceError naming the plugin."""
+        name = ref if isinstance(ref, str) else ref.plugin
+        registered = self.manager.get(kind, name)
         try:
             return registered.type.factory(config, self.context)
         except DpcError:
             raise
         except Exception as exc:
             raise DeviceError(
-                f"{kind} plugin {ref.plugin!r} ({registered.provider}) failed to start: {type(exc).__name__}: {exc}"
+                f"{kind} plugin {name!r} ({registered.provider}) failed to start: {type(exc).__name__}: {exc}"
             ) from exc
 
     def _build_ref(self, kind: str, ref: Any) -> Any:
         """A device from a ``{plugin, config}`` reference (DeviceContext.build)."""
-        from pydantic import ValidationError
-
-        from dpc.errors import ConfigError
-
-        ref = ref if isinstance(ref, PluginRef) else PluginRef.model_validate(ref)
-        registered = self.manager.get(kind, ref.plugin)
-        try:
-            config = registered.type.config.model_validate(ref.config)
-        except ValidationError as exc:
-            raise ConfigError(f"{kind} plugin {ref.plugin!r}: invalid config: {exc}") from None
-        return self._build(kind, ref, config)
+        registered, config = self.manager.resolve(kind, ref)
+        return self._build(kind, registered.type.name, config)
 
     def _build_devices(self) -> None:
         cfg = self.loaded.configs
@@ -486,8 +480,7 @@ class Job:
 
         config = self.loaded.configs.get(f"steps[{index}].registrar")
         if config is None:
-            registered = self.manager.get("registrar", p.registrar.plugin)
-            config = registered.type.config.model_validate(p.registrar.config)
+            config = self.manager.resolve("registrar", p.registrar)[1]
         registrar = self._build("registrar", p.registrar, config)
         if not isinstance(registrar, Registrar):
             raise DeviceError(
@@ -674,19 +667,21 @@ class Job:
         learned start is discarded and the hole corrected from the nominal start. A
         converged correction is learned. Returns the loop result and the report's
         ``learned`` entry (None without a learner)."""
-        assert self.robot is not None
+        assert self.robot is not None and self.uframe2sensor is not None
         learner = self.controller if isinstance(self.controller, PoseLearner) else None
-        if learner is None:
-            self.robot.move_to(start)
-            return loop.run(target, hole_id, self.round), None
-        key = self._learn_key(hole_id, target)
-        recall: Recall | None = learner.recall(key, start)
-        assert self.uframe2sensor is not None
+        key: LearnKey | None = None
+        recall: Recall | None = None
+        if learner is not None:
+            key = self._learn_key(hole_id, target)
+            recall = learner.recall(key, start)
         aimed2sensor = self.uframe2sensor @ start
         position_only = loop.settings.position_only
         info: dict[str, Any] = {"start": "nominal"}
-        outcome: LoopResult | None = None
-        if recall is not None:
+        if recall is None:
+            self.robot.move_to(start)
+            outcome = loop.run(target, hole_id, self.round)
+        else:
+            assert learner is not None and key is not None
             info.update(recall.info)
             self.robot.move_to(recall.start2uframe)
             attempt0 = self.clock.now()
@@ -729,11 +724,9 @@ class Job:
                 info["time_lost_s"] = round(lost, 4)
             else:
                 info["start"] = "learned"
-        else:
-            self.robot.move_to(start)
-            outcome = loop.run(target, hole_id, self.round)
+        if learner is None or key is None:
+            return outcome, None
         if outcome.status == "converged" and outcome.final_desired2sensor is not None:
-            assert self.uframe2sensor is not None
             nominal = invert(self.uframe2sensor) @ outcome.final_desired2sensor
             assert outcome.final_error_measured is not None
             pending = self.robot.pending()

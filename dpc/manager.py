@@ -319,6 +319,22 @@ class PluginManager:
         self._merged()
         return self._ambiguous[kind]
 
+    def resolve(self, kind: str, ref: Any) -> tuple[Registered, Any]:
+        """The device type named by a ``{plugin, config}`` reference and its config,
+        validated (:class:`dpc.errors.ConfigError` with the reason if it is not)."""
+        from pydantic import ValidationError
+
+        from dpc.errors import ConfigError
+        from dpc.recipe.schema import PluginRef
+
+        ref = ref if isinstance(ref, PluginRef) else PluginRef.model_validate(ref)
+        registered = self.get(kind, ref.plugin)
+        try:
+            config = registered.type.config.model_validate(ref.config)
+        except ValidationError as exc:
+            raise ConfigError(f"{kind} plugin {ref.plugin!r}: invalid config: {exc}") from None
+        return registered, config
+
     def get(self, kind: str, name: str) -> Registered:
         """The device type ``name`` of ``kind``. PluginError if it is ambiguous (naming
         every provider) or unknown (with close matches, and the quarantined plugins

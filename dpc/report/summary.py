@@ -13,7 +13,7 @@ from dpc.errors import DpcError
 from dpc.records import AXES
 
 from .metrics import summary_stats
-from .writer import REPORT_FILE, SCHEMA_VERSION
+from .writer import REPORT_FILE, SCHEMA_VERSION, round_stats
 
 POSITION_AXES = ("x", "y", "z")
 ORIENTATION_AXES = ("w", "p", "r")
@@ -150,21 +150,16 @@ def _hole_row(h: Mapping[str, Any]) -> list[str]:
 
 
 def _round_line(holes: list[Mapping[str, Any]]) -> str:
-    """The figures of one round under its table."""
-    inserted = [h for h in holes if h.get("status") == "inserted"]
-    stats = summary_stats(_num(h.get("time_to_tolerance_s")) for h in inserted)
-    out = f"  inserted {len(inserted)}/{len(holes)}"
-    if stats["median"] is not None:
-        out += f", time to tolerance median {stats['median']:.2f} s (max {stats['max']:.2f} s)"
-    starts = [
-        (h.get("learned") or {}).get("start")
-        for h in holes
-        if isinstance(h.get("learned"), Mapping)
-    ]
-    if starts:
-        out += f", learned starts {starts.count('learned')}/{len(holes)}" + (
-            f" ({starts.count('discarded')} discarded)" if "discarded" in starts else ""
-        )
+    """The figures of one round under its table (:func:`dpc.report.writer.round_stats`)."""
+    st = round_stats([dict(h) for h in holes])
+    t = st["time_to_tolerance_s"]
+    out = f"  inserted {st['inserted']}/{st['holes']}"
+    if t["median"] is not None:
+        out += f", time to tolerance median {t['median']:.2f} s (max {t['max']:.2f} s)"
+    if any(isinstance(h.get("learned"), Mapping) for h in holes):
+        out += f", learned starts {st['learned_starts']}/{st['holes']}"
+        if st["learned_discarded"]:
+            out += f" ({st['learned_discarded']} discarded)"
     return out
 
 

@@ -84,11 +84,16 @@ def round_stats(holes: list[dict[str, Any]]) -> dict[str, Any]:
     from dpc.report.metrics import summary_stats
 
     inserted = [h for h in holes if h.get("status") == "inserted"]
-    starts = [(h.get("learned") or {}).get("start") for h in holes]
+    starts = [h["learned"].get("start") for h in holes if isinstance(h.get("learned"), dict)]
     return {
         "holes": len(holes),
         "inserted": len(inserted),
-        "time_to_tolerance_s": summary_stats(h.get("time_to_tolerance_s") for h in inserted),
+        "time_to_tolerance_s": summary_stats(
+            t
+            for h in inserted
+            if isinstance(t := h.get("time_to_tolerance_s"), int | float)
+            and not isinstance(t, bool)
+        ),
         "learned_starts": starts.count("learned"),
         "learned_discarded": starts.count("discarded"),
     }

@@ -24,34 +24,5 @@ This package imports no plugin: it knows devices only through :mod:`dpc.devices`
 
 from __future__ import annotations
 
-from dpc.testing.conformance import (
-    DEFAULT_RANGE_MM,
-    ConformanceError,
-    ConformanceReport,
-    RobotLimits,
-    check_config_schema,
-    check_controller_type,
-    check_plugin_module,
-    check_record,
-    check_registrar_type,
-    check_rigid_mm,
-    check_robot_type,
-    check_tracker_type,
-    make_context,
-)
-
-__all__ = [
-    "DEFAULT_RANGE_MM",
-    "ConformanceError",
-    "ConformanceReport",
-    "RobotLimits",
-    "check_config_schema",
-    "check_controller_type",
-    "check_plugin_module",
-    "check_record",
-    "check_registrar_type",
-    "check_rigid_mm",
-    "check_robot_type",
-    "check_tracker_type",
-    "make_context",
-]
+from dpc.testing.conformance import *  # noqa: F403  (the public API, listed there)
+from dpc.testing.conformance import __all__ as __all__

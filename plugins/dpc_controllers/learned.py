@@ -215,13 +215,17 @@ class LearnedController:
             )
         return None
 
-    def _valid(self, key: LearnKey, nominal: np.ndarray) -> dict[str, Any] | None:
+    def _valid(
+        self, key: LearnKey, nominal: np.ndarray, *, say: bool = True
+    ) -> dict[str, Any] | None:
+        """The entry for ``key`` if it applies here (``say``: note why it does not)."""
         entry = self.entries.get(key.id)
         if entry is None or key.id in self._rejected:
             return None
         why = self._mismatch(key, entry, nominal)
         if why:
-            self._notes.append(f"hole {key.hole}: learned pose not used: {why}")
+            if say:
+                self._notes.append(f"hole {key.hole}: learned pose not used: {why}")
             return None
         return entry
 
@@ -247,7 +251,7 @@ class LearnedController:
         self, key: LearnKey, nominal2uframe: np.ndarray, corrected2uframe: np.ndarray
     ) -> None:
         c = self.config
-        old = None if key.id in self._rejected else self._valid(key, nominal2uframe)
+        old = self._valid(key, nominal2uframe, say=False)  # recall() already said why not
         if old is not None and c.update == "keep":
             return
         correction = correction_between(nominal2uframe, corrected2uframe)
