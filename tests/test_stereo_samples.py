@@ -124,7 +124,8 @@ def test_sample_calibration_recovers_the_rig() -> None:
 
 
 def test_generator_reproduces_the_samples(tmp_path) -> None:
-    """The generator is deterministic: the parallel rig's pairs come out byte for byte."""
+    """The generator is deterministic: the parallel rig's pairs come out again (to one
+    grey level and 1e-9 mm: float kernels differ between CPUs)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("stereo_generate", SAMPLES / "generate.py")
@@ -143,11 +144,15 @@ def test_generator_reproduces_the_samples(tmp_path) -> None:
         for side in ("left", "right"):
             a = cv2.imread(str(PAR / p[side]), cv2.IMREAD_UNCHANGED)
             b = cv2.imread(str(tmp_path / p[side]), cv2.IMREAD_UNCHANGED)
-            assert np.array_equal(a, b)
-    assert (
-        json.loads((tmp_path / "truth.json").read_text())["pairs"][0]["poses"]
-        == _truth(PAR)["pairs"][0]["poses"]
-    )
+            # rendering rounds to 8 bits: a pixel may flip by one grey level where the
+            # poses differ in the last float digits (BLAS kernels differ between CPUs)
+            diff = np.abs(a.astype(np.int32) - b.astype(np.int32))
+            assert a.shape == b.shape and diff.max() <= 1 and np.mean(diff > 0) < 1e-3
+    made = json.loads((tmp_path / "truth.json").read_text())["pairs"][0]["poses"]
+    committed = _truth(PAR)["pairs"][0]["poses"]
+    assert made.keys() == committed.keys()
+    for name, pose in committed.items():
+        assert np.allclose(np.asarray(made[name], float), np.asarray(pose, float), atol=1e-9)
 
 
 # --------------------------------------------------------------------------- the commands
