@@ -1,8 +1,11 @@
 """The ``dpc`` command line.
 
 Exit codes: 0 success; 2 invalid recipe, config or plugin (nothing ran; also
-``dpc plugins`` when a plugin has a problem); 4 device failure; 5 a hole was aborted
-by a safety rule; 6 the job ran but a hole was not inserted; 130 interrupted; 1
+``dpc plugins`` when a plugin has a problem; also an unusable command-line argument
+or output location); 3 a part, model, frame or TCP could not be located or taught; 4
+device failure; 5 a hole was aborted by a safety rule; 6 the job ran but a hole was
+not inserted; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung up
+(SIGHUP) — the robot stopped, the link closed and the report final in each case; 1
 internal error (of dpc, or a plugin's lifecycle hook raised). A broken plugin does
 not stop the others: ``dpc run`` / ``dpc validate`` warn, naming it, and go on
 unless the recipe needs it. Heavy libraries are imported only by
@@ -14,13 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from dpc import __version__
-from dpc.errors import DpcError
+from dpc.errors import DpcError, UsageError
+from dpc.outputs import new_run_folder, write_output
+from dpc.signals import Terminated, terminate_on_signals
 
 if TYPE_CHECKING:
     from dpc.manager import PluginManager
@@ -54,12 +58,31 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     run.add_argument(
         "--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)"
     )
+    run.add_argument(
+        "--allow-path",
+        dest="allow_paths",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="DIR",
+        help="a folder outside the recipe's and the run's that files named in the recipe may "
+        "be read from or written to (repeatable)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress display")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
 
     val = sub.add_parser("validate", help="check a recipe without running it")
     val.add_argument("recipe", type=Path)
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+    val.add_argument(
+        "--allow-path",
+        dest="allow_paths",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="DIR",
+        help="a folder outside the recipe's that files named in the recipe may be in",
+    )
 
     sch = sub.add_parser("schema", help="print the recipe JSON Schema (for editors)")
     sch.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
@@ -156,12 +179,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        handler = getattr(args, "handler", None) or _COMMANDS[args.command]
-        return int(handler(args) or 0)
+        with terminate_on_signals():
+            handler = getattr(args, "handler", None) or _COMMANDS[args.command]
+            return int(handler(args) or 0)
     except DpcError as exc:
         print(f"dpc: error: {exc.message}", file=sys.stderr)
         if exc.hint:
             print(f"  hint: {exc.hint}", file=sys.stderr)
+        return exc.exit_code
+    except Terminated as exc:
+        print(f"dpc: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print("dpc: interrupted", file=sys.stderr)
@@ -178,10 +205,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from dpc.report import Progress
 
     _warn_problems(get_manager())
-    loaded = load_recipe(args.recipe, args.overrides)
-    out = args.out or Path("runs") / loaded.recipe.name / time.strftime("%Y%m%d-%H%M%S")
-    if out.exists() and not out.is_dir():
-        raise DpcError(f"--out {out}: exists and is not a directory", hint="give a directory path")
+    loaded = load_recipe(args.recipe, args.overrides, allow_paths=args.allow_paths)
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise UsageError(
+            f"--out {args.out}: exists and is not a directory", hint="give a directory path"
+        )
+    out = args.out or new_run_folder(Path("runs"), loaded.recipe.name)
     progress = Progress(enabled=None if not args.quiet else False)
     seed = args.seed if args.seed is not None else loaded.recipe.seed
     print(f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}", file=sys.stderr)
@@ -216,7 +245,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from dpc.recipe.schema import step_kind
 
     _warn_problems(get_manager())
-    loaded = load_recipe(args.recipe, args.overrides)
+    loaded = load_recipe(args.recipe, args.overrides, allow_paths=args.allow_paths)
     r = loaded.recipe
     kinds = ", ".join(step_kind(s) for s in r.steps)
     print(
@@ -237,7 +266,7 @@ def _cmd_schema(args: argparse.Namespace) -> int:
 
         text = json.dumps(recipe_json_schema(), indent=2)
     if args.out:
-        args.out.write_text(text + "\n")
+        write_output(args.out, text + "\n")
         print(f"wrote {args.out}")
     else:
         print(text)
@@ -300,7 +329,7 @@ def _plugins_markdown(args: argparse.Namespace, manager: PluginManager) -> int:
         text = docgen.plugin_markdown(manager, args.config_markdown)
     text = text.rstrip("\n")
     if args.out:
-        args.out.write_text(text + "\n", encoding="utf-8")
+        write_output(args.out, text + "\n")
         print(f"wrote {args.out}")
     else:
         print(text)

@@ -16,6 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from dpc.clock import Clock
+from dpc.paths import PathPolicy
 from dpc.records import Correction, Measurement, PoseError
 
 
@@ -41,10 +42,17 @@ class DeviceContext:
     """Set by the job: ``builder(kind, ref)`` makes another device from a
     :class:`dpc.recipe.schema.PluginRef` (a wrapping controller builds its inner one)."""
 
-    def path(self, name: str | Path) -> Path:
+    paths: PathPolicy | None = None
+    """Set by the job: the folders the recipe's file names may resolve into."""
+
+    def path(self, name: str | Path, write: bool = False) -> Path:
         """A file name from a plugin config as a path: ``~`` expanded, and a relative
         name taken relative to the recipe's folder (the working directory when the
-        context has no ``base_dir``), like the recipe's own ``part:`` and ``cloud:``."""
+        context has no ``base_dir``), like the recipe's own ``part:`` and ``cloud:``.
+        In a job the path must lie in a folder the recipe may read (``write``: write)
+        — see :mod:`dpc.paths`; else :class:`dpc.errors.ConfigError`."""
+        if self.paths is not None:
+            return self.paths.resolve(name, what="config file", write=write)
         p = Path(name).expanduser()
         if p.is_absolute() or self.base_dir is None:
             return p

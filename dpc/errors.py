@@ -18,6 +18,17 @@ class DpcError(Exception):
     def __str__(self) -> str:
         return self.message if not self.hint else f"{self.message}\n  hint: {self.hint}"
 
+    def add_context(self, where: str) -> DpcError:
+        """Prefix ``where`` (``steps[3] insert``, ``round 1 hole H2``) to the message, in
+        place: the error keeps its type, exit code and attributes (an alarm's ``code``);
+        ``context`` lists what was added, outermost last. Returns the error itself."""
+        message = getattr(self, "message", None) or (str(self.args[0]) if self.args else "")
+        self.context: list[str] = [*getattr(self, "context", []), where]
+        self.message = f"{where}: {message}"
+        if not hasattr(self, "hint"):
+            self.hint = None
+        return self
+
 
 class RecipeError(DpcError):
     """A recipe (or a file it names) is malformed or invalid. Nothing has run."""
@@ -37,11 +48,26 @@ class PluginError(DpcError):
     exit_code = 2
 
 
+class UsageError(DpcError):
+    """A command-line argument or an output location cannot be used (a file where a
+    folder is needed, an unwritable folder, a port out of range). Nothing has run."""
+
+    exit_code = 2
+
+
 class PluginHookError(DpcError):
     """A plugin's lifecycle hook raised an unexpected exception (a bug in that plugin);
     the step it was called for is aborted and the job stops."""
 
     exit_code = 1
+
+
+class TeachError(DpcError):
+    """Teaching or probing could not give a frame, a TCP or a target from what was
+    measured (degenerate points, a poor fit): exit 3, like a part that could not be
+    located."""
+
+    exit_code = 3
 
 
 class DeviceError(DpcError):

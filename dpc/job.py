@@ -38,9 +38,17 @@ from dpc.devices import (
     Robot,
     Tracker,
 )
-from dpc.errors import AbortError, DeviceError, DpcError, RecipeError, TrackingLost
+from dpc.errors import (
+    AbortError,
+    DeviceError,
+    DpcError,
+    RecipeError,
+    TeachError,
+    TrackingLost,
+)
 from dpc.manager import PluginManager, get_manager
 from dpc.part import PartSpec, frame_from_z
+from dpc.paths import PathPolicy
 from dpc.recipe.loader import LoadedRecipe
 from dpc.recipe.schema import (
     InsertParams,
@@ -57,6 +65,9 @@ from dpc.recipe.schema import (
 from dpc.records import AXES, Correction, PoseError
 from dpc.report import HoleResult, Progress, RunReport
 from dpc.report.metrics import ise, overshoot_pct
+from dpc.report.records import CycleRecord
+from dpc.report.writer import error_text
+from dpc.signals import Terminated
 from dpc.spatial import (
     apply_correction,
     invert,
@@ -107,6 +118,7 @@ class Job:
             part=self.part,
             base_dir=Path(loaded.path).parent,
             builder=self._build_ref,
+            paths=PathPolicy.for_recipe(loaded.path, self.out_dir, loaded.allow_paths),
         )
         self.uframe2sensor: np.ndarray | None = (
             pose_from_xyzwpr(self.recipe.uframe) if self.recipe.uframe is not None else None
@@ -123,6 +135,7 @@ class Job:
         """The TCP set on the robot (taught or from the recipe), mm."""
         self.report: RunReport | None = None
         self.round = 1
+        self._last_cycle: dict[tuple[int, str], CycleRecord] = {}
 
     # -- building -----------------------------------------------------------------
 
@@ -198,8 +211,9 @@ class Job:
             status, error, exit_code = "aborted", exc.reason, exc.exit_code
         except DpcError as exc:
             status, error, exit_code = "failed", str(exc), exc.exit_code
-        except KeyboardInterrupt:
-            status, error, exit_code = "interrupted", "interrupted by the operator", 130
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (dpc.signals.Terminated)
+            status, exit_code = "interrupted", int(getattr(exc, "exit_code", 130))
+            error = str(exc) if isinstance(exc, Terminated) else "interrupted by the operator"
         except Exception as exc:
             status, error, exit_code = "failed", f"internal error: {type(exc).__name__}: {exc}", 1
             self._finish(status, error, wall0)
@@ -251,12 +265,13 @@ class Job:
         except BaseException as exc:
             call_hook("dpc_on_step_error", step=step, index=index, job=self, error=exc)
             if isinstance(exc, DpcError) and not isinstance(exc, AbortError):
-                raise type(exc)(f"steps[{index}] {kind}: {exc.message}", exc.hint) from exc
+                exc.add_context(f"steps[{index}] {kind}")  # same error: type, code, attributes
             raise
         call_hook("dpc_after_step", step=step, index=index, job=self, result=result)
 
     def _on_cycle(self, rec: Any) -> None:
         assert self.report is not None
+        self._last_cycle[(rec.round, rec.hole)] = rec
         self.report.log_cycle(rec)
         self.progress.cycle(rec)
         self.manager.call_hook("dpc_on_cycle", cycle=rec, job=self)
@@ -299,7 +314,7 @@ class Job:
 
     def _need_uframe(self) -> np.ndarray:
         if self.uframe2sensor is None:
-            raise DpcError(
+            raise RecipeError(
                 "the user frame is not known", hint="add a teach_uframe step first or give `uframe`"
             )
         return self.uframe2sensor
@@ -321,7 +336,7 @@ class Job:
         try:
             res = frames.uframe_from_points(*points)
         except ValueError as exc:  # degenerate measured points: the data, not a bug
-            raise DpcError(
+            raise TeachError(
                 f"cannot teach the user frame from the measured points: {exc}",
                 hint="check that the tracker sees the tool follow the robot (A, B, C "
                 f"{p.distance_mm:g} mm apart were commanded)",
@@ -355,11 +370,11 @@ class Job:
         try:
             res = frames.tcp_from_flange_poses(flanges)
         except ValueError as exc:
-            raise DpcError(
+            raise TeachError(
                 f"cannot fit the TCP: {exc}", hint="use orientations that differ more"
             ) from None
         if res.rms_mm > p.max_rms_mm:
-            raise DpcError(
+            raise TeachError(
                 f"TCP fit residual {res.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g} mm",
                 hint="re-touch the point more carefully or use more different orientations",
             )
@@ -377,7 +392,7 @@ class Job:
 
     def _step_probe_holes(self, p: ProbeHolesParams, index: int) -> dict[str, Any]:
         if not isinstance(self.tracker, Prober):
-            raise DpcError(
+            raise RecipeError(
                 f"tracker {self.recipe.devices.tracker.plugin!r} has no probe",
                 hint="use teach_approach instead",
             )
@@ -389,11 +404,11 @@ class Job:
                 self.tracker.probe(f"{self.part.name}/{hole_id}", p.points)
             )
             if circle.rms_mm > p.max_rms_mm:
-                raise DpcError(
+                raise TeachError(
                     f"hole {hole_id}: circle fit rms {circle.rms_mm:.3f} mm exceeds max_rms_mm {p.max_rms_mm:g}"
                 )
             if abs(2 * circle.radius_mm - hole.diameter) > 0.5:
-                raise DpcError(
+                raise TeachError(
                     f"hole {hole_id}: probed diameter {2 * circle.radius_mm:.3f} mm, the part says {hole.diameter} mm",
                     hint="probe the rim of the right hole",
                 )
@@ -429,7 +444,7 @@ class Job:
             probed = np.array([circles[h].center for h in holes])
             fit = frames.rigid_fit(model, probed)
             if fit.rms_mm > 1.0:
-                raise DpcError(
+                raise TeachError(
                     f"the probed hole centres do not match the part description (rms {fit.rms_mm:.2f} mm)",
                     hint="check the hole ids and that each rim was probed on the right hole",
                 )
@@ -449,7 +464,7 @@ class Job:
         assert self.robot is not None
         tool, part_model = self.recipe.models.tool, self.recipe.models.part
         if part_model is None:
-            raise DpcError("teach_approach needs a tracked part model", hint="set models.part")
+            raise RecipeError("teach_approach needs a tracked part model", hint="set models.part")
         out = {}
         for hole_id in self._holes(p.holes):
             self.robot.jog(
@@ -487,9 +502,7 @@ class Job:
                 f"registrar plugin returned {type(registrar).__name__}, which does not satisfy "
                 "dpc.devices.Registrar"
             )
-        cloud = Path(p.cloud).expanduser()
-        if not cloud.is_absolute():
-            cloud = Path(self.loaded.path).parent / cloud
+        cloud = self.context.path(p.cloud)
         if not cloud.is_file():
             raise RecipeError(
                 f"cloud {p.cloud!r}: no such file (looked for {cloud})",
@@ -527,7 +540,7 @@ class Job:
             approaches[hole_id] = approach2part
         missing = [hid for hid in approaches if not (found.get(hid) or {}).get("measured")]
         if p.require_measured and missing:
-            raise DpcError(
+            raise TeachError(
                 f"hole(s) {', '.join(missing)} not measured in the scan (only predicted from the registered part)",
                 hint="scan so that these holes are seen, or set require_measured: false",
             )
@@ -612,7 +625,7 @@ class Job:
         for hole_id in self._holes(p.holes):
             target = self.targets.get(hole_id)
             if target is None:
-                raise DpcError(
+                raise RecipeError(
                     f"hole {hole_id} has no target",
                     hint="add a teach_approach or probe_holes step for it",
                 )
@@ -623,10 +636,14 @@ class Job:
                 part_pose = self.measure([part_model], max(3, self.recipe.filter.window))[
                     part_model
                 ]
-            start = invert(uframe2sensor) @ target.desired2sensor(part_pose)
-            outcome, learned = self._correct_hole(loop, target, hole_id, start)
-            self.compute_s.extend(outcome.compute_s)
-            result = self._hole_result(hole_id, outcome, p)
+            try:
+                start = invert(uframe2sensor) @ target.desired2sensor(part_pose)
+                outcome, learned = self._correct_hole(loop, target, hole_id, start)
+                self.compute_s.extend(outcome.compute_s)
+                result = self._hole_result(hole_id, outcome, p)
+            except BaseException as exc:  # a hole that started is reported whatever stops it
+                self._hole_stopped(hole_id, exc)
+                raise
             if learned is not None:
                 result.learned = learned
             results.append(result)
@@ -799,6 +816,43 @@ class Job:
             initial_error_true=_maybe_dict(outcome.initial_error_true),
             insertion=insertion,
         )
+
+    def _hole_stopped(self, hole_id: str, exc: BaseException) -> None:
+        """Report a hole whose correction an error or a signal stopped: a ``failed``
+        (``aborted`` for a safety rule) row in ``log.csv`` for the cycle it stopped in
+        and an entry in ``report.json`` with the same status, the reason (the error's
+        text) and the last estimate. A DpcError gets the round and hole as context.
+        Never raises."""
+        if isinstance(exc, DpcError) and not isinstance(exc, AbortError):
+            exc.add_context(f"round {self.round} hole {hole_id}")
+        try:
+            last = self._last_cycle.get((self.round, hole_id))
+            now = self.clock.now()
+            t_s = 0.0 if last is None else last.t_s + max(0.0, now - last.clock_s)
+            cycle = 1 if last is None else last.cycle + 1
+            assert self.report is not None
+            state = "aborted" if isinstance(exc, AbortError) else "failed"
+            self.report.log_cycle(
+                CycleRecord(self.round, hole_id, cycle, t_s, now, state, None, None, None, None, 0)
+            )
+
+            reason = error_text(exc)
+            self._record(
+                HoleResult(
+                    round=self.round,
+                    id=hole_id,
+                    status=state,
+                    reason=reason,
+                    time_to_tolerance_s=None,
+                    cycles=0 if last is None else last.cycle,
+                    overshoot_pct=dict.fromkeys(AXES, 0.0),
+                    final_error_measured=_as_dict(None if last is None else last.error_measured),
+                    final_error_true=_maybe_dict(None if last is None else last.error_true),
+                )
+            )
+        except Exception as inner:  # reporting must never hide the error that stopped the hole
+            if self.report is not None and not self.report.finished:
+                self.report.warn(f"hole {hole_id} could not be reported: {inner}")
 
     def _record(self, result: HoleResult) -> None:
         self.results.append(result)

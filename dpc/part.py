@@ -10,32 +10,34 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
+from dpc.quantities import Number, StrictModel, Vector3, plausible
 from dpc.spatial import make_transform
 
 _FACE_TOL_MM = 0.01
 _AXIS_TOL_DEG = 0.5
 
 
-class HoleSpec(BaseModel):
+Length = Annotated[Number, plausible(0.1, 10_000.0, "mm")]
+"""A part dimension (mm): from a tenth of a millimetre to 10 m."""
+Edge = Annotated[Number, plausible(1.0, 10_000.0, "mm")]
+"""An edge of the part (mm): from a millimetre to 10 m."""
+
+
+class HoleSpec(StrictModel):
     """One hole of a part, in the part frame."""
 
-    model_config = ConfigDict(extra="forbid")
-
     id: str = Field(description="hole identifier used in recipes and reports, e.g. 'H1'")
-    center: tuple[float, float, float] = Field(
-        description="centre of the hole mouth on a face (mm, part frame)"
-    )
-    axis: tuple[float, float, float] = Field(
-        description="insertion direction into the part (unit vector, part frame)"
-    )
-    diameter: float = Field(
+    center: Vector3 = Field(description="centre of the hole mouth on a face (mm, part frame)")
+    axis: Vector3 = Field(description="insertion direction into the part (unit vector, part frame)")
+    diameter: Length = Field(
         15.748, gt=0, description="hole diameter (mm); the thesis cube: 0.620 in = 15.748 mm"
     )
-    depth: float = Field(25.0, gt=0, description="hole depth (mm)")
+    depth: Length = Field(25.0, gt=0, description="hole depth (mm)")
 
     @field_validator("axis")
     @classmethod
@@ -46,20 +48,18 @@ class HoleSpec(BaseModel):
         return (v[0] / n, v[1] / n, v[2] / n)
 
 
-class PartSpec(BaseModel):
+class PartSpec(StrictModel):
     """A box-shaped part with holes (the thesis's cube)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     name: str = Field(
         "cube", description="part name; also the tracker model name of the part by default"
     )
     units: str = Field("mm", pattern="^mm$", description="length unit; only 'mm' is accepted")
-    size: tuple[float, float, float] = Field(
+    size: tuple[Edge, Edge, Edge] = Field(
         (101.6, 101.6, 101.6), description="box edge lengths along the part x, y, z axes (mm)"
     )
     holes: list[HoleSpec] = Field(description="the holes; at least one")
-    targets: list[tuple[float, float, float]] | None = Field(
+    targets: list[Vector3] | None = Field(
         None,
         description="retro-reflective target positions of the part model (mm, part frame), if any",
     )
@@ -97,6 +97,19 @@ class PartSpec(BaseModel):
                     f"{where}: axis {[round(a, 4) for a in hole.axis]} is not normal to its face "
                     f"(expected {normal_in.tolist()} into the part, off by {angle:.2f}°)"
                 )
+            across = [self.size[j] for j in range(3) if j != axis_idx]
+            if hole.diameter > min(across):
+                raise ValueError(
+                    f"{where}: diameter {hole.diameter} mm is wider than its face "
+                    f"({across[0]} × {across[1]} mm)"
+                )
+            for j in (j for j in range(3) if j != axis_idx):
+                if abs(c[j]) + hole.diameter / 2.0 > half[j] + _FACE_TOL_MM:
+                    raise ValueError(
+                        f"{where}: rim runs off its face: centre {list(hole.center)}, "
+                        f"diameter {hole.diameter} mm, face half-width {half[j]:g} mm along "
+                        f"{'xyz'[j]}"
+                    )
             if hole.depth > self.size[axis_idx]:
                 raise ValueError(
                     f"{where}: depth {hole.depth} mm exceeds the part size {self.size[axis_idx]} mm"

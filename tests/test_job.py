@@ -394,7 +394,9 @@ def test_interlock_hook_raising_abort_stops_the_job(tmp_path: Path) -> None:
     )
     _check_aborted(run, "light curtain broken")
     assert [type(e) for e in lock.errors] == [AbortError]
-    assert [r["state"] for r in run.log] == ["correct"]  # the cycle that tripped it is logged
+    # the cycle that tripped it is logged, then the hole's end
+    assert [r["state"] for r in run.log] == ["correct", "aborted"]
+    assert run.hole("H1")["status"] == "aborted"
 
 
 # --- lifecycle hooks --------------------------------------------------------------------------

@@ -155,7 +155,8 @@ def test_a_crash_during_a_write_leaves_the_previous_file(tmp_path: Path, monkeyp
     monkeypatch.setattr(os, "replace", crash)
     c.learn(LearnKey(**{**_key().__dict__, "hole": "H2"}), NOMINAL, CORRECTED)
     assert path.read_bytes() == before
-    assert [p.name for p in tmp_path.iterdir()] == ["learned.json"]  # no temporary left
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == [".learned.json.lock", "learned.json"]  # no temporary left
     assert any("not saved: disk pulled" in n for n in c.notes())
 
 

@@ -360,6 +360,8 @@ _HOLE_FIELDS = (
     ("centre", "center"),
     ("axis", "axis"),
     ("depth", "depth"),
+    ("diameter", "diameter"),
+    ("rim", "diameter"),
     ("duplicate hole id", "id"),
 )
 _OVERLAP_RE = re.compile(r"^holes (\S+) and (\S+) overlap")
@@ -465,6 +467,10 @@ def _merge_unions(raws: list[_Raw]) -> list[_Raw]:
             out.extend(deeper)
             continue
         expects = [_expectation(g) for g in group]
+        if any(expects) and not all(expects):
+            # a member accepted the type but not the value (an empty list): that one speaks
+            out.extend(g for g, e in zip(group, expects, strict=True) if e is None)
+            continue
         if all(expects):
             merged = " or ".join(dict.fromkeys(e for e in expects if e))
             out.append(_Raw("union", r.union_at, r.input, {"expected": merged}, r.msg, None))
@@ -610,6 +616,13 @@ def _to_issue(raw: _Raw, model: type[BaseModel], data: Any, source: Source, pref
             if path and isinstance(path[-1], str) and path[-1].endswith("_s"):
                 hint = "write plain numbers; times are in seconds"
         return at(f"expected {what}, got {show(value)}", hint)
+    if t == "finite_number":
+        return at(
+            f"expected a finite number, got {show(value)}",
+            "NaN and infinity are not allowed (.inf does not switch a limit off): write a number",
+        )
+    if t == "implausible":
+        return at(raw.msg, raw.ctx.get("hint") or described)
     if t in ("bool_parsing", "bool_type"):
         return at(f"expected true or false, got {show(value)}", described)
     if t == "string_type":

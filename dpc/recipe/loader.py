@@ -19,6 +19,7 @@ answer fast, without the heavy libraries of the simulated cell.
 from __future__ import annotations
 
 import difflib
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,8 +28,9 @@ from typing import Any, TypeVar
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from dpc.errors import PluginError, RecipeError
+from dpc.errors import ConfigError, PluginError, RecipeError
 from dpc.part import THESIS_CUBE, PartSpec
+from dpc.paths import PathPolicy
 from dpc.recipe.errors import (
     Issue,
     Path_,
@@ -52,6 +54,7 @@ from dpc.recipe.schema import (
     step_kind,
     step_params,
 )
+from dpc.recipe.yamlnum import NumberLoader
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -63,10 +66,30 @@ _MERGE_TAG = "tag:yaml.org,2002:merge"
 # --- YAML with line numbers ------------------------------------------------------------
 
 
-class LineLoader(yaml.SafeLoader):
+MAX_DEPTH = 64
+"""Deepest nesting of mappings and lists a recipe or part file may have."""
+MAX_VALUES = 100_000
+"""Most values (scalars, mappings, lists) a file may hold once its aliases are expanded."""
+
+
+class YamlTooLarge(yaml.YAMLError):
+    """A document nested deeper than :data:`MAX_DEPTH` or holding more than
+    :data:`MAX_VALUES` values with its aliases expanded (an "alias bomb")."""
+
+    def __init__(self, problem: str, line: int, hint: str) -> None:
+        super().__init__(problem)
+        self.problem, self.line, self.hint = problem, line, hint
+
+
+class LineLoader(NumberLoader):
     """A SafeLoader that records the line (1-based) where every mapping key and every
     sequence item starts, by data path (``('steps', 2, 'insert')`` → 23), and the
-    keys that appear twice in one mapping."""
+    keys that appear twice in one mapping.
+
+    Aliases are never expanded while walking: the expanded size and the depth of the
+    document are first computed on its node graph with one visit per node (refusing
+    more than :data:`MAX_VALUES` values or :data:`MAX_DEPTH` levels as
+    :class:`YamlTooLarge`), so the walk that follows is bounded by the same numbers."""
 
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
@@ -75,6 +98,7 @@ class LineLoader(yaml.SafeLoader):
 
     def construct_document(self, node: yaml.Node) -> Any:
         self.lines[()] = node.start_mark.line + 1
+        _check_size(node)
         self._record(node, (), frozenset(), frozenset())
         return super().construct_document(node)
 
@@ -120,11 +144,63 @@ class LineLoader(yaml.SafeLoader):
                 self._record(item, (*path, i), active, frozenset())
 
 
+def _check_size(root: yaml.Node) -> None:
+    """Raise :class:`YamlTooLarge` when ``root`` nests deeper than :data:`MAX_DEPTH` or
+    expands (aliases and merges followed) to more than :data:`MAX_VALUES` values. Each
+    node is visited once (sizes of shared nodes are memoised): linear in the file."""
+    sizes: dict[int, int] = {}
+    # iterative post-order walk: (node, depth, children done?)
+    stack: list[tuple[yaml.Node, int, bool]] = [(root, 0, False)]
+    on_path: set[int] = set()
+    while stack:
+        node, depth, done = stack.pop()
+        key = id(node)
+        if done:
+            on_path.discard(key)
+            children = _children(node)
+            total = 1 + sum(sizes.get(id(c), 1) for c in children)
+            sizes[key] = total
+            if total > MAX_VALUES:
+                raise YamlTooLarge(
+                    f"this holds more than {MAX_VALUES:,} values once its aliases are expanded",
+                    node.start_mark.line + 1,
+                    "an alias (*name) repeats its anchor's whole value: use fewer nested "
+                    "aliases (a recipe needs a few hundred values)",
+                )
+            continue
+        if key in sizes or key in on_path:  # shared (memoised) or a recursive alias
+            continue
+        if depth > MAX_DEPTH:
+            raise YamlTooLarge(
+                f"nested more than {MAX_DEPTH} levels deep",
+                node.start_mark.line + 1,
+                "a recipe nests a few levels (steps → insert → depth_mm): flatten the data",
+            )
+        on_path.add(key)
+        stack.append((node, depth, True))
+        stack.extend((c, depth + 1, False) for c in _children(node))
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
+
 def _yaml_hint(exc: yaml.MarkedYAMLError) -> str:
     problem = exc.problem or ""
     context = exc.context or ""
     opened = f" opened at line {exc.context_mark.line + 1}" if exc.context_mark is not None else ""
-    if "\t" in problem:
+    mark = exc.problem_mark
+    at_tab = (
+        mark is not None
+        and mark.buffer is not None
+        and 0 <= mark.pointer < len(mark.buffer)
+        and mark.buffer[mark.pointer] == "\t"
+    )
+    if at_tab or "\t" in problem or "'\\t'" in problem:
         return "indent with spaces, not tabs"
     if "mapping values are not allowed" in problem:
         return "quote a value that contains ': ' (e.g. name: 'a: b'), and check the indentation"
@@ -179,6 +255,20 @@ def parse_yaml(text: str, name: str) -> YamlFile:
     loader = LineLoader(text)
     try:
         data = loader.get_single_data()
+    except YamlTooLarge as exc:
+        raise RecipeValidationError([Issue(name, exc.line, "", exc.problem, exc.hint)]) from None
+    except RecursionError:  # the parser itself recurses per level
+        raise RecipeValidationError(
+            [
+                Issue(
+                    name,
+                    None,
+                    "",
+                    f"nested more than {MAX_DEPTH} levels deep",
+                    "a recipe nests a few levels (steps → insert → depth_mm): flatten the data",
+                )
+            ]
+        ) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         problem = exc.problem or exc.context or "malformed YAML"
@@ -268,6 +358,8 @@ class LoadedRecipe:
     'steps[i].registrar' for register_part steps that name their registrar."""
     raw: dict[str, Any]
     """The YAML data after ``--set`` overrides, before validation."""
+    allow_paths: tuple[Path, ...] = ()
+    """Folders the user allowed besides the recipe's (``--allow-path``)."""
 
 
 def _check_schema_version(data: dict[str, Any], source: Source) -> None:
@@ -303,8 +395,52 @@ def _check_schema_version(data: dict[str, Any], source: Source) -> None:
     )
 
 
+def _confined(
+    policy: PathPolicy, value: str, source: Source, at: Path_, what: str
+) -> tuple[Path | None, Issue | None]:
+    """A recipe's file name resolved within the folders it may read, or the issue."""
+    try:
+        return policy.resolve(value.strip(), what=what), None
+    except ConfigError as exc:
+        return None, source.issue(at, exc.message, exc.hint)
+
+
+def _check_clouds(data: dict[str, Any], source: Source, policy: PathPolicy) -> list[Issue]:
+    """Every ``register_part`` cloud exists, is readable and lies in a readable folder
+    (so ``dpc validate`` finds a missing scan before anything moves)."""
+    issues: list[Issue] = []
+    steps = data.get("steps")
+    for i, step in enumerate(steps if isinstance(steps, list) else []):
+        params = step.get("register_part") if isinstance(step, dict) and len(step) == 1 else None
+        cloud = params.get("cloud") if isinstance(params, dict) else None
+        if not isinstance(cloud, str) or not cloud.strip():
+            continue  # the schema reports it
+        at = ("steps", i, "register_part", "cloud")
+        file, issue = _confined(policy, cloud, source, at, "cloud")
+        if issue is not None:
+            issues.append(issue)
+            continue
+        assert file is not None
+        problem = None
+        if not file.exists():
+            problem = "no such file"
+        elif not file.is_file():
+            problem = "not a file"
+        elif not os.access(file, os.R_OK):
+            problem = "not readable"
+        if problem:
+            issues.append(
+                source.issue(
+                    at,
+                    f"cannot read the point cloud {cloud!r}: {problem}",
+                    f"the path is relative to the recipe's folder (looked for {file})",
+                )
+            )
+    return issues
+
+
 def _resolve_part(
-    data: dict[str, Any], source: Source, recipe_path: Path
+    data: dict[str, Any], source: Source, recipe_path: Path, policy: PathPolicy
 ) -> tuple[PartSpec | None, list[Issue]]:
     """The part of the recipe: inline, or loaded from a file relative to the recipe."""
     if "part" not in data:
@@ -313,8 +449,10 @@ def _resolve_part(
     if isinstance(value, dict):
         return validate_model(PartSpec, value, source, ("part",))
     if isinstance(value, str) and value.strip():
-        rel = Path(value.strip()).expanduser()
-        file = rel if rel.is_absolute() else recipe_path.parent / rel
+        file, issue = _confined(policy, value, source, ("part",), "part file")
+        if issue is not None:
+            return None, [issue]
+        assert file is not None
         if not file.is_file():
             return None, [
                 source.issue(
@@ -490,7 +628,10 @@ def _plugin_hint(manager: Any, kind: str, name: str) -> str | None:
 
 
 def load_recipe(
-    path: str | Path, overrides: Sequence[str] = (), manager: Any = None
+    path: str | Path,
+    overrides: Sequence[str] = (),
+    manager: Any = None,
+    allow_paths: Sequence[Path] = (),
 ) -> LoadedRecipe:
     """Load, validate and check a recipe file.
 
@@ -499,6 +640,8 @@ def load_recipe(
         raw data before validation.
     :param manager: the plugin manager that resolves device and controller names
         (default :func:`dpc.manager.get_manager`).
+    :param allow_paths: folders besides the recipe's (and the working directory) that
+        the files the recipe names may be in (``--allow-path``, :mod:`dpc.paths`).
     :raises RecipeError: with every problem found, as breadcrumb lines.
     """
     path = Path(path)
@@ -508,7 +651,8 @@ def load_recipe(
     data, set_paths = apply_overrides_tracked(data, list(overrides))
     source = Source(doc.source.name, doc.source.lines, set_paths)
 
-    part, part_issues = _resolve_part(data, source, path)
+    policy = PathPolicy.for_recipe(path, allowed=allow_paths)
+    part, part_issues = _resolve_part(data, source, path, policy)
     validated = dict(data)
     if part is not None:
         validated["part"] = part
@@ -519,9 +663,17 @@ def load_recipe(
     # the recipe's own issues first (then those of a part file it names)
     raise_issues(issues + plugin_issues + part_issues)
     assert recipe is not None and part is not None
+    raise_issues(_check_clouds(data, source, policy))
 
     raise_issues(check_recipe(recipe, part, source))
-    return LoadedRecipe(recipe=recipe, path=path, part=part, configs=configs, raw=data)
+    return LoadedRecipe(
+        recipe=recipe,
+        path=path,
+        part=part,
+        configs=configs,
+        raw=data,
+        allow_paths=tuple(Path(a) for a in allow_paths),
+    )
 
 
 # --- whole-recipe checks -------------------------------------------------------------------

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from dpc.errors import RecipeError
+from dpc.recipe.yamlnum import load_scalar
 
 _EXAMPLE = "e.g. --set steps.2.insert.depth_mm=25"
 
@@ -32,7 +33,7 @@ def parse_override(override: str) -> tuple[list[str], Any]:
     if any(not s.strip() for s in segments):
         raise RecipeError(f"{label}: empty key in the path {path_text!r}", hint=_EXAMPLE)
     try:
-        value = yaml.safe_load(value_text) if value_text.strip() else None
+        value = load_scalar(value_text) if value_text.strip() else None
     except yaml.YAMLError as exc:
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise RecipeError(

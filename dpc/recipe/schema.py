@@ -11,21 +11,32 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag
+from pydantic import BaseModel, BeforeValidator, Discriminator, Field, Tag, model_validator
 
 from dpc.part import PartSpec
+from dpc.quantities import WPR, XYZ, XYZWPR, Count, Number, StrictModel, plausible
 
 SCHEMA_VERSION = 1
 
-XYZWPR = Annotated[
-    tuple[float, float, float, float, float, float],
-    Field(description="a Fanuc position [X, Y, Z, W, P, R] (mm, deg)"),
-]
-WPR = Annotated[tuple[float, float, float], Field(description="Fanuc angles [W, P, R] (deg)")]
-XYZ = Annotated[tuple[float, float, float], Field(description="a point [X, Y, Z] (mm)")]
+Mm = Annotated[Number, plausible(0.001, 10_000.0, "mm")]
+"""A length in a cell (mm): from a micron to 10 m."""
+TolMm = Annotated[Number, plausible(0.001, 5.0, "mm")]
+"""A position tolerance (mm): a tracker resolves microns, a pin needs less than 5 mm."""
+TolDeg = Annotated[Number, plausible(0.001, 5.0, "deg")]
+"""An orientation tolerance (deg)."""
+StepMm = Annotated[Number, plausible(0.01, 500.0, "mm")]
+"""A correction limit (mm)."""
+StepDeg = Annotated[Number, plausible(0.001, 45.0, "deg")]
+"""A correction limit (deg)."""
+Timeout = Annotated[Number, plausible(0.001, 3600.0, "s")]
+"""A time limit (s): at most an hour."""
+Samples = Annotated[Count, Field(le=10_000)]
+"""Frames or points averaged (at 29 Hz, 10 000 frames are almost 6 minutes)."""
 HoleSelection = Annotated[
-    Literal["all"] | list[str],
-    Field(description="'all' or a list of hole ids of the part, in the order to do them"),
+    Literal["all"] | Annotated[list[str], Field(min_length=1)],
+    Field(
+        description="'all' or a list of hole ids of the part, in the order to do them (not empty)"
+    ),
 ]
 
 
@@ -35,8 +46,8 @@ def _null_is_empty(value: Any) -> Any:
     return {} if value is None else value
 
 
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+class Strict(StrictModel):
+    """A schema model: unknown keys, NaN/infinity, booleans or strings for numbers are errors."""
 
 
 class PluginRef(Strict):
@@ -77,27 +88,27 @@ class FilterSpec(Strict):
         "mean",
         description="'mean' (translation mean + rotation mean, unbiased) or 'rms' (thesis eq. 3.36, biased)",
     )
-    window: int = Field(10, ge=1, le=1000, description="frames per estimate (thesis: 10)")
-    fine_window: int | None = Field(
+    window: Count = Field(10, ge=1, le=1000, description="frames per estimate (thesis: 10)")
+    fine_window: Count | None = Field(
         None,
         ge=1,
         le=1000,
         description="frames per estimate once the error is within twice the tolerance (null: same as window); "
         "a longer window near the target averages tracker noise down where it matters",
     )
-    part_window: int | None = Field(
+    part_window: Count | None = Field(
         None,
         ge=1,
         le=1000,
         description="frames averaged for the part pose (null: same as the tool); the part window restarts "
         "when the part jumps by more than part_jump_mm",
     )
-    part_jump_mm: float = Field(
+    part_jump_mm: StepMm = Field(
         0.2,
         gt=0,
         description="a part sample this far from its window mean restarts the window (mm)",
     )
-    early_decision: float = Field(
+    early_decision: Number = Field(
         0.0,
         ge=0,
         lt=1,
@@ -116,15 +127,15 @@ class WaitSpec(Strict):
         "(§6.2 second method); 'fixed': wait a fixed number of frames (§6.2 first method, 10·Ts); "
         "'none': control on every frame with a sliding window",
     )
-    fixed_frames: int = Field(
+    fixed_frames: Annotated[Count, Field(le=10_000)] = Field(
         10, ge=1, description="frames to wait with 'fixed' (10 ⇒ 10·Ts = 0.345 s)"
     )
-    settle_frames: int = Field(
+    settle_frames: Annotated[Count, Field(le=1000)] = Field(
         1,
         ge=0,
         description="frames discarded after the offset is consumed (covers tracker latency)",
     )
-    consume_timeout_s: float = Field(
+    consume_timeout_s: Timeout = Field(
         3.0, gt=0, description="abort if an offset is not consumed in this time (s)"
     )
 
@@ -132,45 +143,59 @@ class WaitSpec(Strict):
 class Tolerance(Strict):
     """When the tool is on target (per axis, in uframe)."""
 
-    position_mm: float = Field(0.05, gt=0, description="±mm on each of X, Y, Z")
-    orientation_deg: float = Field(0.05, gt=0, description="±deg on each of W, P, R")
-    goal_position_mm: float | None = Field(
+    position_mm: TolMm = Field(0.05, gt=0, description="±mm on each of X, Y, Z")
+    orientation_deg: TolDeg = Field(0.05, gt=0, description="±deg on each of W, P, R")
+    goal_position_mm: TolMm | None = Field(
         None,
         gt=0,
         description="once inside the tolerance, keep trimming until within this (mm; null: stop at the tolerance, "
         "like the thesis)",
     )
-    goal_orientation_deg: float | None = Field(
+    goal_orientation_deg: TolDeg | None = Field(
         None, gt=0, description="as goal_position_mm, for W, P, R (deg)"
     )
-    max_goal_cycles: int = Field(
+    max_goal_cycles: Annotated[Count, Field(le=1000)] = Field(
         3, ge=0, description="trim cycles allowed inside the tolerance before inserting anyway"
     )
-    noise_margin_sigma: float = Field(
+    noise_margin_sigma: Annotated[Number, Field(le=10)] = Field(
         0.0,
         ge=0,
         description="require |error| + k·σ ≤ tolerance, σ the standard error of the window mean from the "
         "frames' spread (0: trust the filtered value, like the thesis)",
     )
 
+    @model_validator(mode="after")
+    def _goal_inside(self) -> Tolerance:
+        for goal, tol, unit in (
+            ("goal_position_mm", "position_mm", "mm"),
+            ("goal_orientation_deg", "orientation_deg", "deg"),
+        ):
+            g, t = getattr(self, goal), getattr(self, tol)
+            if g is not None and g > t:
+                raise ValueError(
+                    f"{goal} {g:g} {unit} is larger than {tol} {t:g} {unit}: the goal is a "
+                    "trim inside the tolerance"
+                )
+        return self
+
 
 class Safety(Strict):
     """The safety envelope: any violation aborts the hole with a reason."""
 
-    max_step_mm: float = Field(10.0, gt=0, description="largest single position correction (mm)")
-    max_step_deg: float = Field(
+    max_step_mm: StepMm = Field(10.0, gt=0, description="largest single position correction (mm)")
+    max_step_deg: StepDeg = Field(
         2.0, gt=0, description="largest single orientation correction (deg)"
     )
-    max_total_mm: float = Field(
+    max_total_mm: StepMm = Field(
         10.0, gt=0, description="largest accumulated position correction per hole (mm)"
     )
-    max_total_deg: float = Field(
+    max_total_deg: StepDeg = Field(
         2.0, gt=0, description="largest accumulated orientation correction per hole (deg)"
     )
-    tracking_timeout_s: float = Field(
+    tracking_timeout_s: Timeout = Field(
         1.0, gt=0, description="tracking lost (no usable frame) for this long aborts the hole (s)"
     )
-    hole_timeout_s: float = Field(
+    hole_timeout_s: Timeout = Field(
         30.0, gt=0, description="a hole not on target after this time is aborted (s)"
     )
 
@@ -184,8 +209,10 @@ class TeachUFrameParams(Strict):
     the tool."""
 
     origin: XYZWPR = Field(description="commanded tool pose at point B, in uframe (mm, deg)")
-    distance_mm: float = Field(150.0, gt=0, description="jog distance d from B to A and to C (mm)")
-    samples: int = Field(10, ge=1, description="frames averaged per point")
+    distance_mm: Annotated[Number, plausible(1.0, 5000.0, "mm")] = Field(
+        150.0, gt=0, description="jog distance d from B to A and to C (mm)"
+    )
+    samples: Samples = Field(10, ge=1, description="frames averaged per point")
 
 
 class TeachTcpParams(Strict):
@@ -196,7 +223,7 @@ class TeachTcpParams(Strict):
     orientations: list[WPR] = Field(
         min_length=3, description="tool orientations [W, P, R] (deg), at least 3"
     )
-    max_rms_mm: float = Field(
+    max_rms_mm: Annotated[Number, plausible(0.001, 50.0, "mm")] = Field(
         1.5,
         gt=0,
         description="refuse the result if the fit residual rms exceeds this (mm); the flange poses "
@@ -209,9 +236,15 @@ class ProbeHolesParams(Strict):
     of each hole from ≥ 4 points; the target is the centre, backed off along the axis."""
 
     holes: HoleSelection = "all"
-    points: int = Field(8, ge=4, description="probed points per hole rim")
-    standoff_mm: float = Field(5.0, ge=0, description="approach distance above the hole mouth (mm)")
-    max_rms_mm: float = Field(0.1, gt=0, description="refuse a circle fit worse than this (mm)")
+    points: Annotated[Count, Field(le=1000)] = Field(
+        8, ge=4, description="probed points per hole rim"
+    )
+    standoff_mm: Annotated[Number, plausible(None, 1000.0, "mm")] = Field(
+        5.0, ge=0, description="approach distance above the hole mouth (mm)"
+    )
+    max_rms_mm: Annotated[Number, plausible(0.001, 50.0, "mm")] = Field(
+        0.1, gt=0, description="refuse a circle fit worse than this (mm)"
+    )
 
 
 class TeachApproachParams(Strict):
@@ -219,23 +252,25 @@ class TeachApproachParams(Strict):
     the tool is jogged over the hole; tool and part are measured together."""
 
     holes: HoleSelection = "all"
-    standoff_mm: float = Field(
+    standoff_mm: Annotated[Number, plausible(None, 1000.0, "mm")] = Field(
         5.0, ge=0, description="height of the approach pose above the mouth (mm)"
     )
-    samples: int = Field(20, ge=1, description="frames averaged for the taught pose")
+    samples: Samples = Field(20, ge=1, description="frames averaged for the taught pose")
 
 
 class InsertParams(Strict):
     """Correct the tool onto each hole's approach pose, then insert along tool Z."""
 
     holes: HoleSelection = "all"
-    depth_mm: float = Field(20.0, gt=0, description="insertion depth along the tool Z axis (mm)")
+    depth_mm: Annotated[Number, plausible(0.1, 1000.0, "mm")] = Field(
+        20.0, gt=0, description="insertion depth along the tool Z axis (mm)"
+    )
     control: Literal["pose", "position"] = Field(
         "pose",
         description="'pose': position and orientation; 'position': X, Y, Z only (experiment 1)",
     )
     retract: bool = Field(True, description="move back out after inserting")
-    pin_diameter_mm: float = Field(
+    pin_diameter_mm: Annotated[Number, plausible(0.1, 1000.0, "mm")] = Field(
         15.24,
         gt=0,
         description="diameter of the pin on the tool (mm); with ground truth, judges the insertion",
@@ -252,7 +287,7 @@ class ServoParams(Strict):
         (0.0, 5.0, 5.0, 1.0, 1.0, 1.0),
         description="start pose = target + this offset in uframe (mm, deg)",
     )
-    duration_s: float = Field(5.0, gt=0, description="servo time (s)")
+    duration_s: Timeout = Field(5.0, gt=0, description="servo time (s)")
     controller: PluginRef | None = Field(
         None, description="controller for this run (default: the recipe's)"
     )
@@ -281,7 +316,7 @@ class RegisterPartParams(Strict):
         description="the registrar plugin and its config (see `dpc plugins`)",
     )
     holes: HoleSelection = "all"
-    standoff_mm: float = Field(
+    standoff_mm: Annotated[Number, plausible(None, 1000.0, "mm")] = Field(
         5.0, ge=0, description="approach distance above the hole mouth, along its axis (mm)"
     )
     use_measured: bool = Field(
@@ -292,7 +327,7 @@ class RegisterPartParams(Strict):
     require_measured: bool = Field(
         False, description="fail when a selected hole was only predicted, not measured in the scan"
     )
-    samples: int = Field(
+    samples: Samples = Field(
         20, ge=1, description="frames averaged for the tracked part pose at the time of the scan"
     )
 
@@ -388,7 +423,7 @@ class Recipe(Strict):
     )
     name: str = Field(description="recipe name, used in reports")
     description: str = Field("", description="free text")
-    seed: int | None = Field(
+    seed: Count | None = Field(
         None, ge=0, description="simulation seed, ≥ 0 (overridden by `dpc run --seed`)"
     )
     clock: Literal["simulated", "real"] = Field(
@@ -413,7 +448,7 @@ class Recipe(Strict):
     wait: WaitSpec = Field(default_factory=WaitSpec)
     tolerance: Tolerance = Field(default_factory=Tolerance)
     safety: Safety = Field(default_factory=Safety)
-    rounds: int = Field(
+    rounds: Count = Field(
         1,
         ge=1,
         le=100,

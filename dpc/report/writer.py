@@ -3,29 +3,34 @@
 
 An abort, a crash or Ctrl-C therefore leaves a log of every cycle that ran and a
 valid ``report.json`` (``"status": "running"``) of every hole that finished.
+
+A run owns its folder: it holds an exclusive lock on ``.dpc-run.lock`` there for its
+whole life (a second run into the same folder is refused, :class:`dpc.errors.UsageError`),
+and at the start removes what a previous run in that folder left that this run would
+not overwrite (its plots, a temporary report file a ``kill -9`` left behind).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
-import json
-import os
-import tempfile
 import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from dpc.errors import DpcError
+from dpc.errors import DpcError, UsageError
+from dpc.fileio import file_lock, remove_stale_temps, write_json_atomic
 from dpc.records import AXES
 
 from .metrics import summary_stats
-from .records import RUN_STATUSES, CycleRecord, HoleResult, json_safe
+from .records import RUN_STATUSES, CycleRecord, HoleResult
 
 SCHEMA_VERSION = 1
 REPORT_FILE = "report.json"
 LOG_FILE = "log.csv"
 PLOTS_DIR = "plots"
+LOCK_FILE = ".dpc-run.lock"
 
 LOG_COLUMNS: tuple[str, ...] = (
     "round",
@@ -55,26 +60,6 @@ def _cell(value: float | int | None) -> str:
 
 def _six(values) -> list[str]:
     return [""] * len(AXES) if values is None else [_cell(float(v)) for v in values]
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` through a temporary file in the same
-    directory and ``os.replace``, so a reader never sees a half-written file.
-    NaN and infinity are written as null."""
-    text = json.dumps(json_safe(data), indent=2, allow_nan=False, ensure_ascii=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def round_stats(holes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -156,11 +141,22 @@ class RunReport:
         self._plots: list[Path] = []
         self._hole_plots: dict[tuple[int, str], Path] = {}
         self._paths: dict[str, Path] | None = None
+        self._lock = contextlib.ExitStack()
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                self._lock.enter_context(file_lock(self.out_dir / LOCK_FILE, blocking=False))
+            except BlockingIOError:
+                raise UsageError(
+                    f"{self.out_dir}: another run is writing to this folder",
+                    hint="give each run its own --out (or none: the default folder is unique)",
+                ) from None
+            remove_stale_temps(self.out_dir, REPORT_FILE)
+            self._remove_old_plots()
             self._log = open(self.log_path, "w", newline="", encoding="utf-8")
         except OSError as e:
-            raise DpcError(
+            self._lock.close()
+            raise UsageError(
                 f"{self.out_dir}: cannot write the run report: {e.strerror or e}",
                 hint="choose another output directory (--out)",
             ) from e
@@ -282,6 +278,13 @@ class RunReport:
         if not self._log.closed:
             self._log.flush()
             self._log.close()
+        self._lock.close()  # the folder is free for the next run
+
+    def _remove_old_plots(self) -> None:
+        """A reused folder must not show a previous run's plots beside this report."""
+        if self.plots_dir.is_dir():
+            for png in self.plots_dir.glob("*.png"):
+                png.unlink()
 
     def _draw_plots(self) -> None:
         from .plots import plot_filename, plot_hole, plot_round_overview

@@ -47,6 +47,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from dpc.quantities import Number
 from dpc.records import Correction, PoseError
 from dpc_controllers import check_output, error_array, saturate
 
@@ -54,94 +55,94 @@ from dpc_controllers import check_output, error_array, saturate
 class DeadbeatConfig(BaseModel):
     """Config of the ``deadbeat`` controller."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    gain: float = Field(
+    gain: Number = Field(
         1.0,
         gt=0,
         le=1,
         description="fraction of the estimated one-step correction e/ĝ to aim at (1: deadbeat; "
         "< 1 trades speed for robustness)",
     )
-    prior_gain: float = Field(
+    prior_gain: Number = Field(
         1.0, gt=0, description="believed robot response gain before any step is observed"
     )
-    gain_sigma: float = Field(
+    gain_sigma: Number = Field(
         0.1,
         gt=0,
         description="1σ uncertainty of prior_gain; with confidence_sigmas it bounds the gain "
         "range the first step is guaranteed not to overshoot for (default 1 ± 0.2)",
     )
-    confidence_sigmas: float = Field(
+    confidence_sigmas: Number = Field(
         2.0,
         ge=0,
         description="how many σ of the gain estimate the overshoot guard allows for",
     )
-    gain_min: float = Field(0.5, gt=0, description="lowest plausible robot response gain")
-    gain_max: float = Field(1.5, gt=0, description="highest plausible robot response gain")
-    noise_mm: float = Field(
+    gain_min: Number = Field(0.5, gt=0, description="lowest plausible robot response gain")
+    gain_max: Number = Field(1.5, gt=0, description="highest plausible robot response gain")
+    noise_mm: Number = Field(
         0.007,
         gt=0,
         description="1σ noise of the filtered x,y,z error (mm): smaller errors are not "
         "corrected, and it weights the gain estimate",
     )
-    noise_deg: float = Field(
+    noise_deg: Number = Field(
         0.003,
         gt=0,
         description="1σ noise of the filtered w,p,r error (deg): smaller errors are not "
         "corrected, and it weights the gain estimate",
     )
-    estimate_min_step_mm: float = Field(
+    estimate_min_step_mm: Number = Field(
         0.05,
         gt=0,
         description="x,y,z steps smaller than this (mm) do not update the gain estimate "
         "and are never used as an approach step",
     )
-    estimate_min_step_deg: float = Field(
+    estimate_min_step_deg: Number = Field(
         0.03,
         gt=0,
         description="w,p,r steps smaller than this (deg) do not update the gain estimate "
         "and are never used as an approach step",
     )
-    precision_mm: float = Field(
+    precision_mm: Number = Field(
         0.02,
         gt=0,
         description="x,y,z true residual (mm) a landing step must reach for every plausible "
         "gain (plus 1σ noise); when it cannot, an approach step is taken first",
     )
-    precision_deg: float = Field(
+    precision_deg: Number = Field(
         0.02,
         gt=0,
         description="w,p,r true residual (deg) a landing step must reach (see precision_mm)",
     )
-    standoff_mm: float = Field(
+    standoff_mm: Number = Field(
         0.1,
         ge=0,
         description="an approach step stops this short (mm) even at the top of the gain "
         "range; keep it above the engine's tolerance + 3σ noise so the engine measures again",
     )
-    standoff_deg: float = Field(
+    standoff_deg: Number = Field(
         0.1,
         ge=0,
         description="an approach step stops this short (deg); above the tolerance + 3σ noise",
     )
-    overshoot_allowance_mm: float = Field(
+    overshoot_allowance_mm: Number = Field(
         0.01,
         ge=0,
         description="how far past zero (mm) an x,y,z step may go if the robot responds with "
         "the top of the plausible gain range",
     )
-    overshoot_allowance_deg: float = Field(
+    overshoot_allowance_deg: Number = Field(
         0.01,
         ge=0,
         description="how far past zero (deg) a w,p,r step may go at the top of the gain range",
     )
-    max_step_mm: float | None = Field(
+    max_step_mm: Number | None = Field(
         8.6,
         gt=0,
         description="largest position step (length of x,y,z, mm) per update; null: no limit",
     )
-    max_step_deg: float | None = Field(
+    max_step_deg: Number | None = Field(
         2.0,
         gt=0,
         description="largest rotation step (max |w|,|p|,|r|, deg) per update; null: no limit",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from dpc.quantities import Number
 from dpc.records import Correction, PoseError
 from dpc_controllers import check_output, error_array, saturate
 
@@ -18,15 +19,15 @@ from dpc_controllers import check_output, error_array, saturate
 class DirectConfig(BaseModel):
     """Config of the ``direct`` controller."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    max_step_mm: float | None = Field(
+    max_step_mm: Number | None = Field(
         None,
         gt=0,
         description="largest position step (length of x,y,z, mm) sent in one update; "
         "null: no limit (the thesis's raw offset)",
     )
-    max_step_deg: float | None = Field(
+    max_step_deg: Number | None = Field(
         None,
         gt=0,
         description="largest rotation step (max |w|,|p|,|r|, deg) sent in one update; "

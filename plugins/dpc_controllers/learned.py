@@ -44,6 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from dpc.devices import Controller, DeviceContext, LearnKey, Recall
 from dpc.errors import ConfigError
+from dpc.quantities import Number
 from dpc.recipe.schema import PluginRef
 from dpc.records import Correction, PoseError
 from dpc.spatial import (
@@ -64,7 +65,7 @@ from dpc_controllers import learned_store as store
 class LearnedConfig(BaseModel):
     """Config of the ``learned`` controller (mm, deg)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     inner: PluginRef = Field(
         default_factory=lambda: PluginRef(plugin="deadbeat"),
@@ -82,28 +83,28 @@ class LearnedConfig(BaseModel):
         description="refuse to run when the file cannot be used (corrupt, foreign version); "
         "false: warn and run without learning from it",
     )
-    max_start_error_mm: float = Field(
+    max_start_error_mm: Number = Field(
         0.5,
         gt=0,
         description="a learned start whose first measured error exceeds this on any of x, y, "
         "z (mm) is discarded and the hole corrected from the nominal start",
     )
-    max_start_error_deg: float = Field(
+    max_start_error_deg: Number = Field(
         0.25, gt=0, description="the same bound on any of w, p, r (deg)"
     )
-    match_mm: float = Field(
+    match_mm: Number = Field(
         0.5,
         gt=0,
         description="an entry applies only if the TCP, the user frame and (fixed part) the "
         "target are within this distance (mm) of those it was learned with",
     )
-    match_deg: float = Field(0.2, gt=0, description="the same match on orientations (deg)")
-    max_correction_mm: float = Field(
+    match_deg: Number = Field(0.2, gt=0, description="the same match on orientations (deg)")
+    max_correction_mm: Number = Field(
         10.0,
         gt=0,
         description="entries correcting the nominal start by more than this (mm) are not used",
     )
-    max_correction_deg: float = Field(
+    max_correction_deg: Number = Field(
         2.0, gt=0, description="entries correcting it by more than this angle (deg) are not used"
     )
     update: Literal["ema", "replace", "keep"] = Field(
@@ -112,7 +113,7 @@ class LearnedConfig(BaseModel):
         "alpha of the way to the new one (follows drift, averages repeatability); replace "
         "keeps the newest; keep the first learned",
     )
-    alpha: float = Field(
+    alpha: Number = Field(
         0.5, gt=0, le=1, description="weight of the newest correction in the ema update"
     )
 
@@ -303,9 +304,5 @@ class LearnedController:
 def make_learned(config: LearnedConfig, context: DeviceContext) -> LearnedController:
     """The ``learned`` factory: builds the inner controller through the job."""
     inner = context.build("controller", config.inner)
-    path = None
-    if config.file is not None:
-        path = Path(config.file).expanduser()
-        if not path.is_absolute() and context.base_dir is not None:
-            path = context.base_dir / path
+    path = None if config.file is None else context.path(config.file, write=True)
     return LearnedController(config, inner, path)

@@ -1,7 +1,9 @@
 """The learned-poses file: what the ``learned`` controller remembers between runs.
 
 One JSON document, versioned, written atomically (temporary file, fsync,
-``os.replace``: a crash during a write leaves the previous file)::
+``os.replace``: a crash during a write leaves the previous file; the file keeps its
+mode), each read-merge-write under an exclusive lock on ``.<name>.lock`` beside it,
+so concurrent writers (two jobs, a job and ``dpc learned clear``) lose nothing::
 
     {"format": "dpc-learned-poses", "version": 1,
      "entries": {"<robot>|<tool>|<part>@<digest>|<hole>|<mode>": {
@@ -28,11 +30,13 @@ from pathlib import Path
 from typing import Any
 
 from dpc.errors import ConfigError
-from dpc.report.writer import write_json_atomic
+from dpc.fileio import file_lock, lock_path_of, write_json_atomic
 
 FORMAT = "dpc-learned-poses"
 VERSION = 1
 _KEYS = ("robot", "tool", "part", "hole", "mode")
+MAX_FILE_CHARS = 64 * 1024 * 1024
+"""A learned-poses file larger than this is refused (a few hundred bytes per hole)."""
 _POSES = ("uframe2sensor", "nominal2uframe", "corrected2uframe", "correction")
 
 
@@ -55,7 +59,7 @@ def _six(value: Any) -> bool:
         isinstance(value, list)
         and len(value) == 6
         and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-        and all(abs(float(v)) < 1e9 for v in value)
+        and all(abs(v) < 1e9 for v in value)  # compared exactly: a huge int never overflows
     )
 
 
@@ -88,12 +92,21 @@ def load(path: Path) -> LoadResult:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         return LoadResult(problem=f"{path}: cannot read: {exc}", existed=True)
+    if len(text) > MAX_FILE_CHARS:
+        return LoadResult(
+            problem=f"{path}: {len(text):,} characters, more than a learned-poses file holds "
+            f"({MAX_FILE_CHARS:,})",
+            existed=True,
+        )
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         return LoadResult(
             problem=f"{path}: corrupt (not JSON: {exc.msg} at line {exc.lineno})", existed=True
         )
+    except (ValueError, RecursionError) as exc:  # a 5000-digit number, nesting 100k deep
+        what = "nested too deep" if isinstance(exc, RecursionError) else str(exc)
+        return LoadResult(problem=f"{path}: corrupt (not usable JSON: {what})", existed=True)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         return LoadResult(problem=f"{path}: not a dpc learned-poses file", existed=True)
     version = data.get("version")
@@ -117,28 +130,32 @@ def save(path: Path, changed: dict[str, dict[str, Any]]) -> None:
 
     Raises :class:`LearnedFileError` (nothing written) when the file on disk has
     become unreadable: it is never replaced by less than it held."""
-    current = load(path)
-    if current.problem:
-        raise LearnedFileError(current.problem, hint="the file was left as it is")
-    merged = {**current.entries, **changed}
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path, {"format": FORMAT, "version": VERSION, "entries": merged})
+    with file_lock(lock_path_of(path)):
+        current = load(path)
+        if current.problem:
+            raise LearnedFileError(current.problem, hint="the file was left as it is")
+        merged = {**current.entries, **changed}
+        write_json_atomic(path, {"format": FORMAT, "version": VERSION, "entries": merged})
 
 
 def clear_entries(path: Path, hole: str | None = None) -> int:
     """Remove every entry (or those of hole ``hole``); the number removed. The file
     must be readable: a corrupt or foreign file is refused, not overwritten."""
-    current = load(path)
-    if current.problem:
-        raise LearnedFileError(
-            current.problem, hint="move or delete the file by hand if it is no longer wanted"
-        )
-    if not current.existed:
+    if not path.exists():
         raise LearnedFileError(f"{path}: no such learned-poses file")
-    keep = {k: e for k, e in current.entries.items() if hole is not None and e["hole"] != hole}
-    removed = len(current.entries) - len(keep)
-    if removed:
-        write_json_atomic(path, {"format": FORMAT, "version": VERSION, "entries": keep})
+    with file_lock(lock_path_of(path)):
+        current = load(path)
+        if current.problem:
+            raise LearnedFileError(
+                current.problem, hint="move or delete the file by hand if it is no longer wanted"
+            )
+        if not current.existed:
+            raise LearnedFileError(f"{path}: no such learned-poses file")
+        keep = {k: e for k, e in current.entries.items() if hole is not None and e["hole"] != hole}
+        removed = len(current.entries) - len(keep)
+        if removed:
+            write_json_atomic(path, {"format": FORMAT, "version": VERSION, "entries": keep})
     return removed
 
 

@@ -68,6 +68,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from dpc.quantities import Number
 from dpc.records import AXES, Correction, PoseError
 from dpc_controllers import POSITION, ROTATION, check_output, error_array, saturate
 
@@ -88,11 +89,11 @@ TABLE_4_2: dict[str, dict[str, float]] = {
 class AxisGains(BaseModel):
     """PID gains of one axis (units depend on ``mode``, see :mod:`dpc_controllers.pid`)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
-    kp: float = Field(ge=0, description="proportional gain Kp")
-    ki: float = Field(ge=0, description="integral gain Ki")
-    kd: float = Field(ge=0, description="derivative gain Kd")
+    kp: Number = Field(ge=0, description="proportional gain Kp")
+    ki: Number = Field(ge=0, description="integral gain Ki")
+    kd: Number = Field(ge=0, description="derivative gain Kd")
 
 
 def _axis_field(axis: str) -> Any:
@@ -108,7 +109,7 @@ class PidGains(BaseModel):
     """Gains of the six axes. A partial entry (``y: {ki: 0.5}``) keeps the other
     Table 4.2 values of that axis."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
     x: AxisGains = _axis_field("x")
     y: AxisGains = _axis_field("y")
@@ -136,7 +137,7 @@ class PidGains(BaseModel):
 class PidConfig(BaseModel):
     """Config of the ``pid`` controller."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     mode: Literal["rate", "position"] = Field(
         "rate",
@@ -153,53 +154,53 @@ class PidConfig(BaseModel):
         "(nominal_interval_s every cycle: per-cycle dynamics independent of the wait) or "
         "'measured' (the engine's dt, clamped to [min_interval_s, max_interval_s])",
     )
-    nominal_interval_s: float = Field(
+    nominal_interval_s: Number = Field(
         THESIS_INTERVAL_S,
         gt=0,
         description="nominal control interval (s); also used on the first update in "
         "'measured' mode (default 10/29 s = the thesis's 10·Ts)",
     )
-    min_interval_s: float = Field(0.01, gt=0, description="lower clamp of a measured interval (s)")
-    max_interval_s: float = Field(
+    min_interval_s: Number = Field(0.01, gt=0, description="lower clamp of a measured interval (s)")
+    max_interval_s: Number = Field(
         2 * THESIS_INTERVAL_S,
         gt=0,
         description="upper clamp of a measured interval (s): a long pause (e.g. tracking "
         "lost) must not turn into a large step or integral",
     )
-    derivative_filter_s: float = Field(
+    derivative_filter_s: Number = Field(
         0.0,
         ge=0,
         description="time constant (s) of the first-order low-pass on the derivative; "
         "0: unfiltered",
     )
-    integral_band_mm: float | None = Field(
+    integral_band_mm: Number | None = Field(
         0.1,
         gt=0,
         description="x,y,z integrate only while |e| ≤ this (mm; integral separation against "
         "the overshoot a type-2 loop forces); null: always integrate",
     )
-    integral_band_deg: float | None = Field(
+    integral_band_deg: Number | None = Field(
         0.1,
         gt=0,
         description="w,p,r integrate only while |e| ≤ this (deg); null: always integrate",
     )
-    integral_limit_mm: float = Field(
+    integral_limit_mm: Number = Field(
         0.2,
         gt=0,
         description="largest contribution (mm) of an x,y,z integral term to one step",
     )
-    integral_limit_deg: float = Field(
+    integral_limit_deg: Number = Field(
         0.2,
         gt=0,
         description="largest contribution (deg) of a w,p,r integral term to one step",
     )
-    max_step_mm: float | None = Field(
+    max_step_mm: Number | None = Field(
         8.6,
         gt=0,
         description="largest position step (length of x,y,z, mm) per update; 8.6 mm is "
         "eq. 6.12 (0.2 mm per 8 ms over 10·Ts); null: no limit",
     )
-    max_step_deg: float | None = Field(
+    max_step_deg: Number | None = Field(
         2.0,
         gt=0,
         description="largest rotation step (max |w|,|p|,|r|, deg) per update; null: no limit",

@@ -9,8 +9,9 @@ from dpc_sim.part_motion import PartMotionConfig
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dpc.net import is_loopback
+from dpc.quantities import Count, NonNegative, Number
 
-XYZWPR = tuple[float, float, float, float, float, float]
+XYZWPR = tuple[Number, Number, Number, Number, Number, Number]
 
 THESIS_PP_MM = (0.06, 0.05, 0.12)
 """Peak-to-peak static noise of the C-Track along X, Y, Z over ~1000 frames (thesis §3.4, Fig. 3.12)."""
@@ -20,19 +21,19 @@ THESIS_SIGMA_MM = (0.0092, 0.0077, 0.0185)
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class LimitsConfig(_Strict):
     """Plausibility checks a model must pass to be visible (else it is invisible, never wrong)."""
 
-    max_range_mm: float = Field(
+    max_range_mm: Number = Field(
         20000.0, gt=0, description="largest absolute position coordinate (mm)"
     )
-    min_targets: int = Field(
+    min_targets: Count = Field(
         3, ge=0, description="fewest targets a visible model may be computed from"
     )
-    max_residual_mm: float = Field(
+    max_residual_mm: Number = Field(
         0.25, gt=0, description="largest fit residual of a visible model (mm)"
     )
 
@@ -87,7 +88,7 @@ class ColumnMapping(_Strict):
     rename: dict[str, str] = Field(
         default_factory=dict, description="model names of the export → dpc names"
     )
-    rate_hz: float | None = Field(
+    rate_hz: Number | None = Field(
         None, gt=0, description="frame rate (default: from the time column)"
     )
 
@@ -113,7 +114,7 @@ class ReplayConfig(_Strict):
         description="'original': frames at their recorded intervals on the job's clock (instant in simulated time); "
         "'fast': each read returns the next frame at once, stamped with the clock's time",
     )
-    speed: float = Field(
+    speed: Number = Field(
         1.0, gt=0, description="speed factor of 'original' timing (2: twice as fast)"
     )
     loop: bool = Field(
@@ -136,27 +137,29 @@ class ReferenceModelConfig(_Strict):
 class SensorMotionConfig(_Strict):
     """The sensor itself moving (a tripod knocked, a floor vibrating): what dynamic referencing removes."""
 
-    drift_mm_s: tuple[float, float, float] = Field(
+    drift_mm_s: tuple[Number, Number, Number] = Field(
         (0.0, 0.0, 0.0), description="sensor drift velocity in its own frame (mm/s)"
     )
-    drift_deg_s: float = Field(0.0, description="sensor rotation rate about its own Y axis (deg/s)")
-    vibration_mm: float = Field(
+    drift_deg_s: Number = Field(
+        0.0, description="sensor rotation rate about its own Y axis (deg/s)"
+    )
+    vibration_mm: Number = Field(
         0.0, ge=0, description="amplitude of a sinusoidal sensor vibration along X (mm)"
     )
-    vibration_hz: float = Field(3.0, gt=0, description="frequency of the vibration (Hz)")
+    vibration_hz: Number = Field(3.0, gt=0, description="frequency of the vibration (Hz)")
 
 
 class FaultsConfig(_Strict):
     """Fault injection for tests and demos."""
 
-    nan_every: int = Field(
+    nan_every: Count = Field(
         0, ge=0, description="every N-th frame carries NaN in the tool pose (0: off)"
     )
-    garbage_every: int = Field(0, ge=0, description="every N-th line sent is not JSON (0: off)")
-    stop_after_s: float | None = Field(
+    garbage_every: Count = Field(0, ge=0, description="every N-th line sent is not JSON (0: off)")
+    stop_after_s: Number | None = Field(
         None, gt=0, description="stop sending frames after this long (connection stays open)"
     )
-    disconnect_after_s: float | None = Field(
+    disconnect_after_s: Number | None = Field(
         None, gt=0, description="close every client connection after this long"
     )
 
@@ -169,27 +172,29 @@ class EmulatorConfig(_Strict):
     true tool and the part); the client connects to it over loopback. Needs ``clock: real``.
     """
 
-    rate_hz: float = Field(
+    rate_hz: Number = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at up to 29 Hz"
     )
-    latency_s: float = Field(0.015, ge=0, le=1.0, description="delay from exposure to sending (s)")
-    noise_mm: tuple[float, float, float] = Field(
+    latency_s: Number = Field(0.015, ge=0, le=1.0, description="delay from exposure to sending (s)")
+    noise_mm: tuple[NonNegative, NonNegative, NonNegative] = Field(
         THESIS_SIGMA_MM,
         description="σ of the position noise along the sensor X, Y, Z (mm): §3.4 p-p 0.06/0.05/0.12 over 1000 frames",
     )
-    noise_deg: float = Field(
+    noise_deg: Number = Field(
         0.003, ge=0, description="σ of the orientation noise about each sensor axis (deg)"
     )
-    noise_scale: float = Field(1.0, ge=0, description="multiplies all noise (0: a perfect tracker)")
-    dropout_prob: float = Field(
+    noise_scale: Number = Field(
+        1.0, ge=0, description="multiplies all noise (0: a perfect tracker)"
+    )
+    dropout_prob: Number = Field(
         0.002, ge=0, le=1, description="probability per frame and model that an occlusion starts"
     )
-    dropout_frames: int = Field(3, ge=1, description="mean length of an occlusion (frames)")
+    dropout_frames: Count = Field(3, ge=1, description="mean length of an occlusion (frames)")
     targets: dict[str, int] = Field(
         default_factory=lambda: {"tool": 8, "cube": 18, "ref": 6},
         description="targets seen per model when visible (the thesis's cube model has 18)",
     )
-    residual_mm: float = Field(
+    residual_mm: Number = Field(
         0.015, ge=0, description="typical fit residual reported per model (mm)"
     )
     tool_model: str = Field("tool", description="model name of the tool (origin at the true TCP)")
@@ -219,29 +224,29 @@ class CTrackConfig(_Strict):
         "tcp", description="'tcp': a live stream; 'replay': a recording"
     )
     host: str = Field("127.0.0.1", description="address of the bridge (tcp)")
-    port: int = Field(
+    port: Count = Field(
         5757,
         ge=0,
         le=65535,
         description="TCP port of the bridge (0 only with an in-process emulator: any free port)",
     )
-    connect_timeout_s: float = Field(2.0, gt=0, description="how long to try to connect (s)")
-    reconnect_interval_s: float = Field(
+    connect_timeout_s: Number = Field(2.0, gt=0, description="how long to try to connect (s)")
+    reconnect_interval_s: Number = Field(
         0.25, gt=0, description="pause between reconnection attempts after the stream broke (s)"
     )
     reconnect: bool = Field(
         True, description="reconnect when the connection breaks (else tracking is lost)"
     )
-    rate_hz: float = Field(
+    rate_hz: Number = Field(
         29.0, gt=0, le=1000, description="nominal frame rate (Hz); the bridge's hello overrides it"
     )
-    stale_periods: float = Field(
+    stale_periods: Number = Field(
         1.5,
         gt=0,
         le=100,
         description="no new frame for this many frame periods → a stale measurement (the engine holds)",
     )
-    max_age_s: float = Field(
+    max_age_s: Number = Field(
         0.25, gt=0, description="a frame exposed longer ago than this when it arrives is stale (s)"
     )
     device_clock: Literal["auto", "shared", "offset"] = Field(
@@ -249,7 +254,7 @@ class CTrackConfig(_Strict):
         description="'shared': the bridge's t is on the job's clock (the in-process emulator); 'offset': map it "
         "with the smallest observed arrival−t; 'auto': shared with the in-process emulator, else offset",
     )
-    latency_s: float = Field(
+    latency_s: Number = Field(
         0.0,
         ge=0,
         description="latency the stream cannot see (offset clock): subtracted from mapped exposure times (s)",

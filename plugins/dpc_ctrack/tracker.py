@@ -376,6 +376,8 @@ def _limits(config: CTrackConfig) -> Limits:
 def make_ctrack_tracker(config: CTrackConfig, context: Any) -> CTrackTracker:
     """Factory of the ``ctrack`` tracker."""
     log = getattr(context, "log", None) or logging.getLogger("dpc.ctrack")
+    if config.record and hasattr(context, "path"):  # confined like every recipe path
+        config = config.model_copy(update={"record": str(context.path(config.record, write=True))})
     stats = StreamStats()
     limits = _limits(config)
     if config.source == "replay":

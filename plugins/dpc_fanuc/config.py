@@ -7,11 +7,13 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from dpc.quantities import Count, Number
+
 
 class FaultSpec(BaseModel):
     """A fault the emulator injects once, when its trigger packet arrives."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     kind: Literal[
         "drop", "stall", "corrupt", "garbage", "short", "oversized", "alarm", "version", "seq_gap"
@@ -25,10 +27,10 @@ class FaultSpec(BaseModel):
     on: Literal["offset", "any"] = Field(
         "offset", description="which packets count toward `after`: OFFSET commands or any command"
     )
-    after: int = Field(
+    after: Count = Field(
         1, ge=1, description="fire on the n-th counted packet since the fault was armed"
     )
-    duration_s: float = Field(0.2, ge=0.0, le=10.0, description="stall / short: how long (s)")
+    duration_s: Number = Field(0.2, ge=0.0, le=10.0, description="stall / short: how long (s)")
     alarm: str = Field(
         "SRVO-001", pattern=r"^[A-Z]{3,4}-\d{3}$", description="alarm code FACI-NNN for kind alarm"
     )
@@ -38,17 +40,17 @@ class EmulatorConfig(BaseModel):
     """An in-process emulator: a controller speaking the protocol on 127.0.0.1 (an
     ephemeral port) around a simulated M-20iA placed in the job's simulated cell."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     robot: dict[str, Any] = Field(
         default_factory=dict,
         description="options of the simulated robot (the `sim` robot's config: kinematic_error_mm, "
         "jog_s, settle_s, …)",
     )
-    max_offset_mm: float = Field(
+    max_offset_mm: Number = Field(
         10.0, gt=0, description="controller-side limit of one offset's position part (mm)"
     )
-    max_offset_deg: float = Field(
+    max_offset_deg: Number = Field(
         2.5, gt=0, description="controller-side limit of one offset's W, P, R (deg)"
     )
     faults: list[FaultSpec] = Field(default_factory=list, description="faults to inject (tests)")
@@ -66,10 +68,10 @@ class FanucDpmConfig(BaseModel):
     """The ``fanuc_dpm`` robot: a Fanuc R-30iA/B running the dpc KAREL server
     (``controller/dpcsrv.kl``) and TP programs, over TCP (mm, deg, s)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     host: str = Field("127.0.0.1", description="controller address (the KAREL server's host)")
-    port: int = Field(
+    port: Count = Field(
         59002,
         ge=1,
         le=65535,
@@ -80,20 +82,20 @@ class FanucDpmConfig(BaseModel):
         description="start an in-process emulator (127.0.0.1, ephemeral port) around a simulated robot "
         "in the job's simulated cell; host and port are then ignored",
     )
-    connect_timeout_s: float = Field(
+    connect_timeout_s: Number = Field(
         2.0, gt=0, le=60, description="TCP connect and handshake timeout (s)"
     )
-    connect_attempts: int = Field(3, ge=1, le=20, description="connection attempts at connect()")
-    retry_backoff_s: float = Field(
+    connect_attempts: Count = Field(3, ge=1, le=20, description="connection attempts at connect()")
+    retry_backoff_s: Number = Field(
         0.2, ge=0, le=10, description="wait between connection attempts (s), doubling"
     )
-    reconnect_attempts: int = Field(
+    reconnect_attempts: Count = Field(
         2,
         ge=0,
         le=20,
         description="after a link failure while idle, attempts to reconnect on the next command (never during tracking)",
     )
-    reply_timeout_s: float = Field(
+    reply_timeout_s: Number = Field(
         0.15,
         gt=0,
         le=5,
@@ -101,49 +103,49 @@ class FanucDpmConfig(BaseModel):
         "descheduled does not count). The client never has more than one command outstanding, so a "
         "stalled controller stops it sending at once; this bounds how long until the failure is reported",
     )
-    heartbeat_s: float = Field(
+    heartbeat_s: Number = Field(
         0.02, gt=0, le=5, description="heartbeat period when no other command is sent (s)"
     )
-    stale_link_s: float = Field(
+    stale_link_s: Number = Field(
         0.25,
         gt=0,
         le=10,
         description="no offset is sent when the last good status is older than this (s)",
     )
-    watchdog_ms: int = Field(
+    watchdog_ms: Count = Field(
         500,
         ge=10,
         le=60000,
         description="asked of the controller: with no packet for this long it discards pending offsets and closes",
     )
-    max_offset_mm: float = Field(
+    max_offset_mm: Number = Field(
         8.6,
         gt=0,
         le=100,
         description="every offset's position part is clamped to this length before sending (mm); 8.6 mm is "
         "what DPM executes in 10 tracker frames (thesis eq. 6.12)",
     )
-    max_offset_deg: float = Field(
+    max_offset_deg: Number = Field(
         2.0, gt=0, le=45, description="every offset's W, P, R are clamped to ± this (deg)"
     )
-    max_tracker_age_s: float = Field(
+    max_tracker_age_s: Number = Field(
         0.2,
         gt=0,
         le=10,
         description="no offset is sent when the newest tracker frame the job read is stale or older than this (s)",
     )
-    track_backoff_mm: float = Field(
+    track_backoff_mm: Number = Field(
         1.0,
         ge=0,
         le=50,
         description="the tracking routine backs off this far along tool −Z and moves back to the tracking "
         "point inside Track DPM (a zero-distance tracking move raises DPMO-005)",
     )
-    poll_s: float = Field(
+    poll_s: Number = Field(
         0.004, gt=0, le=1, description="status polling period while a motion runs (s)"
     )
-    move_timeout_s: float = Field(120.0, gt=0, description="longest motion (s)")
-    jog_timeout_s: float = Field(
+    move_timeout_s: Number = Field(120.0, gt=0, description="longest motion (s)")
+    jog_timeout_s: Number = Field(
         600.0, gt=0, description="longest an operator may take to jog to a target (s)"
     )
 

@@ -8,16 +8,17 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from dpc.quantities import Number
 from dpc.spatial import make_transform, pose_from_xyzwpr, wpr_to_matrix
 
 
 class TimedStep(BaseModel):
     """A step of the part at a given time, relative to its pose just before."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    at_s: float = Field(ge=0, description="simulated time of the step (s)")
-    offset: tuple[float, float, float, float, float, float] = Field(
+    at_s: Number = Field(ge=0, description="simulated time of the step (s)")
+    offset: tuple[Number, Number, Number, Number, Number, Number] = Field(
         description="step [X, Y, Z, W, P, R] in world (mm, deg), rotation about the part origin"
     )
 
@@ -25,23 +26,25 @@ class TimedStep(BaseModel):
 class PartMotionConfig(BaseModel):
     """How the simulated part moves during a job."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    step_between_holes_mm: float = Field(
+    step_between_holes_mm: Number = Field(
         0.0,
         ge=0,
         description="random step of this size (mm, random direction in the table plane) at every gross robot move",
     )
-    step_between_holes_deg: float = Field(
+    step_between_holes_deg: Number = Field(
         0.0,
         ge=0,
         description="random rotation of this size (deg, about the vertical) at every gross robot move",
     )
     steps: list[TimedStep] = Field(default_factory=list, description="explicit timed steps")
-    drift_mm_s: tuple[float, float, float] = Field(
+    drift_mm_s: tuple[Number, Number, Number] = Field(
         (0.0, 0.0, 0.0), description="constant drift velocity in world (mm/s)"
     )
-    drift_deg_s: float = Field(0.0, description="constant rotation rate about the vertical (deg/s)")
+    drift_deg_s: Number = Field(
+        0.0, description="constant rotation rate about the vertical (deg/s)"
+    )
 
 
 class PartMotion:

@@ -45,6 +45,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dpc.devices import DeviceContext, JogTarget
 from dpc.errors import ConfigError, DeviceError
+from dpc.quantities import Number, plausible
 from dpc.records import Correction
 from dpc.spatial import (
     check_transform,
@@ -60,10 +61,10 @@ if TYPE_CHECKING:
     from dpc_sim.kinematics import ErrorStats, KinematicErrors, M20iAKinematics
 
 XYZWPR = Annotated[
-    tuple[float, float, float, float, float, float],
+    tuple[Number, Number, Number, Number, Number, Number],
     Field(description="[X, Y, Z, W, P, R] (mm, deg)"),
 ]
-Joints = tuple[float, float, float, float, float, float]
+Joints = tuple[Number, Number, Number, Number, Number, Number]
 
 ISO9283_RP_PER_SIGMA = 2 * math.sqrt(2 / math.pi) + 3 * math.sqrt(3 - 8 / math.pi)
 """RP / σ of an isotropic 3-D normal position error (≈ 3.616): ISO 9283's pose
@@ -84,9 +85,9 @@ _LIMITS_DEG = (
 class SimRobotConfig(BaseModel):
     """Configuration of the simulated Fanuc M-20iA with DPM (mm, deg, s)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    kinematic_error_mm: float = Field(
+    kinematic_error_mm: Number = Field(
         2.0,
         ge=0.0,
         le=20.0,
@@ -94,7 +95,7 @@ class SimRobotConfig(BaseModel):
         "model over the work area; D-H and joint-zero errors are drawn from the seed and scaled "
         "to it (2 mm gives roughly 1–3 mm per pose, like an uncalibrated robot; 0: perfect robot)",
     )
-    repeatability_mm: float = Field(
+    repeatability_mm: Number = Field(
         0.08,
         ge=0.0,
         description="pose repeatability RP (mm) as ISO 9283 and robot data sheets state it "
@@ -102,11 +103,13 @@ class SimRobotConfig(BaseModel):
         "error the robot settles with at the end of every move_to/move_tool is normal with "
         "σ = RP/3.616 per axis (not applied to DPM offsets)",
     )
-    itp_s: float = Field(0.008, gt=0.0, description="DPM interpolation period (s); 8 ms on a Fanuc")
-    max_mm_per_itp: float = Field(
+    itp_s: Annotated[Number, plausible(0.0005, 1.0, "s")] = Field(
+        0.008, gt=0.0, description="DPM interpolation period (s); 8 ms on a Fanuc"
+    )
+    max_mm_per_itp: Number = Field(
         0.2, gt=0.0, description="largest linear offset executed per ITP (mm); 0.2 mm per DPM specs"
     )
-    max_deg_per_itp: float = Field(
+    max_deg_per_itp: Number = Field(
         0.05,
         gt=0.0,
         description="largest rotation angle executed per ITP (deg); 0.05° per 8 ms = 6.25 °/s "
@@ -125,15 +128,15 @@ class SimRobotConfig(BaseModel):
         description="the real tool2flange of the mounted tool (mm, deg); differs from tcp so "
         "teaching the TCP matters",
     )
-    speed_mm_s: float = Field(500.0, gt=0.0, description="TCP speed of gross moves (mm/s)")
-    speed_deg_s: float = Field(
+    speed_mm_s: Number = Field(500.0, gt=0.0, description="TCP speed of gross moves (mm/s)")
+    speed_deg_s: Number = Field(
         90.0, gt=0.0, description="tool reorientation speed of gross moves (deg/s)"
     )
-    joint_speed_deg_s: float = Field(
+    joint_speed_deg_s: Number = Field(
         150.0, gt=0.0, description="speed of the joint that travels furthest in a move (deg/s)"
     )
-    settle_s: float = Field(0.2, ge=0.0, description="settling time at the end of every move (s)")
-    jog_s: float = Field(
+    settle_s: Number = Field(0.2, ge=0.0, description="settling time at the end of every move (s)")
+    jog_s: Number = Field(
         5.0, ge=0.0, description="time an operator takes to jog to a teaching target (s)"
     )
     joint_offset_deg: Joints = Field(

@@ -16,39 +16,44 @@ from pydantic import BaseModel, ConfigDict, Field
 from dpc.clock import SimClock
 from dpc.devices import DeviceContext
 from dpc.errors import ConfigError, TrackingLost
+from dpc.quantities import Count, NonNegative, Number
 from dpc.records import Measurement
 from dpc.spatial import invert, pose_from_xyzwpr
 
 from .part_motion import PartMotion, PartMotionConfig
 
-XYZWPR = tuple[float, float, float, float, float, float]
+XYZWPR = tuple[Number, Number, Number, Number, Number, Number]
 
 
 class SimTrackerConfig(BaseModel):
     """Simulated tracker (defaults: a Creaform C-Track as measured in thesis §3.4)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    rate_hz: float = Field(
+    rate_hz: Number = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz"
     )
-    latency_s: float = Field(0.015, ge=0, le=1.0, description="delay from exposure to delivery (s)")
-    noise_mm: tuple[float, float, float] = Field(
+    latency_s: Number = Field(
+        0.015, ge=0, le=1.0, description="delay from exposure to delivery (s)"
+    )
+    noise_mm: tuple[NonNegative, NonNegative, NonNegative] = Field(
         (0.011, 0.009, 0.021),
         description="σ of the position noise along the sensor X, Y, Z axes (mm); §3.4 p-p 0.06/0.05/0.12",
     )
-    noise_deg: float = Field(
+    noise_deg: Number = Field(
         0.003, ge=0, description="σ of the orientation noise about each axis (deg)"
     )
-    noise_scale: float = Field(1.0, ge=0, description="multiplies all noise (0: a perfect tracker)")
-    dropout_prob: float = Field(
+    noise_scale: Number = Field(
+        1.0, ge=0, description="multiplies all noise (0: a perfect tracker)"
+    )
+    dropout_prob: Number = Field(
         0.002, ge=0, le=1, description="probability per frame and model that an occlusion starts"
     )
-    dropout_frames: int = Field(3, ge=1, description="mean length of an occlusion (frames)")
+    dropout_frames: Count = Field(3, ge=1, description="mean length of an occlusion (frames)")
     never_sees: list[str] = Field(
         default_factory=list, description="models that are never visible (fault injection)"
     )
-    nan_every: int = Field(
+    nan_every: Count = Field(
         0,
         ge=0,
         description="every N-th frame carries NaN in the tool pose (fault injection; 0: off)",
@@ -68,8 +73,8 @@ class SimTrackerConfig(BaseModel):
     part_motion: PartMotionConfig = Field(
         default_factory=PartMotionConfig, description="how the part moves"
     )
-    probe_noise_mm: float = Field(0.01, ge=0, description="σ of a probed point (mm)")
-    probe_time_s: float = Field(0.5, ge=0, description="operator time per probed point (s)")
+    probe_noise_mm: Number = Field(0.01, ge=0, description="σ of a probed point (mm)")
+    probe_time_s: Number = Field(0.5, ge=0, description="operator time per probed point (s)")
 
 
 class SimTracker:
