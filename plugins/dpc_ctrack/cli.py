@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dpc.errors import ConfigError, DeviceError, TrackingLost
+from dpc.errors import ConfigError, DeviceError, TrackingLost, UsageError
+from dpc.net import is_loopback, port_number
 
 # -- parsers ------------------------------------------------------------------------------
 
@@ -70,10 +71,20 @@ def add_commands(subparsers: Any) -> None:
         "seen at 29 Hz with the static noise of thesis §3.4, served over TCP. Stops by itself after --duration.",
     )
     emu.add_argument(
-        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, loopback only)"
+        "--host",
+        default="127.0.0.1",
+        help="address to bind (default 127.0.0.1; loopback only unless --allow-remote)",
     )
     emu.add_argument(
-        "--port", type=int, default=5757, help="TCP port (0: any free port; the port is printed)"
+        "--allow-remote",
+        action="store_true",
+        help="allow a non-loopback --host (the emulator then serves the network: a trusted one only)",
+    )
+    emu.add_argument(
+        "--port",
+        type=port_number,
+        default=5757,
+        help="TCP port 0..65535 (0: any free port; the port is printed)",
     )
     emu.add_argument(
         "--duration", type=float, default=600.0, help="stop after this many seconds (default 600)"
@@ -212,9 +223,12 @@ def build_standalone_emulator(
     port: int = 0,
     duration_s: float | None = None,
     max_frames: int | None = None,
+    allow_remote: bool = False,
 ) -> Any:
     """An :class:`~dpc_ctrack.emulator.Emulator` of a stand-alone simulated cell: the
-    ``sim`` robot (no settling, instant jog) holding the tool 5 mm over a hole of the part."""
+    ``sim`` robot (no settling, instant jog) holding the tool 5 mm over a hole of the part.
+    ConfigError for a hole the part does not have or a non-loopback host (unless
+    ``allow_remote``)."""
     from dpc_sim.robot import SimRobotConfig, make_sim_robot
 
     from dpc.clock import RealClock
@@ -223,6 +237,16 @@ def build_standalone_emulator(
     from .emulator import Emulator, SimCell
 
     part = part or _default_part()
+    if hole is not None and hole not in part.hole_ids():
+        raise ConfigError(
+            f"--hole {hole}: part {part.name!r} has no such hole",
+            hint=f"its holes: {', '.join(part.hole_ids())}",
+        )
+    if not allow_remote and not is_loopback(host):
+        raise ConfigError(
+            f"--host {host}: the emulator binds loopback addresses only",
+            hint="use 127.0.0.1, or --allow-remote to serve other hosts (a trusted network only)",
+        )
     context = DeviceContext(clock=RealClock(), seed=seed, part=part)
     robot = make_sim_robot(SimRobotConfig(jog_s=0.0, settle_s=0.0), context)
     robot.connect()
@@ -248,6 +272,7 @@ def build_standalone_emulator(
         duration_s=duration_s,
         idle_s=None,
         max_frames=max_frames,
+        allow_remote=allow_remote,
     )
 
 
@@ -274,6 +299,7 @@ def cmd_emulate_ctrack(args: argparse.Namespace) -> int:
         port=args.port,
         duration_s=args.duration,
         max_frames=args.frames,
+        allow_remote=args.allow_remote,
     )
     try:
         port = emu.bind()
@@ -345,6 +371,16 @@ def cmd_record(args: argparse.Namespace) -> int:
             robot = make_sim_robot(SimRobotConfig(), context)
     if args.frames is None and args.duration is None:
         raise ConfigError("say how long to record", hint="give --frames N or --duration S")
+    if args.out.is_dir() or not args.out.parent.is_dir():
+        raise UsageError(
+            f"--out {args.out}: "
+            + (
+                "is a folder"
+                if args.out.is_dir()
+                else f"the folder {args.out.parent} does not exist"
+            ),
+            hint="give the recording's file name (.jsonl) in an existing folder",
+        )
     tracker = manager.get("tracker", name).type.factory(config, context)
     if not isinstance(tracker, Tracker):
         raise ConfigError(

@@ -27,12 +27,15 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from dpc_sim.sharing import CellLock, serialise_robot
 
 from dpc.clock import Clock, RealClock
+from dpc.errors import ConfigError
+from dpc.net import is_loopback
 from dpc.spatial import invert, make_transform, pose_from_xyzwpr
 
 from .config import EmulatorConfig
@@ -152,6 +155,42 @@ class SimCell:
 # -- the server -------------------------------------------------------------------------
 
 
+CLIENT_QUEUE_BYTES = 256 * 1024
+"""Bytes queued for one client at most (≈ 15 s of frames at 29 Hz); lines beyond are
+dropped for that client alone."""
+
+
+@dataclass
+class _Client:
+    """One connected client: its socket (non-blocking), when it connected and the
+    bytes queued for it."""
+
+    sock: socket.socket
+    since: float
+    out: bytearray = field(default_factory=bytearray)
+    dropped: int = 0
+
+    def send(self) -> bool:
+        """Send as much of the queue as the socket takes; False if the link failed."""
+        while self.out:
+            try:
+                n = self.sock.send(self.out)
+            except (BlockingIOError, InterruptedError):
+                return True
+            except OSError:
+                return False
+            if n <= 0:
+                return False
+            del self.out[:n]
+        return True
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+
 class Emulator:
     """Streams ``dpc-ctrack/1`` frames of a cell to TCP clients at ``rate_hz``.
 
@@ -174,7 +213,14 @@ class Emulator:
         duration_s: float | None = None,
         idle_s: float | None = 30.0,
         max_frames: int | None = None,
+        allow_remote: bool = False,
     ) -> None:
+        if not allow_remote and not is_loopback(host):
+            raise ConfigError(
+                f"the emulator binds loopback addresses only, not {host!r}",
+                hint="use 127.0.0.1 (the default); --allow-remote serves other hosts, "
+                "on a trusted network only",
+            )
         self.config = config
         self.sample = sample
         self.models = list(models)
@@ -201,7 +247,9 @@ class Emulator:
         self.clients_served = 0
         self.error: BaseException | None = None
         self._listener: socket.socket | None = None
-        self._clients: list[tuple[socket.socket, float]] = []
+        self._clients: list[_Client] = []
+        self.lines_dropped = 0
+        """Lines not queued for a client whose queue was full (it does not read)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -255,11 +303,8 @@ class Emulator:
             self._close_all()
 
     def _close_all(self) -> None:
-        for sock, _ in self._clients:
-            try:
-                sock.close()
-            except OSError:
-                pass
+        for client in self._clients:
+            client.close()
         self._clients = []
         if self._listener is not None:
             try:
@@ -291,11 +336,10 @@ class Emulator:
                 log.info("ctrack emulator: no client for %.0f s, stopping", self.idle_s)
                 break
             if c.faults.disconnect_after_s is not None:
-                self._clients = [
-                    (s, t)
-                    for s, t in self._clients
-                    if not self._expire(s, t, now, c.faults.disconnect_after_s)
-                ]
+                after = c.faults.disconnect_after_s
+                for client in [cl for cl in self._clients if now - cl.since >= after]:
+                    client.close()
+                    self._clients.remove(client)
             if now >= next_exposure:
                 stopped = (
                     c.faults.stop_after_s is not None and now - t_start >= c.faults.stop_after_s
@@ -313,23 +357,21 @@ class Emulator:
             wake = next_exposure if not outbox else min(next_exposure, outbox[0][0])
             self._wait(max(0.0, min(wake - self.clock.now(), 0.1)))
 
-    def _expire(self, sock: socket.socket, since: float, now: float, after: float) -> bool:
-        if now - since < after:
-            return False
-        try:
-            sock.close()
-        except OSError:
-            pass
-        return True
-
     def _wait(self, dt: float) -> None:
+        """Sleep up to ``dt`` s, waking for a new client and flushing the queues of
+        clients that can take more."""
         if self._listener is None:
             self._stop.wait(dt)
             return
+        pending = [cl for cl in self._clients if cl.out]
         try:
-            select.select([self._listener], [], [], dt)
+            _, writable, _ = select.select([self._listener], [cl.sock for cl in pending], [], dt)
         except (OSError, ValueError):
             self._stop.wait(dt)
+            return
+        if writable:
+            ready = set(writable)
+            self._flush([cl for cl in pending if cl.sock in ready])
 
     def _accept(self, now: float) -> None:
         if self._listener is None:
@@ -342,7 +384,7 @@ class Emulator:
             except OSError:
                 return
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            sock.settimeout(1.0)
+            sock.setblocking(False)  # a client that does not read must not stall the others
             hello = encode_hello(
                 self.config.rate_hz,
                 self.models,
@@ -350,13 +392,11 @@ class Emulator:
                 units=UNITS,
                 frame="sensor",
             )
-            try:
-                sock.sendall(hello.encode())
-            except OSError:
-                sock.close()
-                continue
-            self._clients.append((sock, now))
+            client = _Client(sock, now)
+            client.out += hello.encode()
+            self._clients.append(client)
             self.clients_served += 1
+            self._flush([client])
 
     def _broadcast(self, line: str, frame: bool) -> None:
         g = self.config.faults.garbage_every
@@ -364,19 +404,24 @@ class Emulator:
         if g and self.lines_sent % g == 0:
             line = '#garbage {"t": \n'
         data = line.encode()
-        alive = []
-        for sock, since in self._clients:
-            try:
-                sock.sendall(data)
-                alive.append((sock, since))
-            except OSError:
-                try:
-                    sock.close()
-                except OSError:
-                    pass
-        self._clients = alive
+        for client in self._clients:
+            if len(client.out) + len(data) > CLIENT_QUEUE_BYTES:
+                client.dropped += 1  # whole lines only: the stream stays line-aligned
+                self.lines_dropped += 1
+            else:
+                client.out += data
+        self._flush(self._clients)
         if frame:
             self.frames_sent += 1
+
+    def _flush(self, clients: list[_Client]) -> None:
+        """Send what each client's socket takes now (never blocks); a client whose
+        connection failed is closed and removed."""
+        for client in clients:
+            if not client.send():
+                client.close()
+                if client in self._clients:
+                    self._clients.remove(client)
 
     def _frame_line(self, k: int, t: float, truth: dict[str, np.ndarray]) -> str:
         c = self.config

@@ -126,16 +126,21 @@ def parse_line(line: str | bytes, limits: Limits = DEFAULT_LIMITS) -> Message:
     if len(line) > MAX_LINE_BYTES:
         raise ProtocolError(f"line of {len(line)} bytes exceeds {MAX_LINE_BYTES}")
     try:
-        obj = json.loads(line)
+        obj = json.loads(line, parse_int=_bounded_int)
     except (ValueError, UnicodeDecodeError, RecursionError) as exc:
         raise ProtocolError(f"not JSON: {_short(exc)}") from None
     if not isinstance(obj, dict):
         raise ProtocolError(f"expected a JSON object, got {type(obj).__name__}")
     kind = obj.get("type", "frame")
-    if kind == "frame":
-        return parse_frame(obj, limits)
-    if kind == "hello":
-        return parse_hello(obj)
+    try:
+        if kind == "frame":
+            return parse_frame(obj, limits)
+        if kind == "hello":
+            return parse_hello(obj)
+    except ProtocolError:
+        raise
+    except (ArithmeticError, ValueError, TypeError) as exc:  # a safety net: never a crash
+        raise ProtocolError(f"malformed {kind}: {type(exc).__name__}: {_short(exc)}") from None
     if not isinstance(kind, str):
         raise ProtocolError(f"'type' must be a string, got {kind!r}")
     return Other(kind, obj)
@@ -278,6 +283,8 @@ def _parse_model(name: str, item: dict[str, Any], limits: Limits, flat: list[flo
                     R = _wpr_flat(w, p, r, x, y, z)
         else:
             problem = _check_vector(quat, 4, "quat")
+            if problem is None and max(abs(q) for q in quat) > 1.5:
+                problem = f"quaternion norm beyond 1 (component {max(quat, key=abs)!r})"
             if problem is None:
                 n = math.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
                 if abs(n - 1.0) > 1e-2:
@@ -297,16 +304,33 @@ def _check_vector(v: Any, n: int, key: str) -> str | None:
         if type(x) not in _NUM:
             return f"'{key}' must be a list of {n} numbers, got {v!r}"
         if not _finite(x):
+            if x - x == 0:  # finite, but no measurement is that large
+                return f"value beyond ±{MAX_ABS_VALUE:g} in '{key}': {v!r}"
             return f"non-finite value in '{key}': {v!r}"
     return None
 
 
+MAX_INT_DIGITS = 20
+"""Longest integer literal accepted on a line (a 64-bit counter has 20 digits)."""
+MAX_ABS_VALUE = 1e12
+"""Largest magnitude of any number of a frame (mm, s, deg): beyond, it is not a measurement."""
+
+
+def _bounded_int(text: str) -> int | float:
+    """``json`` hook for integer literals: one of more than :data:`MAX_INT_DIGITS` digits
+    is read as infinity (never converted: 5000 digits would cost, or raise), which every
+    check then refuses as not finite."""
+    if len(text) > MAX_INT_DIGITS + 1:
+        return -math.inf if text.startswith("-") else math.inf
+    return int(text)
+
+
 def _finite(x: Any) -> bool:
-    """A finite JSON number (not a bool; an int small enough to be a float)."""
+    """A finite JSON number within ±:data:`MAX_ABS_VALUE` (not a bool)."""
     t = type(x)
-    if t is float:
-        return x - x == 0.0
-    return t is int and -1e300 < x < 1e300
+    if t is float or t is int:
+        return -MAX_ABS_VALUE <= x <= MAX_ABS_VALUE
+    return False
 
 
 def _short(exc: Exception) -> str:

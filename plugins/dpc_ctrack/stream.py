@@ -30,6 +30,9 @@ from .protocol import (
     parse_line,
 )
 
+READ_BUDGET_BYTES = 1 << 20
+"""Most bytes one read takes from the socket before the lines are handed over."""
+
 
 class HelloError(DeviceError):
     """The bridge speaks another protocol (or version): nothing it sends can be trusted."""
@@ -253,7 +256,7 @@ class TcpSource:
                     if self.clock.now() >= until:
                         return []
                     continue
-            messages = self._read_available()
+            messages = self._read_available(until)
             if messages or self._sock is None:
                 if messages:
                     return messages
@@ -274,11 +277,16 @@ class TcpSource:
         if dt > 0:
             time.sleep(dt)
 
-    def _read_available(self) -> list[Message]:
+    def _read_available(self, until: float | None = None) -> list[Message]:
+        """Read what the socket has, bounded: at most :data:`READ_BUDGET_BYTES` per call
+        and never past clock time ``until``; a buffer holding more than
+        :data:`MAX_LINE_BYTES` without a newline is dropped as one over-long line
+        (so a newline-free flood costs bounded memory and never overruns a timeout)."""
         sock = self._sock
         assert sock is not None
-        got = False
-        while True:
+        out: list[Message] = []
+        budget = READ_BUDGET_BYTES
+        while budget > 0:
             try:
                 chunk = sock.recv(65536)
             except (BlockingIOError, InterruptedError):
@@ -289,13 +297,12 @@ class TcpSource:
             if not chunk:
                 self._drop("the bridge closed the connection")
                 break
-            got = True
+            budget -= len(chunk)
             self._buf += chunk
-            if len(chunk) < 65536:
+            out += self._split_lines()  # drops an over-long tail as it comes
+            if len(chunk) < 65536 or (until is not None and self.clock.now() >= until):
                 break
-        if not got and not self._buf:
-            return []
-        return self._split_lines()
+        return out
 
     def _split_lines(self) -> list[Message]:
         out: list[Message] = []
@@ -316,7 +323,8 @@ class TcpSource:
                 out.append(msg)
         del buf[:start]
         if len(buf) > MAX_LINE_BYTES:
-            self._invalid(f"line longer than {MAX_LINE_BYTES} bytes")
+            if not self._discarding:  # one over-long line counts once, however long
+                self._invalid(f"line longer than {MAX_LINE_BYTES} bytes")
             buf.clear()
             self._discarding = True
         return out

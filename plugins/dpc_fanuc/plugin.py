@@ -13,6 +13,7 @@ import argparse
 import logging
 from typing import Any
 
+from dpc.net import port_number
 from dpc.plugin import RobotType, hookimpl
 
 from .config import FanucDpmConfig
@@ -105,7 +106,10 @@ def dpc_cli_commands(subparsers: Any) -> None:
         "Point a recipe's `robot: {plugin: fanuc_dpm, config: {port: P}}` at it.",
     )
     p.add_argument(
-        "--port", type=int, default=59002, help="TCP port (0: any free port; default 59002)"
+        "--port",
+        type=port_number,
+        default=59002,
+        help="TCP port 0..65535 (0: any free port; default 59002)",
     )
     p.add_argument(
         "--host", default="127.0.0.1", help="loopback address to bind (default 127.0.0.1)"

@@ -138,6 +138,15 @@ def parse_datagram(data: bytes, limits: Limits = DEFAULT_LIMITS) -> Datagram:
         line that does not start with an identifier, a known line twice or not
         following its grammar (the reason names the line).
     """
+    try:
+        return _parse_datagram(data, limits)
+    except MalformedDatagram:
+        raise
+    except (ArithmeticError, ValueError, TypeError) as exc:  # a safety net: never a crash
+        raise MalformedDatagram(f"unusable datagram: {type(exc).__name__}: {exc}"[:200]) from None
+
+
+def _parse_datagram(data: bytes, limits: Limits) -> Datagram:
     if not data:
         raise MalformedDatagram("empty datagram")
     try:
@@ -187,16 +196,24 @@ def parse_datagram(data: bytes, limits: Limits = DEFAULT_LIMITS) -> Datagram:
     )
 
 
+MAX_DIGITS = 20
+"""Longest unsigned integer accepted (a 64-bit counter has 20 digits)."""
+MAX_TOKEN = 64
+"""Longest number token accepted (DTrack prints at most a few dozen characters)."""
+
+
 def _count(text: str, where: str, what: str) -> int:
     tok = text.strip()
     if not (tok.isdigit() and tok.isascii()):
         raise MalformedDatagram(f"{where}: {what} {tok[:20]!r} is not an unsigned integer")
+    if len(tok) > MAX_DIGITS:
+        raise MalformedDatagram(f"{where}: {what} has {len(tok)} digits (at most {MAX_DIGITS})")
     return int(tok)
 
 
 def _number(tok: str, where: str, what: str) -> float:
     """A float token; ``nan``/``inf`` parse (the caller decides), other text does not."""
-    if "_" in tok:  # float() would accept digit separators
+    if "_" in tok or len(tok) > MAX_TOKEN:  # float() would accept digit separators
         raise MalformedDatagram(f"{where}: {what} {tok[:20]!r} is not a number")
     try:
         return float(tok)

@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from dpc.net import port_number
 from dpc.plugin import TrackerType, hookimpl
 
 from .config import UdpTrackerConfig
@@ -44,7 +45,9 @@ def dpc_cli_commands(subparsers: Any) -> None:
         help="send DTrack ASCII datagrams of a stand-alone simulated cell over UDP (udp_tracker demo)",
     )
     p.add_argument("--host", default="127.0.0.1", help="destination address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=5000, help="destination UDP port (default 5000)")
+    p.add_argument(
+        "--port", type=port_number, default=5000, help="destination UDP port (default 5000)"
+    )
     p.add_argument("--rate", type=float, default=None, help="datagrams per second (default 60)")
     p.add_argument(
         "--duration", type=float, default=60.0, help="stop after this many seconds (default 60)"

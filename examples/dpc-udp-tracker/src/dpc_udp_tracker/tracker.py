@@ -260,7 +260,13 @@ class UdpTracker:
                     self._failure = f"receiving failed: {exc}"
                     self._cond.notify_all()
                 return
-            self.take(data, self.clock.now())
+            try:
+                self.take(data, self.clock.now())
+            except Exception as exc:  # the receiver outlives any datagram (counted, warned)
+                with self._cond:
+                    self.stats.malformed += 1
+                    self.stats.last_malformed = f"{type(exc).__name__}: {exc}"[:200]
+                self._warn(f"skipped a datagram that could not be processed: {exc}")
 
     def take(self, data: bytes, received: float) -> None:
         """Process one datagram received at clock time ``received`` (s). Called by the
