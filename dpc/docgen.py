@@ -180,12 +180,18 @@ def _default(field: FieldInfo) -> str:
 
 def _constraints(field: FieldInfo) -> str:
     found = []
+    plausible = []
     for meta in field.metadata:
         for attr, text in _CONSTRAINTS:
             value = getattr(meta, attr, None)
             if value is not None:
                 found.append(text.format(value))
-    return ", ".join(found).replace("|", "\\|")
+        doc = getattr(getattr(meta, "func", None), "doc_text", None)  # dpc.quantities.plausible
+        if isinstance(doc, str):
+            plausible.append(doc)
+    return ", ".join(found).replace("|", "\\|") + "".join(f", {p}" for p in plausible).lstrip(
+        ", " if not found else ""
+    )
 
 
 def _text(text: str) -> str:

@@ -87,10 +87,23 @@ def check_plausible(value: float, lo: float | None, hi: float | None, unit: str)
     )
 
 
+class _Plausible:
+    """The check of :func:`plausible`; ``doc_text`` is its line in generated docs."""
+
+    def __init__(self, lo: float | None, hi: float | None, unit: str) -> None:
+        self.lo, self.hi, self.unit = lo, hi, unit
+        low = f"{_fmt(lo)} ≤ " if lo is not None else ""
+        high = f" ≤ {_fmt(hi)}" if hi is not None else ""
+        self.doc_text = f"plausible: {low}\|x\|{high}"
+
+    def __call__(self, value: float) -> float:
+        return check_plausible(value, self.lo, self.hi, self.unit)
+
+
 def plausible(lo: float | None, hi: float | None, unit: Unit = "") -> AfterValidator:
     """An ``Annotated`` validator bounding a number to [lo, hi] in magnitude (0 is left
     to the field's own ``gt``/``ge``)."""
-    return AfterValidator(lambda v: check_plausible(v, lo, hi, unit))
+    return AfterValidator(_Plausible(lo, hi, unit))
 
 
 def _bounded_pose(v: tuple[float, ...]) -> tuple[float, ...]:

@@ -41,6 +41,16 @@ hand. Units are millimetres and degrees everywhere. Unknown keys are errors.
 Steps are single-key mappings naming their kind, e.g. `- insert: {depth_mm: 20}`;
 in rounds after the first only `insert` and `servo` steps run again. A plugin's
 `config` is validated by the schema that plugin registers (see `dpc plugins`).
+
+Numbers are finite (`.nan` and `.inf` are refused: infinity never switches a limit
+off), and a boolean or a quoted string is not a number (`depth_mm: true`, `rounds:
+"2"` are errors); `1e3` is read as a number. Lengths, angles and times must also be
+plausible for a cell (the ranges are given as "plausible" below): a value outside
+gets an error, with a hint when it looks like metres, radians or milliseconds.
+Positions in poses are within ±20 m, angles within ±360°. Files a recipe names are
+relative to its folder and must lie in it, in the run folder or in the working
+directory (writing: not the working directory) unless `dpc run --allow-path DIR`
+allows another folder.
 """
 
 
@@ -53,7 +63,8 @@ def type_name(annotation: Any) -> str:
         return " \\| ".join(type_name(a) for a in get_args(annotation))
     if origin is tuple:
         args = get_args(annotation)
-        return f"[{len(args)} numbers]" if all(a is float for a in args) else "tuple"
+        bare = [get_args(a)[0] if getattr(a, "__metadata__", None) is not None else a for a in args]
+        return f"[{len(args)} numbers]" if all(a is float for a in bare) else "tuple"
     if origin is list:
         (arg,) = get_args(annotation) or (Any,)
         return f"list of {type_name(arg)}"
@@ -99,6 +110,11 @@ def recipe_reference_markdown() -> str:
         out.append("| key | type | default | description |\n|---|---|---|---|")
         for name, field in model.model_fields.items():
             desc = (field.description or "").replace("|", "\\|").replace("\n", " ")
+            desc += "".join(
+                f" ({doc})"
+                for meta in field.metadata
+                if isinstance(doc := getattr(getattr(meta, "func", None), "doc_text", None), str)
+            )
             out.append(
                 f"| `{name}` | {type_name(field.annotation)} | {default_text(field)} | {desc} |"
             )
