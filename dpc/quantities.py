@@ -94,7 +94,7 @@ class _Plausible:
         self.lo, self.hi, self.unit = lo, hi, unit
         low = f"{_fmt(lo)} ≤ " if lo is not None else ""
         high = f" ≤ {_fmt(hi)}" if hi is not None else ""
-        self.doc_text = rf"plausible: {low}\|x\|{high}"
+        self.doc_text = (rf"plausible: {low}\|x\|{high} " + unit).rstrip()
 
     def __call__(self, value: float) -> float:
         return check_plausible(value, self.lo, self.hi, self.unit)
