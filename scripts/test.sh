@@ -1,6 +1,20 @@
 #!/usr/bin/env bash
 # Run the test suite (installs what it needs the first time). Extra arguments go to pytest.
+# Two passes: everything but the wall-clock tests on 2 workers, then the tests marked
+# `realtime` (loopback emulators, ITP timing) alone, so that they do not compete with
+# the rest of the suite for the CPU. pytest's exit 5 ("no tests selected") in one pass
+# is fine when the other pass ran tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh
-exec .venv/bin/python -m pytest -q -n 2 "$@"
+parallel=0
+.venv/bin/python -m pytest -q -n 2 -m "not realtime" "$@" || parallel=$?
+if [ "$parallel" -ne 0 ] && [ "$parallel" -ne 5 ]; then
+    exit "$parallel"
+fi
+serial=0
+.venv/bin/python -m pytest -q -p no:xdist -m realtime "$@" || serial=$?
+if [ "$serial" -eq 5 ]; then
+    exit "$parallel"  # 0 if the first pass ran tests, 5 if neither did
+fi
+exit "$serial"

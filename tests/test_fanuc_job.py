@@ -29,6 +29,8 @@ from dpc.plugin import hookimpl
 from dpc.recipe.loader import load_recipe
 from dpc.spatial import invert, pose_from_xyzwpr, xyzwpr_from_pose
 
+pytestmark = pytest.mark.realtime  # wall-clock timing: run serially by scripts/test.sh
+
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "moving_cube_fanuc.yaml"
 ONE_HOLE_QUICK = (
@@ -186,12 +188,18 @@ def test_fault_mid_correction_stops_the_client_and_the_step(tmp_path, kind, reas
     outcome = job.outcome  # type: ignore[attr-defined]
     # the step stopped with a reason
     assert outcome.status == "failed" and outcome.exit_code == 4
-    assert outcome.error.startswith("steps[1] insert: fanuc_dpm: ") and reason in outcome.error
+    assert outcome.error.startswith("steps[1] insert: round 1 hole H1: fanuc_dpm: ")
+    assert reason in outcome.error
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "failed" and reason in report["error"]
-    # the log up to then is intact: the correction before the fault, nothing after
+    # the hole that started is in the report, failed with the reason
+    (hole,) = [h for rnd in report["rounds"] for h in rnd["holes"]]
+    assert (hole["id"], hole["status"]) == ("H1", "failed") and reason in hole["reason"]
+    assert hole["cycles"] == 1
+    # the log up to then is intact: the correction before the fault, then the failing cycle
     rows = read_log(out)
-    assert [r["state"] for r in rows] == ["correct"]
+    assert [r["state"] for r in rows] == ["correct", "failed"]
+    assert rows[1]["cycle"] == "2" and rows[1]["hole"] == "H1"
     assert all(np.isfinite(float(rows[0][f"corr_{a}"])) for a in "xyzwpr")
     # the client sent nothing after the faulty exchange began, and never reconnected
     robot = job.robot
