@@ -252,7 +252,10 @@ def read_yaml(path: Path, display: str | None = None) -> YamlFile:
 
 def parse_yaml(text: str, name: str) -> YamlFile:
     """Parse YAML text (named ``name`` in errors) into data and a line map."""
-    loader = LineLoader(text)
+    try:
+        loader = LineLoader(text)  # the reader refuses control characters here
+    except yaml.YAMLError as exc:
+        raise RecipeValidationError([Issue(name, None, "", f"malformed YAML: {exc}")]) from None
     try:
         data = loader.get_single_data()
     except YamlTooLarge as exc:
