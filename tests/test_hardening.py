@@ -521,3 +521,92 @@ def test_atomic_write_keeps_the_mode_of_the_file(tmp_path: Path) -> None:
     write_json_atomic(path, {"a": 2, "nan": float("nan")})
     assert stat.S_IMODE(path.stat().st_mode) == 0o664
     assert json.loads(path.read_text()) == {"a": 2, "nan": None}
+
+
+# --- 7, 8: bounded decoders -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "line, phrase",
+    [
+        (
+            '{"t": 1, "models": [{"name": "tool", "visible": true, "pos": [1, 2, 3], '
+            '"quat": [1e154, 0, 0, 0]}]}',
+            None,
+        ),
+        ('{"t": 1, "seq": ' + "9" * 201 + ', "models": []}', "'seq'"),
+        ('{"t": ' + "9" * 201 + ', "models": []}', "'t'"),
+        (
+            '{"t": 1, "models": [{"name": "tool", "visible": true, "pos": [1, 2, 3], '
+            '"quat": [' + "1" * 200 + ", 0, 0, 0]}]}",
+            None,
+        ),
+    ],
+)
+def test_ctrack_lines_with_huge_numbers_are_protocol_errors_or_invisible(line, phrase) -> None:
+    from dpc_ctrack.protocol import ProtocolError, parse_line
+
+    if phrase is None:
+        frame = parse_line(line)
+        assert not frame.models["tool"].visible and frame.models["tool"].problem
+    else:
+        with pytest.raises(ProtocolError, match=phrase):
+            parse_line(line)
+
+
+def test_a_newline_free_flood_is_bounded_and_keeps_the_deadline() -> None:
+    from dpc_ctrack.protocol import MAX_LINE_BYTES
+    from dpc_ctrack.stream import READ_BUDGET_BYTES, StreamStats, TcpSource
+    from dpc_ctrack.testing import frame_line, hello_line
+
+    from dpc.clock import RealClock
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    port = srv.getsockname()[1]
+    stop = False
+
+    def flood() -> None:
+        conn, _ = srv.accept()
+        conn.sendall(hello_line().encode())
+        chunk = b"x" * 65536
+        try:
+            while not stop:
+                conn.sendall(chunk)
+        except OSError:
+            pass
+        finally:
+            conn.close()
+
+    import threading
+
+    t = threading.Thread(target=flood, daemon=True)
+    t.start()
+    from dpc_ctrack.protocol import DEFAULT_LIMITS
+
+    src = TcpSource(
+        "127.0.0.1", port, RealClock(), limits=DEFAULT_LIMITS, stats=StreamStats(), reconnect=False
+    )
+    src.open()
+    biggest = 0
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:
+        t0 = time.monotonic()
+        src.poll(src.clock.now() + 0.05)
+        assert time.monotonic() - t0 < 1.0  # the deadline holds (was: never returned)
+        biggest = max(biggest, len(src._buf))
+    stop = True
+    src.close()
+    srv.close()
+    assert biggest <= MAX_LINE_BYTES + 65536 < READ_BUDGET_BYTES + 65536
+    assert src.stats.invalid_lines >= 1
+    assert frame_line(0, 0.0)  # (the helper used by the other stream tests)
+
+
+def test_dtrack_5000_digit_counter_is_a_malformed_datagram() -> None:
+    sys.path.insert(0, str(ROOT / "examples" / "dpc-udp-tracker" / "src"))
+    from dpc_udp_tracker.dtrack import MalformedDatagram, parse_datagram
+
+    with pytest.raises(MalformedDatagram, match="5000 digits"):
+        parse_datagram(b"fr " + b"9" * 5000 + b"\r\n")

@@ -106,6 +106,15 @@ def test_malformed_datagrams_are_counted_and_skipped(make_tracker, caplog) -> No
     assert any("malformed datagram" in r.getMessage() for r in caplog.records)
 
 
+def test_a_5000_digit_frame_counter_does_not_kill_the_receiver(make_tracker) -> None:
+    tracker, sender = make_tracker()
+    sender.raw(b"fr " + b"9" * 5000 + b"\r\n6d 0\r\n")
+    sender.frame(8)
+    m = tracker.read(timeout_s=1.0)
+    assert set(m.poses) == {"tool", "cube"} and tracker.last_frame.frame == 8
+    assert tracker.stats.malformed == 1 and "5000 digits" in tracker.stats.last_malformed
+
+
 def test_only_garbage_is_tracking_lost_with_the_reason(make_tracker) -> None:
     tracker, sender = make_tracker()
     sender.raw(b"\x00\xff")
