@@ -87,6 +87,34 @@ def _print_resources(summary: dict, unit: str, after: dict | None = None) -> Non
         )
 
 
+class Sampler:
+    """Resources every :data:`SAMPLE_S` seconds of a real-time run (:meth:`tick` in the
+    loop), then once after the devices are closed (:meth:`close`)."""
+
+    def __init__(self) -> None:
+        self.t0 = time.monotonic()
+        self.samples = [resources()]
+        self.at = [0.0]
+        self._next = self.t0 + SAMPLE_S
+        self.after: dict[str, float] | None = None
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+    def tick(self) -> None:
+        if time.monotonic() >= self._next:
+            self.samples.append(resources())
+            self.at.append(self.elapsed())
+            self._next += SAMPLE_S
+
+    def figures(self) -> dict[str, Any]:
+        self.after = resources()
+        return {
+            "resources": _summary(self.samples, self.at, 3600.0, "hour"),
+            "after_close": self.after,
+        }
+
+
 # --- 1: simulated jobs --------------------------------------------------------------------
 
 
@@ -135,6 +163,7 @@ def soak_sim(hours: float) -> dict[str, Any]:
             "max": float(np.max(compute_p95)) if compute_p95 else None,
         },
         "before_first_job": before,
+        "rss_mib_after_each_job": [round(x["rss_mib"], 1) for x in samples],
         "resources": _summary(samples, list(range(len(samples))), 100.0, "100_jobs"),
     }
 
@@ -163,14 +192,11 @@ def soak_fanuc(minutes: float) -> dict[str, Any]:
     period = 0.008
     late = cycles = 0
     sign = 1.0
-    samples = [resources()]
-    at = [0.0]
-    t0 = time.monotonic()
-    next_sample = t0 + SAMPLE_S
+    sampler = Sampler()
     last = time.perf_counter()
     max_period = 0.0
     try:
-        while time.monotonic() - t0 < minutes * 60.0:
+        while sampler.elapsed() < minutes * 60.0:
             if cycles % 2:
                 robot.apply(Correction(0.002 * sign, 0.0, 0.0))
                 sign = -sign
@@ -184,12 +210,9 @@ def soak_fanuc(minutes: float) -> dict[str, Any]:
                 late += gap > 2 * period
                 max_period = max(max_period, gap)
             time.sleep(max(0.0, period - (time.perf_counter() - now)))
-            if time.monotonic() >= next_sample:
-                samples.append(resources())
-                at.append(time.monotonic() - t0)
-                next_sample += SAMPLE_S
-                if len(emu.itp_times) > 200_000:  # the stats keep every tick: bound them
-                    del emu.itp_times[:-100_000]
+            sampler.tick()
+            if len(emu.itp_times) > 200_000:  # the stats keep every tick: bound them
+                del emu.itp_times[:-100_000]
         stats = emu.itp_stats()
     finally:
         try:
@@ -197,15 +220,13 @@ def soak_fanuc(minutes: float) -> dict[str, Any]:
         finally:
             robot.close()
             emu.stop()
-    after = resources()
     return {
         "minutes": minutes,
         "client_cycles": cycles,
         "client_late_cycles": late,
         "client_max_period_ms": round(max_period * 1e3, 2),
         "itp": {k: round(v, 3) for k, v in stats.items()},
-        "resources": _summary(samples, at, 3600.0, "hour"),
-        "after_close": after,
+        **sampler.figures(),
     }
 
 
@@ -229,12 +250,10 @@ def soak_ctrack(minutes: float) -> dict[str, Any]:
     fresh = stale = lost = late = 0
     last_fresh: float | None = None
     max_gap = 0.0
-    samples = [resources()]
-    at = [0.0]
-    t0 = time.monotonic()
-    next_sample = t0 + SAMPLE_S
+    sampler = Sampler()
     try:
-        while time.monotonic() - t0 < minutes * 60.0:
+        while sampler.elapsed() < minutes * 60.0:
+            sampler.tick()
             try:
                 m = tracker.read(1.0)
             except TrackingLost:
@@ -249,14 +268,9 @@ def soak_ctrack(minutes: float) -> dict[str, Any]:
                 max_gap = max(max_gap, gap)
                 late += gap > 2 * frame_period
             last_fresh = m.received
-            if time.monotonic() >= next_sample:
-                samples.append(resources())
-                at.append(time.monotonic() - t0)
-                next_sample += SAMPLE_S
     finally:
         tracker.close()
         emu.stop()
-    after = resources()
     return {
         "minutes": minutes,
         "fresh_frames": fresh,
@@ -267,8 +281,7 @@ def soak_ctrack(minutes: float) -> dict[str, Any]:
         "max_gap_ms": round(max_gap * 1e3, 1),
         "invalid_lines": tracker.stats.invalid_lines,
         "lines_dropped_by_emulator": emu.lines_dropped,
-        "resources": _summary(samples, at, 3600.0, "hour"),
-        "after_close": after,
+        **sampler.figures(),
     }
 
 

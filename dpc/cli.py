@@ -58,15 +58,10 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     run.add_argument(
         "--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)"
     )
-    run.add_argument(
-        "--allow-path",
-        dest="allow_paths",
-        action="append",
-        default=[],
-        type=Path,
-        metavar="DIR",
-        help="a folder outside the recipe's and the run's that files named in the recipe may "
-        "be read from or written to (repeatable)",
+    _allow_path_option(
+        run,
+        "a folder outside the recipe's and the run's that files named in the "
+        "recipe may be read from or written to (repeatable)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress display")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
@@ -74,14 +69,8 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a recipe without running it")
     val.add_argument("recipe", type=Path)
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
-    val.add_argument(
-        "--allow-path",
-        dest="allow_paths",
-        action="append",
-        default=[],
-        type=Path,
-        metavar="DIR",
-        help="a folder outside the recipe's that files named in the recipe may be in",
+    _allow_path_option(
+        val, "a folder outside the recipe's that files named in the recipe may be in"
     )
 
     sch = sub.add_parser("schema", help="print the recipe JSON Schema (for editors)")
@@ -138,6 +127,19 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     if with_plugins:
         _plugin_commands(sub)
     return p
+
+
+def _allow_path_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--allow-path DIR`` (repeatable): folders recipe paths may resolve into (dpc.paths)."""
+    parser.add_argument(
+        "--allow-path",
+        dest="allow_paths",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="DIR",
+        help=help_text,
+    )
 
 
 def _plugin_commands(sub: argparse._SubParsersAction, warn: bool = True) -> None:
