@@ -164,7 +164,8 @@ def soak_sim(hours: float) -> dict[str, Any]:
         },
         "before_first_job": before,
         "rss_mib_after_each_job": [round(x["rss_mib"], 1) for x in samples],
-        "resources": _summary(samples, list(range(len(samples))), 100.0, "100_jobs"),
+        # growth from the second job on: the first imports and warms the caches
+        "resources": _summary(samples[1:], list(range(1, len(samples))), 100.0, "100_jobs"),
     }
 
 

@@ -235,6 +235,11 @@ def test_bad_numbers_are_named(override: str, phrase: str) -> None:
     assert phrase in message, message
 
 
+def test_a_5000_digit_integer_is_a_named_error(tmp_path: Path) -> None:
+    text = "schema_version: 1\nname: x\nseed: " + "9" * 5000 + "\n"
+    assert "an integer of 5000 characters" in _issues(text, tmp=tmp_path)
+
+
 def test_exponent_floats_without_a_dot_are_numbers() -> None:
     loaded = load_recipe(MINIMAL, ["steps.0.teach_uframe.distance_mm=1.5e2"])
     assert loaded.recipe.steps[0].teach_uframe.distance_mm == 150.0

@@ -221,6 +221,8 @@ def _yaml_hint(exc: yaml.MarkedYAMLError) -> str:
         return "define the anchor (&name) before using the alias (*name)"
     if "cannot start any token" in problem:
         return "quote a value that starts with a special character (@, `, %, |, >)"
+    if problem.startswith("an integer of"):
+        return "no value in a recipe needs that many digits: write the number you mean"
     if "unhashable key" in problem:
         return "keys are plain names"
     return "check the indentation and the quoting there"
