@@ -178,13 +178,14 @@ def run_job(
     seed: int | None = None,
     manager: Any = None,
     plots: bool = False,
+    allow_paths: Sequence[Path] = (),
 ) -> Run:
-    """Load a recipe with ``--set`` style overrides, run it with :class:`dpc.job.Job`
-    and read its report and log back."""
+    """Load a recipe with ``--set`` style overrides (and ``--allow-path`` folders), run
+    it with :class:`dpc.job.Job` and read its report and log back."""
     from dpc.job import Job
     from dpc.recipe.loader import load_recipe
 
-    loaded = load_recipe(path, list(overrides))
+    loaded = load_recipe(path, list(overrides), allow_paths=allow_paths)
     outcome = Job(loaded, out, seed=seed, manager=manager, plots=plots).run()
     return read_run(Path(out), outcome)
 

@@ -194,7 +194,10 @@ def test_feedback_is_the_inner_controllers(tmp_path: Path) -> None:
 def _run(tmp_path: Path, name: str, *sets: str, file: Path | None = None):
     file = file or tmp_path / "learned.json"
     return run_job(
-        tmp_path / "run", recipe(MOVING), [*ONE_HOLE, f"controller.config.file={file}", *sets]
+        tmp_path / "run",
+        recipe(MOVING),
+        [*ONE_HOLE, f"controller.config.file={file}", *sets],
+        allow_paths=[file.parent],  # the file is outside the recipe's folder
     )
 
 
@@ -255,6 +258,8 @@ def test_required_learning_refuses_a_corrupt_file_before_moving(tmp_path: Path) 
             "--quiet",
             "--out",
             str(tmp_path / "run"),
+            "--allow-path",
+            str(tmp_path),
             "--set",
             f"controller.config.file={path}",
             "--set",

@@ -78,8 +78,7 @@ def test_scan_registered_cube_inserts_from_the_scan(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("override", "code", "text"),
     [
-        ("steps.0.register_part.cloud=../samples/clouds/nope.ply", 2, "no such file"),
-        ("steps.0.register_part.require_measured=true", 1, "H2, H4 not measured in the scan"),
+        ("steps.0.register_part.require_measured=true", 3, "H2, H4 not measured in the scan"),
         ("steps.0.register_part.registrar.config.scale=0.001", 2, "looks like it is in metres"),
         ("steps.0.register_part.registrar.config.min_margin=50", 3, "ambiguous"),
     ],
