@@ -14,6 +14,8 @@ from pathlib import Path
 import pytest
 from plugin_venv import make_plugin_venv, plugin_env, venv_python
 
+pytestmark = pytest.mark.realtime  # its loopback tests are wall-clock: the serial pass
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "dpc-udp-tracker"
 RECIPE = EXAMPLE / "recipes" / "moving_cube_udp.yaml"
