@@ -19,6 +19,17 @@ from dpc.clock import Clock
 from dpc.records import Correction, Measurement, PoseError
 
 
+@dataclass(frozen=True)
+class ModelNames:
+    """The tracker model names a recipe uses (``models:``): ``tool`` for the robot tool,
+    ``part`` for the work-piece (None: the part is not tracked, e.g. probed). A tracker
+    that simulates or emulates the cell names its models after these unless its config
+    says otherwise, so a recipe states each name once."""
+
+    tool: str = "tool"
+    part: str | None = None
+
+
 @dataclass
 class DeviceContext:
     """What a plugin factory gets besides its validated config.
@@ -40,6 +51,22 @@ class DeviceContext:
     builder: Callable[[str, Any], Any] | None = None
     """Set by the job: ``builder(kind, ref)`` makes another device from a
     :class:`dpc.recipe.schema.PluginRef` (a wrapping controller builds its inner one)."""
+    models: ModelNames = field(default_factory=ModelNames)
+    """The recipe's tracker model names (``models:``; the part's defaults to its name)."""
+    check: bool = False
+    """True when ``dpc validate`` builds the devices for a dry run: a factory must not
+    open connections, start emulators or move anything (``connect()`` is never called);
+    it may read files and report what it can see (:class:`ModelCatalog`)."""
+    fresh: bool = False
+    """True with ``dpc run --fresh``: devices that keep state between runs (learned
+    poses) neither read nor write it for this run."""
+
+    def part_model(self) -> str:
+        """The tracker model name of the part: the recipe's ``models.part``, else the
+        part's name, else ``"cube"`` (no part known)."""
+        if self.models.part:
+            return self.models.part
+        return str(getattr(self.part, "name", None) or "cube")
 
     def path(self, name: str | Path) -> Path:
         """A file name from a plugin config as a path: ``~`` expanded, and a relative
@@ -90,6 +117,18 @@ class Tracker(Protocol):
 
     def close(self) -> None:
         """Release the device; idempotent."""
+        ...
+
+
+@runtime_checkable
+class ModelCatalog(Protocol):
+    """Optional tracker capability: the model names it can report, known before it
+    streams (a simulated cell, an emulator, a configured model file). ``dpc validate``
+    checks the recipe's ``models`` against it; a tracker that learns its models only
+    from the stream (a live bridge) does not offer it."""
+
+    def models(self) -> list[str]:
+        """The names of the models this tracker can see (e.g. ``["tool", "cube"]``)."""
         ...
 
 

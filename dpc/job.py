@@ -32,6 +32,7 @@ from dpc.devices import (
     GroundTruth,
     JogTarget,
     LearnKey,
+    ModelNames,
     PoseLearner,
     Prober,
     Recall,
@@ -91,6 +92,9 @@ class Job:
         manager: PluginManager | None = None,
         progress: Progress | None = None,
         plots: bool = True,
+        *,
+        fresh: bool = False,
+        check: bool = False,
     ) -> None:
         self.loaded = loaded
         self.plots = plots
@@ -107,6 +111,9 @@ class Job:
             part=self.part,
             base_dir=Path(loaded.path).parent,
             builder=self._build_ref,
+            models=ModelNames(self.recipe.models.tool, self.recipe.models.part),
+            check=check,
+            fresh=fresh,
         )
         self.uframe2sensor: np.ndarray | None = (
             pose_from_xyzwpr(self.recipe.uframe) if self.recipe.uframe is not None else None
@@ -145,7 +152,15 @@ class Job:
         registered, config = self.manager.resolve(kind, ref)
         return self._build(kind, registered.type.name, config)
 
-    def _build_devices(self) -> None:
+    @property
+    def part_model(self) -> str:
+        """The tracker model name of the part (``models.part``, else the part's name):
+        what probe features and ground truth are keyed by."""
+        return self.recipe.models.part or self.part.name
+
+    def _build_devices(self, connect: bool = True) -> None:
+        """Build robot, tracker and controller from their plugins; ``connect``: also
+        connect them and set the recipe's TCP (a dry run builds only)."""
         cfg = self.loaded.configs
         self.robot = self._build("robot", self.recipe.devices.robot, cfg["robot"])
         self.tracker = self._build("tracker", self.recipe.devices.tracker, cfg["tracker"])
@@ -159,6 +174,8 @@ class Job:
                 raise DeviceError(
                     f"{kind} plugin returned {type(obj).__name__}, which does not satisfy dpc.devices.{proto.__name__}"
                 )
+        if not connect:
+            return
         self.robot.connect()
         self.tracker.connect()
         if self.recipe.tcp is not None:
@@ -181,6 +198,7 @@ class Job:
                 "controller": self.recipe.controller.plugin,
                 "robot": self.recipe.devices.robot.plugin,
                 "tracker": self.recipe.devices.tracker.plugin,
+                "plan": self.plan(),
             },
             plots=self.plots,
         )
@@ -212,6 +230,27 @@ class Job:
             status, exit_code = "completed_with_failures", 6
         paths = self._finish(status, error, wall0)
         return JobOutcome(status, error, self.out_dir, paths, list(self.results), exit_code)
+
+    def plan(self) -> dict[str, Any]:
+        """What the job is meant to do: the holes (and servo runs) of one round, in
+        order, the number of rounds, and the totals over all rounds — the denominators
+        of the summary, whatever stops the job."""
+        holes: list[str] = []
+        servo: list[str] = []
+        for step in self.recipe.steps:
+            kind, params = step_kind(step), step_params(step)
+            if kind == "insert":
+                holes.extend(self._holes(params.holes))  # type: ignore[attr-defined]
+            elif kind == "servo":
+                servo.append(params.label)  # type: ignore[attr-defined]
+        rounds = self.recipe.rounds
+        return {
+            "rounds": rounds,
+            "holes_per_round": holes,
+            "servo_per_round": servo,
+            "holes": len(holes) * rounds,
+            "servo": len(servo) * rounds,
+        }
 
     def _finish(self, status: str, error: str | None, wall0: float) -> dict[str, Path]:
         assert self.report is not None
@@ -386,7 +425,7 @@ class Job:
         for hole_id in holes:
             hole = self.part.hole(hole_id)
             circle = frames.circle_from_points(
-                self.tracker.probe(f"{self.part.name}/{hole_id}", p.points)
+                self.tracker.probe(f"{self.part_model}/{hole_id}", p.points)
             )
             if circle.rms_mm > p.max_rms_mm:
                 raise DpcError(
@@ -404,7 +443,7 @@ class Job:
             circle, z = circles[hole_id], axes[hole_id]
             desired = make_transform(frame_from_z(z), np.asarray(circle.center) - z * p.standoff_mm)
             approach2part = self.part.approach2part(hole_id, p.standoff_mm)
-            name = self.part.name
+            name = self.part_model
 
             def truth(
                 t: dict[str, np.ndarray], a2p: np.ndarray = approach2part, name: str = name
@@ -551,7 +590,7 @@ class Job:
                     a2m, part_model, nominal if truth is not None else None
                 )
             else:
-                name = self.part.name
+                name = self.part_model
 
                 def true_target(
                     t: dict[str, np.ndarray], a2p: np.ndarray = nominal, name: str = name
@@ -565,7 +604,7 @@ class Job:
                 "target": used[hole_id],
                 "center_sensor": center[:3, 3].round(4).tolist(),
             }
-        key = part_model or self.part.name
+        key = self.part_model
         if truth is not None and key in truth:
             err = invert(truth[key]) @ part2sensor
             out["true_error"] = {
@@ -616,6 +655,7 @@ class Job:
                     f"hole {hole_id} has no target",
                     hint="add a teach_approach or probe_holes step for it",
                 )
+            hole0 = self.clock.now()
             part_pose = None
             if target.needs_part:
                 part_model = self.recipe.models.part
@@ -627,6 +667,7 @@ class Job:
             outcome, learned = self._correct_hole(loop, target, hole_id, start)
             self.compute_s.extend(outcome.compute_s)
             result = self._hole_result(hole_id, outcome, p)
+            result.time_total_s = round(self.clock.now() - hole0, 6)
             if learned is not None:
                 result.learned = learned
             results.append(result)
@@ -760,13 +801,16 @@ class Job:
     def _hole_result(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> HoleResult:
         assert self.robot is not None
         status, reason, insertion = "aborted", outcome.reason, None
+        window = None
         if outcome.status == "converged":
             insertion = self._judge_insertion(hole_id, outcome, p)
             self._stop_tracking()
             travel = self._standoff(hole_id) + p.depth_mm
+            inserting = self.clock.now() - outcome.started_s
             self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, travel)))
             if p.retract:
                 self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, -travel)))
+            window = (round(inserting, 6), round(self.clock.now() - outcome.started_s, 6))
             if insertion is not None and not insertion["clear"]:
                 status, reason = (
                     "failed",
@@ -777,7 +821,9 @@ class Job:
                 )
             else:
                 status, reason = "inserted", None
-        return self._loop_result(hole_id, outcome, status, reason, insertion)
+        result = self._loop_result(hole_id, outcome, status, reason, insertion)
+        result.insertion_window_s = window
+        return result
 
     def _loop_result(
         self, label: str, outcome: LoopResult, status: str, reason: str | None, insertion: Any
@@ -820,7 +866,7 @@ class Job:
     ) -> dict[str, Any] | None:
         """With ground truth: would the pin enter the hole without touching it?"""
         truth = outcome.final_truth
-        part_name = self.part.name
+        part_name = self.part_model
         tool = self.recipe.models.tool
         if not truth or tool not in truth or part_name not in truth:
             return None
@@ -856,6 +902,7 @@ class Job:
         desired = uframe2sensor @ target_u
         # the target is a fixed pose in the sensor frame: its truth is itself
         target = FixedTarget(desired, truth=lambda _truth: desired)
+        run0 = self.clock.now()
         self.robot.move_to(start)
         loop = CorrectionLoop(
             self.tracker,
@@ -873,15 +920,16 @@ class Job:
         reached = outcome.time_to_tolerance_s is not None
         controller_name = (p.controller or self.recipe.controller).plugin
         info = {"kind": "servo", "ise": result_ise, "controller": controller_name}
-        self._record(
-            self._loop_result(
-                p.label,
-                outcome,
-                "inserted" if reached else "failed",
-                None if reached else "never within tolerance",
-                info,
-            )
+        result = self._loop_result(
+            p.label,
+            outcome,
+            "reached" if reached else "failed",
+            None if reached else "never within tolerance",
+            info,
         )
+        result.kind = "servo"
+        result.time_total_s = round(self.clock.now() - run0, 6)
+        self._record(result)
         return {"ise": result_ise}
 
 

@@ -48,7 +48,7 @@ def test_run_moving_cube_pose_end_to_end(tmp_path: Path, job_cache) -> None:
     """``dpc run`` in a fresh interpreter: every hole inserted, report, log and plots
     written, and the very numbers of the same seed run in this process."""
     out = tmp_path / "run"
-    res = dpc_subprocess("run", MOVING, "--out", out, "--quiet")
+    res = dpc_subprocess("run", MOVING, "--out", out)
     assert res.code == 0, res.err
     assert_no_traceback(res.err)
     assert f"dpc: running moving_cube_pose (seed 1) → {out}" in res.err

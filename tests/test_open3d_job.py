@@ -54,7 +54,9 @@ def test_recipe_matches_the_sample_generator() -> None:
     gt = json.loads((CLOUDS / "scan_cube_sim.json").read_text())
     assert np.allclose(np.asarray(gt["part2cloud"]), g["part2cloud"], atol=1e-6)
     assert (ROOT / "recipes" / step.cloud).resolve() == (CLOUDS / "scan_cube_sim.ply").resolve()
-    assert loaded.part.name == tracker.part_model == "cube"
+    # the tracker names the part after the recipe (models.part: the part name by default)
+    assert tracker.part_model is None
+    assert loaded.part.name == loaded.recipe.models.part == "cube"
 
 
 def test_scan_registered_cube_inserts_from_the_scan(tmp_path: Path) -> None:

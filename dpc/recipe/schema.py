@@ -11,7 +11,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    model_validator,
+)
 
 from dpc.part import PartSpec
 
@@ -65,8 +73,9 @@ class Models(Strict):
         "tool", description="tracker model of the robot tool; its origin is at the TCP"
     )
     part: str | None = Field(
-        "cube",
-        description="tracker model of the part; null when the part is not tracked (probed instead)",
+        None,
+        description="tracker model of the part; when not given, the part's name (part.name); "
+        "write null when the part is not tracked (probed instead)",
     )
 
 
@@ -420,3 +429,11 @@ class Recipe(Strict):
         description="how often the insert steps are repeated (teach steps run once)",
     )
     steps: list[Step] = Field(min_length=1, description="what the job does, in order")
+
+    @model_validator(mode="after")
+    def _part_model_from_part(self) -> Recipe:
+        """One name for one thing: ``models.part`` not given is the part's name."""
+        if "part" not in self.models.model_fields_set and isinstance(self.part, PartSpec):
+            self.models.part = self.part.name
+            self.models.model_fields_set.discard("part")
+        return self

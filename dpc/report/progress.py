@@ -41,7 +41,7 @@ class Progress:
 
     ``enabled`` switches the live status line; by default it is on when the stream
     is a terminal. The per-hole lines (:meth:`hole_done`) and :meth:`message` are
-    always written. :meth:`cycle` is cheap enough to call every cycle: it redraws
+    written unless ``quiet`` (``dpc run --quiet``: nothing but warnings and errors). :meth:`cycle` is cheap enough to call every cycle: it redraws
     at most every ``interval_s`` of wall time.
     """
 
@@ -52,8 +52,12 @@ class Progress:
         *,
         interval_s: float = 0.1,
         clock: Callable[[], float] = time.monotonic,
+        quiet: bool = False,
     ) -> None:
         self.stream = sys.stderr if stream is None else stream
+        self.quiet = quiet
+        if quiet:
+            enabled = False
         if enabled is None:
             try:
                 enabled = bool(self.stream.isatty())
@@ -83,12 +87,14 @@ class Progress:
     def hole_done(self, result: HoleResult) -> None:
         """Write the line of a finished hole, e.g. ``round 1 hole H2: inserted in
         0.62 s (14 cycles), true error 0.006 mm / 0.004°``."""
-        self._write_line(self.hole_line(result))
+        if not self.quiet:
+            self._write_line(self.hole_line(result))
         self._last.pop((result.round, result.id), None)
 
     def message(self, text: str) -> None:
-        """Write a line of text (clearing the status line first)."""
-        self._write_line(str(text))
+        """Write a line of text (clearing the status line first); not when quiet."""
+        if not self.quiet:
+            self._write_line(str(text))
 
     def close(self) -> None:
         """Clear the status line (idempotent)."""
@@ -107,8 +113,12 @@ class Progress:
     def hole_line(self, result: HoleResult) -> str:
         """The text of :meth:`hole_done`'s line."""
         last = self._last.get((result.round, result.id))
-        head = f"round {result.round} hole {result.id}: {result.status}"
-        if result.status == "inserted" and result.time_to_tolerance_s is not None:
+        what = "servo run" if result.kind == "servo" else "hole"
+        status = result.status
+        if result.kind == "servo" and status == "reached":
+            status = "within tolerance"
+        head = f"round {result.round} {what} {result.id}: {status}"
+        if result.status in ("inserted", "reached") and result.time_to_tolerance_s is not None:
             head += f" in {result.time_to_tolerance_s:.2f} s"
         elif last is not None:
             head += f" after {last.t_s:.2f} s"
@@ -117,7 +127,9 @@ class Progress:
             head += f", true error {_err(result.final_error_true)}"
         elif result.final_error_measured:
             head += f", measured error {_err(result.final_error_measured)}"
-        if result.reason and result.status != "inserted":
+        if result.time_total_s is not None and result.kind != "servo":
+            head += f", {result.time_total_s:.2f} s with the insertion"
+        if result.reason and result.status not in ("inserted", "reached"):
             head += f": {result.reason}"
         return head
 

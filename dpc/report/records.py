@@ -20,8 +20,8 @@ CYCLE_STATES: frozenset[str] = frozenset(
 )
 """What a correction cycle did (the ``state`` column of ``log.csv``)."""
 
-HOLE_STATUSES: frozenset[str] = frozenset({"inserted", "failed", "aborted"})
-"""How a hole ended."""
+HOLE_STATUSES: frozenset[str] = frozenset({"inserted", "reached", "failed", "aborted"})
+"""How a hole ended ("reached": a servo run that came within tolerance)."""
 
 RUN_STATUSES: frozenset[str] = frozenset({"completed", "aborted", "failed", "interrupted"})
 """How a run ended (``report.json`` says ``"running"`` until it has)."""
@@ -56,15 +56,18 @@ class CycleRecord:
 class HoleResult:
     """How one hole of one round ended.
 
-    ``status`` is ``"inserted"``, ``"failed"`` or ``"aborted"`` (a servo run that came
-    within tolerance counts as ``"inserted"``; its ``insertion`` says ``kind: servo``); ``reason`` says why
-    a hole was not inserted. ``time_to_tolerance_s`` is the time from the start of
+    ``kind`` is ``"hole"`` or ``"servo"`` (a servo run of the thesis §4.3 simulation).
+    ``status`` is ``"inserted"``, ``"failed"`` or ``"aborted"``, and ``"reached"`` for a
+    servo run that came within tolerance (its ``insertion`` says ``kind: servo``);
+    ``reason`` says why a hole was not inserted. ``time_to_tolerance_s`` is the time from the start of
     the correction until the error was within tolerance (None if it never was).
     ``cycles`` counts the correction cycles. Error dicts map each axis of
     :data:`dpc.records.AXES` to mm or degrees; ``overshoot_pct`` to percent of the
     initial error (see :func:`dpc.report.metrics.overshoot_pct`). ``insertion``
     holds what is known about the insertion itself, e.g. the true lateral and angle
-    error of the pin at the hole.
+    error of the pin at the hole. ``time_total_s`` is the whole hole: the move to its
+    start, the correction, the insertion and the retract (s); ``insertion_window_s``
+    when the insertion started and ended, on the time axis of ``t_s`` (s).
     """
 
     round: int
@@ -83,6 +86,9 @@ class HoleResult:
     learned: dict | None = None
     """With a learned-pose controller: ``start`` is "learned", "nominal" or
     "discarded" (with the reason and the true error of the discarded start)."""
+    kind: str = "hole"
+    time_total_s: float | None = None
+    insertion_window_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.status not in HOLE_STATUSES:
@@ -108,6 +114,9 @@ class HoleResult:
             "insertion": json_safe(self.insertion),
             "warnings": [str(w) for w in self.warnings],
             "learned": json_safe(self.learned),
+            "kind": self.kind,
+            "time_total_s": json_safe(self.time_total_s),
+            "insertion_window_s": json_safe(self.insertion_window_s),
         }
 
     @classmethod
@@ -128,7 +137,16 @@ class HoleResult:
             insertion=data.get("insertion"),
             warnings=list(data.get("warnings") or []),
             learned=data.get("learned"),
+            kind=str(data.get("kind") or "hole"),
+            time_total_s=data.get("time_total_s"),
+            insertion_window_s=_window(data.get("insertion_window_s")),
         )
+
+
+def _window(value: Any) -> tuple[float, float] | None:
+    if isinstance(value, list | tuple) and len(value) == 2:
+        return (float(value[0]), float(value[1]))
+    return None
 
 
 def axes_dict(values: Any) -> dict[str, float | None] | None:

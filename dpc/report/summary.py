@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -115,47 +116,113 @@ def _table(header: list[str], rows: list[list[str]], right: set[int]) -> list[st
     return [line(header), line(["-" * w for w in widths]), *(line(r) for r in rows)]
 
 
-_HEADER = [
-    "hole",
-    "status",
-    "t_tol s",
-    "cycles",
-    "overshoot %",
-    "meas mm",
-    "meas deg",
-    "true mm",
-    "true deg",
-    "reason",
-]
-_RIGHT = {2, 3, 4, 5, 6, 7, 8}
+@dataclass(frozen=True)
+class Column:
+    """One column of the per-hole table: its header (with the unit), how to get the
+    cell text from a hole entry of ``report.json``, and whether it is a number
+    (right-aligned). :data:`COLUMNS` is the table; a new report field gets a column by
+    adding one here."""
+
+    header: str
+    cell: Callable[[Mapping[str, Any]], str]
+    number: bool = True
 
 
-def _hole_row(h: Mapping[str, Any]) -> list[str]:
+def _overshoot(h: Mapping[str, Any]) -> str:
     over = h.get("overshoot_pct")
-    over_vals = [_num(v) for v in over.values()] if isinstance(over, Mapping) else []
-    over_max = max((v for v in over_vals if v is not None), default=None)
-    meas, true = h.get("final_error_measured"), h.get("final_error_true")
-    return [
-        str(h.get("id", "?")),
-        str(h.get("status", "?")),
-        _fmt(h.get("time_to_tolerance_s"), ".2f"),
-        _fmt(h.get("cycles"), ".0f"),
-        _fmt(over_max, ".1f"),
-        _fmt(_max_abs(meas, POSITION_AXES), ".3f"),
-        _fmt(_max_abs(meas, ORIENTATION_AXES), ".3f"),
-        _fmt(_max_abs(true, POSITION_AXES), ".3f"),
-        _fmt(_max_abs(true, ORIENTATION_AXES), ".3f"),
-        str(h.get("reason") or "-"),
-    ]
+    vals = [_num(v) for v in over.values()] if isinstance(over, Mapping) else []
+    return _fmt(max((v for v in vals if v is not None), default=None), ".1f")
 
 
-def _round_line(holes: list[Mapping[str, Any]]) -> str:
+def _err_cell(key: str, axes: tuple[str, ...]) -> Callable[[Mapping[str, Any]], str]:
+    return lambda h: _fmt(_max_abs(h.get(key), axes), ".3f")
+
+
+def _start(h: Mapping[str, Any]) -> str:
+    learned = h.get("learned")
+    return str(learned.get("start", "-")) if isinstance(learned, Mapping) else "-"
+
+
+COLUMNS: list[Column] = [
+    Column("hole", lambda h: str(h.get("id", "?")), number=False),
+    Column("status", lambda h: str(h.get("status", "?")), number=False),
+    Column("t_tol s", lambda h: _fmt(h.get("time_to_tolerance_s"), ".2f")),
+    Column("total s", lambda h: _fmt(h.get("time_total_s"), ".2f")),
+    Column("cycles", lambda h: _fmt(h.get("cycles"), ".0f")),
+    Column("overshoot %", _overshoot),
+    Column("meas mm", _err_cell("final_error_measured", POSITION_AXES)),
+    Column("meas deg", _err_cell("final_error_measured", ORIENTATION_AXES)),
+    Column("true mm", _err_cell("final_error_true", POSITION_AXES)),
+    Column("true deg", _err_cell("final_error_true", ORIENTATION_AXES)),
+]
+"""The per-hole table of ``dpc report`` (a ``start`` column is added when a learned-pose
+controller ran, and the reason last)."""
+
+_START = Column("start", _start, number=False)
+_REASON = Column("reason", lambda h: str(h.get("reason") or "-"), number=False)
+
+
+def _columns(holes: list[Mapping[str, Any]]) -> list[Column]:
+    cols = list(COLUMNS)
+    if any(isinstance(h.get("learned"), Mapping) for h in holes):
+        cols.insert(2, _START)
+    return [*cols, _REASON]
+
+
+def _hole_table(holes: list[Mapping[str, Any]]) -> list[str]:
+    cols = _columns(holes)
+    header = [c.header for c in cols]
+    if holes and all(h.get("kind") == "servo" for h in holes):
+        header[0] = "run"
+    rows = [[c.cell(h) for c in cols] for h in holes]
+    return _table(header, rows, {i for i, c in enumerate(cols) if c.number})
+
+
+def plan_of(report: Mapping[str, Any]) -> dict[str, Any]:
+    """The job's plan from ``meta.plan`` (holes and servo runs per round, rounds,
+    totals); for a report without one, what it holds."""
+    meta = report.get("meta")
+    plan = meta.get("plan") if isinstance(meta, Mapping) else None
+    if isinstance(plan, Mapping):
+        return dict(plan)
+    holes = [h for r in report.get("rounds") or [] for h in r.get("holes") or []]
+    servo = [h for h in holes if _is_servo(h)]
+    return {"holes": len(holes) - len(servo), "servo": len(servo), "rounds": None}
+
+
+def _is_servo(h: Mapping[str, Any]) -> bool:
+    ins = h.get("insertion")
+    return h.get("kind") == "servo" or (isinstance(ins, Mapping) and ins.get("kind") == "servo")
+
+
+def _ok(h: Mapping[str, Any]) -> bool:
+    return h.get("status") in ("inserted", "reached") or (
+        _is_servo(h) and h.get("status") == "inserted"  # reports written before "reached"
+    )
+
+
+def _round_line(holes: list[Mapping[str, Any]], plan: Mapping[str, Any]) -> str:
     """The figures of one round under its table (:func:`dpc.report.writer.round_stats`)."""
     st = round_stats([dict(h) for h in holes])
     t = st["time_to_tolerance_s"]
-    out = f"  inserted {st['inserted']}/{st['holes']}"
+    parts = []
+    n_holes = [h for h in holes if not _is_servo(h)]
+    n_servo = [h for h in holes if _is_servo(h)]
+    per_round_holes = plan.get("holes_per_round")
+    per_round_servo = plan.get("servo_per_round")
+    if n_holes or per_round_holes:
+        total = len(per_round_holes) if isinstance(per_round_holes, list) else len(n_holes)
+        parts.append(f"inserted {sum(_ok(h) for h in n_holes)}/{total}")
+    if n_servo or per_round_servo:
+        total = len(per_round_servo) if isinstance(per_round_servo, list) else len(n_servo)
+        parts.append(f"servo runs within tolerance {sum(_ok(h) for h in n_servo)}/{total}")
+    out = "  " + ", ".join(parts)
     if t["median"] is not None:
         out += f", time to tolerance median {t['median']:.2f} s (max {t['max']:.2f} s)"
+    totals = [_num(h.get("time_total_s")) for h in holes]
+    totals = [v for v in totals if v is not None]
+    if totals:
+        out += f", time per hole incl. insertion median {_median(totals):.2f} s"
     if any(isinstance(h.get("learned"), Mapping) for h in holes):
         out += f", learned starts {st['learned_starts']}/{st['holes']}"
         if st["learned_discarded"]:
@@ -163,13 +230,95 @@ def _round_line(holes: list[Mapping[str, Any]]) -> str:
     return out
 
 
+def _median(values: list[float]) -> float:
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def _vec(values: Any, spec: str = ".3f") -> str:
+    if not isinstance(values, list | tuple):
+        return "-"
+    return "[" + ", ".join(_fmt(v, spec) for v in values) + "]"
+
+
+def teach_lines(report: Mapping[str, Any]) -> list[str]:
+    """What the teach, probe and registration steps found (``meta.teach``), one line
+    each: the user frame, the TCP, the taught approach poses, probed holes, the part
+    registered from a scan."""
+    meta = report.get("meta")
+    teach = meta.get("teach") if isinstance(meta, Mapping) else None
+    if not isinstance(teach, Mapping) or not teach:
+        return []
+    out = ["teach and registration (mm, deg)"]
+    uf = teach.get("uframe")
+    if isinstance(uf, Mapping):
+        out.append(
+            f"  user frame   uframe2sensor {_vec(uf.get('uframe2sensor'))}, "
+            f"angle BA–BC {_fmt(uf.get('angle_deg'), '.3f')}°"
+        )
+    tcp = teach.get("tcp")
+    if isinstance(tcp, Mapping):
+        out.append(
+            f"  TCP          tool2flange {_vec(tcp.get('tool2flange'))}, "
+            f"fit rms {_fmt(tcp.get('rms_mm'), '.3f')} mm"
+        )
+    approach = teach.get("approach")
+    if isinstance(approach, Mapping):
+        for hole, v in approach.items():
+            a2p = v.get("approach2part") if isinstance(v, Mapping) else None
+            out.append(f"  approach {hole:<4} approach2part {_vec(a2p)}")
+    probed = teach.get("probed")
+    if isinstance(probed, Mapping):
+        for hole, v in probed.items():
+            if isinstance(v, Mapping):
+                out.append(
+                    f"  probed {hole:<6} centre {_vec(v.get('center'))}, "
+                    f"circle fit rms {_fmt(v.get('rms_mm'), '.3f')} mm"
+                )
+        if "probed_part_fit_rms_mm" in teach:
+            out.append(
+                f"  probed holes against the part: rms {_fmt(teach['probed_part_fit_rms_mm'], '.3f')} mm"
+            )
+    reg = teach.get("registration")
+    if isinstance(reg, Mapping):
+        holes = reg.get("holes") if isinstance(reg.get("holes"), Mapping) else {}
+        measured = sum(
+            1 for v in holes.values() if isinstance(v, Mapping) and v.get("target") == "measured"
+        )
+        line = (
+            f"  registration {reg.get('cloud', '?')}: part2sensor {_vec(reg.get('part2sensor'))}, "
+            f"rmse {_fmt(reg.get('rmse_mm'), '.3f')} mm, fitness {_fmt(reg.get('fitness'), '.3f')}, "
+            f"holes measured {measured}/{len(holes)}"
+        )
+        true = reg.get("true_error")
+        if isinstance(true, Mapping):
+            line += (
+                f", true error {_fmt(true.get('position_mm'), '.3f')} mm / "
+                f"{_fmt(true.get('rotation_deg'), '.3f')}°"
+            )
+        out.append(line)
+    return out
+
+
+def learned_lines(report: Mapping[str, Any]) -> list[str]:
+    """What the run said about learned poses before it started (``meta.learned``)."""
+    meta = report.get("meta")
+    learned = meta.get("learned") if isinstance(meta, Mapping) else None
+    if not isinstance(learned, list) or not learned:
+        return []
+    return ["learned poses (before the run)", *(f"  {line}" for line in learned)]
+
+
 def format_summary(report: Mapping[str, Any]) -> str:
     """A fixed-width text summary of a report (as :func:`load_report` returns it).
 
-    Header: recipe, seed, status, wall and simulated time and their ratio. One
-    table per round: hole, status, time to tolerance, cycles, largest overshoot,
-    final measured and true error (largest |x,y,z| in mm and |w,p,r| in deg),
-    reason. Footer: holes inserted of total, median time to tolerance, warnings.
+    Header: recipe, seed, status, wall and simulated time and their ratio. The
+    teach and registration results, the learned poses the run started with. One
+    table per round (:data:`COLUMNS`): hole, status, time to tolerance, time of the
+    whole hole including the insertion, cycles, largest overshoot, final measured
+    and true error (largest |x,y,z| in mm and |w,p,r| in deg), reason. Footer:
+    holes inserted of those planned, median times, the job's time, warnings.
     """
     lines: list[str] = []
     seed = report.get("seed")
@@ -192,7 +341,12 @@ def format_summary(report: Mapping[str, Any]) -> str:
         )
     if report.get("error"):
         lines.append(f"error: {report['error']}")
+    for block in (teach_lines(report), learned_lines(report)):
+        if block:
+            lines.append("")
+            lines.extend(block)
 
+    plan = plan_of(report)
     holes: list[tuple[Any, Mapping[str, Any]]] = []
     for rnd in report.get("rounds") or []:
         rholes = [h for h in rnd.get("holes") or [] if isinstance(h, Mapping)]
@@ -200,8 +354,8 @@ def format_summary(report: Mapping[str, Any]) -> str:
         lines.append("")
         lines.append(f"round {rnd.get('round', '?')}")
         if rholes:
-            lines.extend(_table(_HEADER, [_hole_row(h) for h in rholes], _RIGHT))
-            lines.append(_round_line(rholes))
+            lines.extend(_hole_table(rholes))
+            lines.append(_round_line(rholes, plan))
         else:
             lines.append("  (no holes finished)")
 
@@ -217,28 +371,117 @@ def format_summary(report: Mapping[str, Any]) -> str:
         lines.extend(_table(["run", *AXES], ise_rows, set(range(1, 7))))
 
     lines.append("")
-    servo = [
-        h
-        for _, h in holes
-        if isinstance(h.get("insertion"), Mapping) and h["insertion"].get("kind") == "servo"
-    ]
-    inserted = [h for _, h in holes if h.get("status") == "inserted"]
-    stats = summary_stats(_num(h.get("time_to_tolerance_s")) for h in inserted)
-    footer = (
-        f"holes inserted {len(inserted)}/{len(holes)}"
-        if not servo
-        else f"servo runs within tolerance {len(inserted)}/{len(holes)}"
-    )
+    real = [h for _, h in holes if not _is_servo(h)]
+    servo = [h for _, h in holes if _is_servo(h)]
+    footer = []
+    planned_holes = plan.get("holes") if isinstance(plan.get("holes"), int) else len(real)
+    planned_servo = plan.get("servo") if isinstance(plan.get("servo"), int) else len(servo)
+    if planned_holes or real:
+        footer.append(f"holes inserted {sum(_ok(h) for h in real)}/{planned_holes}")
+    if planned_servo or servo:
+        footer.append(f"servo runs within tolerance {sum(_ok(h) for h in servo)}/{planned_servo}")
+    stats = summary_stats(_num(h.get("time_to_tolerance_s")) for _, h in holes if _ok(h))
+    text = "   ".join(footer) or "nothing planned"
     if stats["median"] is not None:
-        footer += (
+        text += (
             f"   median time to tolerance {stats['median']:.2f} s"
             f" (p95 {stats['p95']:.2f} s, max {stats['max']:.2f} s)"
         )
-    lines.append(footer)
+    lines.append(text)
+    totals = [v for _, h in holes if (v := _num(h.get("time_total_s"))) is not None]
+    if totals:
+        job = (
+            f"time per hole incl. insertion median {_median(totals):.2f} s, sum {sum(totals):.2f} s"
+        )
+        if sim is not None:
+            job += f"; whole job {sim:.2f} s (teaching and moves included)"
+        lines.append(job)
     warnings = list(report.get("warnings") or [])
     for r, h in holes:
         warnings.extend(f"round {r} hole {h.get('id')}: {w}" for w in h.get("warnings") or [])
     if warnings:
         lines.append(f"warnings ({len(warnings)}):")
         lines.extend(f"  - {w}" for w in warnings)
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------- compare
+
+
+def _by_key(report: Mapping[str, Any]) -> dict[tuple[Any, str], Mapping[str, Any]]:
+    return {
+        (rnd.get("round"), str(h.get("id"))): h
+        for rnd in report.get("rounds") or []
+        for h in rnd.get("holes") or []
+        if isinstance(h, Mapping)
+    }
+
+
+def _delta(a: Any, b: Any, spec: str) -> str:
+    fa, fb = _num(a), _num(b)
+    if fa is None or fb is None:
+        return "-"
+    return format(fb - fa, "+" + spec)
+
+
+def format_comparison(a: Mapping[str, Any], b: Mapping[str, Any], names: tuple[str, str]) -> str:
+    """Two runs side by side, per round and hole: status, time to tolerance, time
+    of the whole hole, final true (else measured) error, and B − A of the times."""
+    lines = [
+        f"A: {names[0]}  (recipe {a.get('recipe')}, seed {a.get('seed')}, status {a.get('status')})"
+    ]
+    lines.append(
+        f"B: {names[1]}  (recipe {b.get('recipe')}, seed {b.get('seed')}, status {b.get('status')})"
+    )
+    ka, kb = _by_key(a), _by_key(b)
+    keys = list(ka) + [k for k in kb if k not in ka]
+    header = [
+        "round",
+        "hole",
+        "status A",
+        "status B",
+        "t_tol A s",
+        "t_tol B s",
+        "Δt_tol s",
+        "total A s",
+        "total B s",
+        "err A mm",
+        "err B mm",
+        "err A deg",
+        "err B deg",
+    ]
+    rows = []
+
+    def err(h: Mapping[str, Any] | None, axes: tuple[str, ...]) -> str:
+        if h is None:
+            return "-"
+        e = h.get("final_error_true") or h.get("final_error_measured")
+        return _fmt(_max_abs(e, axes), ".3f")
+
+    for key in keys:
+        ha, hb = ka.get(key), kb.get(key)
+        get = lambda h, k: None if h is None else h.get(k)  # noqa: E731
+        rows.append(
+            [
+                str(key[0]),
+                key[1],
+                str(get(ha, "status") or "-"),
+                str(get(hb, "status") or "-"),
+                _fmt(get(ha, "time_to_tolerance_s"), ".2f"),
+                _fmt(get(hb, "time_to_tolerance_s"), ".2f"),
+                _delta(get(ha, "time_to_tolerance_s"), get(hb, "time_to_tolerance_s"), ".2f"),
+                _fmt(get(ha, "time_total_s"), ".2f"),
+                _fmt(get(hb, "time_total_s"), ".2f"),
+                err(ha, POSITION_AXES),
+                err(hb, POSITION_AXES),
+                err(ha, ORIENTATION_AXES),
+                err(hb, ORIENTATION_AXES),
+            ]
+        )
+    lines.append("")
+    if rows:
+        lines.extend(_table(header, rows, set(range(4, len(header)))))
+    else:
+        lines.append("(no holes in either run)")
+    lines.append("(err: the final true error where the run knows it, else the measured one)")
     return "\n".join(lines) + "\n"

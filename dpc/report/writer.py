@@ -78,19 +78,21 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
 
 def round_stats(holes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Figures of one round from its hole entries: holes inserted of total, time to
-    tolerance (median, p95, max, s) of the inserted ones, and how many holes started
+    """Figures of one round from its hole entries: holes inserted of total, servo runs
+    that reached the tolerance, time to tolerance (median, p95, max, s) of both, and how many holes started
     from a learned pose (``learned_starts``) or discarded one (``learned_discarded``)."""
     from dpc.report.metrics import summary_stats
 
     inserted = [h for h in holes if h.get("status") == "inserted"]
+    ok = [h for h in holes if h.get("status") in ("inserted", "reached")]
     starts = [h["learned"].get("start") for h in holes if isinstance(h.get("learned"), dict)]
     return {
         "holes": len(holes),
         "inserted": len(inserted),
+        "reached": len(ok) - len(inserted),
         "time_to_tolerance_s": summary_stats(
             t
-            for h in inserted
+            for h in ok
             if isinstance(t := h.get("time_to_tolerance_s"), int | float)
             and not isinstance(t, bool)
         ),
@@ -345,7 +347,8 @@ class RunReport:
             if plot is not None:
                 entry["plot"] = self._rel(plot)
             rounds.setdefault(int(h.round), []).append(entry)
-        times = [h.time_to_tolerance_s for h in self.holes if h.status == "inserted"]
+        times = [h.time_to_tolerance_s for h in self.holes if h.status in ("inserted", "reached")]
+        plan = self.meta.get("plan") if isinstance(self.meta.get("plan"), dict) else {}
         wall = self._wall if self._wall is not None else time.monotonic() - self._t0
         return {
             "schema_version": SCHEMA_VERSION,
@@ -360,6 +363,9 @@ class RunReport:
             "summary": {
                 "holes": len(self.holes),
                 "inserted": sum(1 for h in self.holes if h.status == "inserted"),
+                "reached": sum(1 for h in self.holes if h.status == "reached"),
+                "planned_holes": plan.get("holes"),
+                "planned_servo": plan.get("servo"),
                 "time_to_tolerance_s": summary_stats(times),
             },
             "rounds": [

@@ -192,8 +192,15 @@ class EmulatorConfig(_Strict):
     residual_mm: float = Field(
         0.015, ge=0, description="typical fit residual reported per model (mm)"
     )
-    tool_model: str = Field("tool", description="model name of the tool (origin at the true TCP)")
-    part_model: str = Field("cube", description="model name of the part")
+    tool_model: str | None = Field(
+        None,
+        description="model name of the tool (origin at the true TCP); null: the recipe's models.tool",
+    )
+    part_model: str | None = Field(
+        None,
+        description="model name of the part; null: the recipe's models.part (by default the "
+        "part's name)",
+    )
     reference: ReferenceModelConfig | None = Field(
         None, description="add a dynamic-reference model fixed in the cell"
     )

@@ -105,7 +105,7 @@ class SimCell:
 
     @property
     def models(self) -> list[str]:
-        names = [self.config.tool_model, self.config.part_model]
+        names = [str(self._sim.config.tool_model), str(self._sim.config.part_model)]
         return names + ([self.ref_name] if self.ref_name else [])
 
     def serialise(self) -> None:
@@ -395,9 +395,10 @@ class Emulator:
                 )
             )
         line = encode_frame(t, samples, seq=k)
-        if c.faults.nan_every and (k + 1) % c.faults.nan_every == 0 and c.tool_model in truth:
+        tool_model = self.models[0] if self.models else "tool"  # the cell lists the tool first
+        if c.faults.nan_every and (k + 1) % c.faults.nan_every == 0 and tool_model in truth:
             # a NaN on the wire (Python's json writes the bare token NaN)
-            line = _nan_tool(line, c.tool_model)
+            line = _nan_tool(line, tool_model)
         return line
 
 

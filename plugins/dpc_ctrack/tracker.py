@@ -318,6 +318,10 @@ class LoopbackCTrackTracker(CTrackTracker):
         self.emulator = emulator
         self.cell = cell
 
+    def models(self) -> list[str]:
+        """The models the emulated cell streams (:class:`dpc.devices.ModelCatalog`)."""
+        return list(self.cell.models)
+
     def connect(self) -> None:
         if self._connected:
             return

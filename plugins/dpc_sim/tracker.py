@@ -53,9 +53,15 @@ class SimTrackerConfig(BaseModel):
         ge=0,
         description="every N-th frame carries NaN in the tool pose (fault injection; 0: off)",
     )
-    tool_model: str = Field("tool", description="model name of the tool (origin at the true TCP)")
-    part_model: str = Field(
-        "cube", description="model name of the part (origin at the part centre)"
+    tool_model: str | None = Field(
+        None,
+        description="model name of the tool (origin at the true TCP); null: the recipe's "
+        "models.tool",
+    )
+    part_model: str | None = Field(
+        None,
+        description="model name of the part (origin at the part centre); null: the recipe's "
+        "models.part (by default the part's name)",
     )
     sensor_pose: XYZWPR | None = Field(
         None,
@@ -73,7 +79,9 @@ class SimTrackerConfig(BaseModel):
 
 
 class SimTracker:
-    """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober`` and ``GroundTruth``."""
+    """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober``,
+    ``GroundTruth`` and ``ModelCatalog``. ``config`` has its model names resolved
+    (:func:`resolve_model_names`)."""
 
     def __init__(
         self, config: SimTrackerConfig, world, clock: SimClock, rng: np.random.Generator
@@ -144,6 +152,12 @@ class SimTracker:
 
     def close(self) -> None:
         self._connected = False
+
+    # -- ModelCatalog --------------------------------------------------------------
+
+    def models(self) -> list[str]:
+        """The tool and the part model: what this simulated sensor sees."""
+        return [str(self.config.tool_model), str(self.config.part_model)]
 
     # -- GroundTruth ---------------------------------------------------------------
 
@@ -246,12 +260,24 @@ class SimTracker:
         return out
 
 
+def resolve_model_names(config: SimTrackerConfig, context: DeviceContext) -> SimTrackerConfig:
+    """``config`` with its model names filled from the recipe (``context.models``)
+    where the config leaves them null."""
+    return config.model_copy(
+        update={
+            "tool_model": config.tool_model or context.models.tool,
+            "part_model": config.part_model or context.part_model(),
+        }
+    )
+
+
 def make_sim_tracker(config: SimTrackerConfig, context: DeviceContext) -> SimTracker:
     """Factory of the ``sim`` tracker: joins (or creates) the simulated world of the job."""
     from .world import SimWorld, default_sensor2world
 
     if context.part is None:
         raise ConfigError("the simulated tracker needs the recipe's part description")
+    config = resolve_model_names(config, context)
     world = context.shared("dpc_sim.world", lambda: SimWorld(clock=context.clock))
     motion = PartMotion(
         config.part_motion, pose_from_xyzwpr(config.part_pose), context.rng("sim.part")

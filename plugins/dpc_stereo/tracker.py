@@ -207,6 +207,12 @@ class StereoTracker:
         self._t0 = 0.0
         self._connected = False
 
+    # -- ModelCatalog ----------------------------------------------------------------
+
+    def models(self) -> list[str]:
+        """The target models of the config (``models:`` keys): what it can locate."""
+        return list(self.config.models)
+
     # -- Tracker ---------------------------------------------------------------------
 
     def connect(self) -> None:

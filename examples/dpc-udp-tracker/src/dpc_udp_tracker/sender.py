@@ -78,10 +78,11 @@ class SimCell:
             )
             raise ConfigError(f"udp_tracker sender.cell: {problems}") from None
         self.clock: Clock = context.clock
-        self.tool_model: str = sim_config.tool_model
-        self.part_model: str = sim_config.part_model
         # joins (or starts) the job's world and places the part and the sensor in it
         self._sim = registered.type.factory(sim_config, context)
+        # the model names as the simulated tracker resolved them (config, else the recipe's)
+        self.tool_model: str = self._sim.config.tool_model
+        self.part_model: str = self._sim.config.part_model
         self.world = context.resources[WORLD_KEY]
         self.lock = CellLock()
         self.serialise()
