@@ -1,9 +1,12 @@
 """The ``dpc`` command line.
 
-Exit codes: 0 success; 2 invalid recipe, config or plugin (nothing ran; also
-``dpc plugins`` when a plugin has a problem); 4 device failure; 5 a hole was aborted
-by a safety rule; 6 the job ran but a hole was not inserted; 130 interrupted; 1
-internal error (of dpc, or a plugin's lifecycle hook raised). A broken plugin does
+Exit codes (:data:`EXIT_CODES`, printed by ``dpc --help``): 0 success; 2 invalid
+input — recipe, config, plugin, command line, a run folder that is not one (nothing
+ran; also ``dpc plugins`` when a plugin has a problem); 3 a model or part could not
+be located; 4 device failure; 5 a hole was aborted by a safety rule; 6 the job ran but
+a hole was not inserted; 130 interrupted (Ctrl-C); 1 internal error (of dpc, or a
+plugin's lifecycle hook raised). ``--debug`` (or ``DPC_DEBUG=1``) prints the
+traceback behind an error, e.g. of a plugin's factory. A broken plugin does
 not stop the others: ``dpc run`` / ``dpc validate`` warn, naming it, and go on
 unless the recipe needs it. Heavy libraries are imported only by
 the sub-commands (and plugins) that need them, so ``dpc --help`` answers at once.
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -26,45 +30,148 @@ if TYPE_CHECKING:
     from dpc.manager import PluginManager
 
 
-def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="dpc",
-        description="Dynamic pose correction of industrial robots: run YAML recipes on real or simulated cells.",
-        epilog=None
-        if with_plugins
-        else "Plugins add more commands (emulators, recording, registration, stereo, fk): "
-        "`dpc plugins` lists them.",
-    )
-    p.add_argument("--version", action="version", version=f"dpc {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+EXIT_CODES = (
+    (0, "success"),
+    (2, "invalid input: recipe, config, plugin, command line (nothing ran)"),
+    (3, "a model or part could not be located"),
+    (4, "device failure"),
+    (5, "aborted by a safety rule"),
+    (6, "a hole was not inserted"),
+    (130, "interrupted (Ctrl-C); the report so far is written"),
+    (1, "internal error (a bug of dpc or of a plugin)"),
+)
 
-    run = sub.add_parser("run", help="run a recipe and write a report")
-    run.add_argument("recipe", type=Path, help="recipe YAML file")
-    run.add_argument(
-        "--seed", type=_seed, default=None, help="simulation seed ≥ 0 (overrides the recipe's)"
+_SET_HELP = (
+    "override one recipe value, with the path as errors print it: "
+    "--set 'steps[2].insert.depth_mm=25' (or steps.2.insert.depth_mm=25); the value is "
+    "YAML (0.5, true, [1, 2], {kp: 1}, null); switching a plugin "
+    "(--set controller.plugin=pid) drops the old plugin's config; repeatable, applied "
+    "in order after --set-file"
+)
+
+
+def _add_recipe_args(parser: argparse.ArgumentParser) -> None:
+    """The recipe and its overrides, the same for ``run`` and ``validate``."""
+    parser.add_argument(
+        "recipe",
+        type=Path,
+        help="recipe YAML file (schema_version 1; `dpc schema --markdown` documents the keys, "
+        "mm and degrees throughout)",
     )
-    run.add_argument(
+    parser.add_argument(
         "--set",
         dest="overrides",
         action="append",
         default=[],
         metavar="PATH=VALUE",
-        help="override a recipe value, e.g. --set controller.config.gain=0.9 (repeatable)",
+        help=_SET_HELP,
+    )
+    parser.add_argument(
+        "--set-file",
+        dest="set_files",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="OVERLAY.yaml",
+        help="a YAML file shaped like (part of) a recipe, deep-merged into it (mappings key "
+        "by key, lists and values replaced), like a ROS 2 parameters file; repeatable",
+    )
+
+
+def _exit_codes_text() -> str:
+    return "exit codes: " + "; ".join(f"{code} {what}" for code, what in EXIT_CODES)
+
+
+def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dpc",
+        description="Dynamic pose correction of industrial robots: run YAML recipes on real or "
+        "simulated cells.",
+        epilog=_exit_codes_text()
+        + (
+            ""
+            if with_plugins
+            else ". Plugins add more commands (emulators, recording, registration, stereo, "
+            "fk): `dpc --help` lists them."
+        ),
+    )
+    p.add_argument("--version", action="version", version=f"dpc {__version__}")
+    p.add_argument(
+        "--debug",
+        action="store_true",
+        help="print the traceback behind an error (also DPC_DEBUG=1), e.g. of a plugin's factory",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser(
+        "run",
+        help="run a recipe and write a report",
+        description="Run a recipe: build the devices, teach, correct and insert; write "
+        "report.json, log.csv and plots to the output folder.",
+        epilog=_exit_codes_text(),
+    )
+    _add_recipe_args(run)
+    run.add_argument(
+        "--seed", type=_seed, default=None, help="simulation seed ≥ 0 (overrides the recipe's)"
     )
     run.add_argument(
-        "--out", type=Path, default=None, help="report directory (default runs/<recipe>/<time>)"
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder for report.json, log.csv and plots/ (default runs/<recipe>/<time>)",
     )
-    run.add_argument("--quiet", action="store_true", help="no progress display")
+    run.add_argument(
+        "--quiet",
+        action="store_true",
+        help="print only warnings, errors, where the report is and the holes inserted",
+    )
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
+    run.add_argument(
+        "--fresh",
+        action="store_true",
+        help="ignore learned-pose files for this run (neither read nor written)",
+    )
 
-    val = sub.add_parser("validate", help="check a recipe without running it")
-    val.add_argument("recipe", type=Path)
-    val.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+    val = sub.add_parser(
+        "validate",
+        help="check a recipe as a dry run: nothing moves",
+        description="Check a recipe without running it: the schema, the part, every plugin "
+        "config, the order of the steps, the pin against each hole, standoffs, the tolerance "
+        "against the safety envelope; then build the devices in check mode (no connection) "
+        "and check what they can see (tracker models, learned poses). Every problem is "
+        "reported at once (exit 2).",
+        epilog=_exit_codes_text(),
+    )
+    _add_recipe_args(val)
+    val.add_argument(
+        "--print-resolved",
+        action="store_true",
+        help="print the recipe as it will run (defaults, part file and overrides applied), as YAML",
+    )
+    val.add_argument(
+        "--no-devices",
+        action="store_true",
+        help="check the recipe only; do not build the devices (faster: no simulator imported)",
+    )
+    val.add_argument(
+        "--fresh", action="store_true", help="as `dpc run --fresh`: learned poses ignored"
+    )
 
-    sch = sub.add_parser("schema", help="print the recipe JSON Schema (for editors)")
+    sch = sub.add_parser(
+        "schema",
+        help="print the recipe JSON Schema (for editors), with every plugin's config",
+        description="The JSON Schema of recipes: devices, controllers and registrars have "
+        "the config schema of each installed plugin under its `plugin:` name, so an editor "
+        "completes and checks plugin options.",
+    )
     sch.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
     sch.add_argument(
         "--markdown", action="store_true", help="the recipe reference as Markdown (docs/recipes.md)"
+    )
+    sch.add_argument(
+        "--no-plugins",
+        action="store_true",
+        help="leave plugin configs free-form (the schema of the recipe format alone)",
     )
 
     plg = sub.add_parser(
@@ -72,14 +179,14 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         help="list installed plugins, what they provide and their problems",
         description="List the installed plugins, their device types and commands, and the "
         "plugins that could not be used (exit 2 when there are any); or print a reference "
-        "page in Markdown.",
+        "page in Markdown; or build a plugin's devices from their default configs (--check).",
     )
     docs = plg.add_mutually_exclusive_group()
     docs.add_argument(
         "--config-markdown",
         metavar="PLUGIN",
-        help="the reference page of one plugin (entry-point name): its device types, their "
-        "config fields, its commands (docs/plugins/PLUGIN.md)",
+        help="the reference page of one plugin (its entry-point name, e.g. dpc_controllers, or "
+        "a device name it provides, e.g. pid): device types, config fields, commands",
     )
     docs.add_argument(
         "--index-markdown",
@@ -89,10 +196,27 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     docs.add_argument(
         "--hooks-markdown", action="store_true", help="the hook reference (docs/hooks.md)"
     )
+    docs.add_argument(
+        "--check",
+        metavar="PLUGIN",
+        help="build every device of one plugin (entry-point or device name) from its default "
+        "config in check mode (nothing connects); exit 2 if a factory raises",
+    )
     plg.add_argument("--out", type=Path, default=None, help="write the page to a file")
 
-    rep = sub.add_parser("report", help="print the summary table of a run")
-    rep.add_argument("directory", type=Path)
+    rep = sub.add_parser(
+        "report",
+        help="print the summary of a run, or compare two runs",
+        description="The summary of a run (teach and registration results, one table per "
+        "round, totals); with two folders, both runs side by side per hole.",
+    )
+    rep.add_argument(
+        "directories",
+        type=Path,
+        nargs="+",
+        metavar="RUN",
+        help="a run's output folder (the one holding report.json); two to compare (A B)",
+    )
 
     new = sub.add_parser(
         "new-plugin",
@@ -102,7 +226,10 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     )
     new.add_argument("name", help="package, entry-point and device name, e.g. acme_tracker")
     new.add_argument(
-        "--kind", required=True, choices=("tracker", "robot", "controller", "registrar")
+        "--kind",
+        required=True,
+        choices=("tracker", "robot", "controller", "registrar"),
+        help="the kind of device the plugin provides",
     )
     new.add_argument(
         "--dir",
@@ -111,6 +238,15 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         default=None,
         help="the project folder to create (default ./NAME); must be new or empty",
     )
+
+    comp = sub.add_parser(
+        "completion",
+        help="print a shell completion script (bash or zsh)",
+        description="Print a completion script for subcommands, options, plugin names and "
+        "recipe keys. bash: `source <(dpc completion bash)`; zsh: `dpc completion zsh > "
+        '"${fpath[1]}/_dpc"`.',
+    )
+    comp.add_argument("shell", choices=("bash", "zsh"), help="the shell to complete in")
 
     if with_plugins:
         _plugin_commands(sub)
@@ -146,11 +282,25 @@ def _seed(text: str) -> int:
     return value
 
 
+def _debug(args: argparse.Namespace | None = None) -> bool:
+    """``--debug`` or ``DPC_DEBUG=1``: print the tracebacks behind errors."""
+    env = os.environ.get("DPC_DEBUG", "").strip().lower()
+    return bool(getattr(args, "debug", False)) or env not in ("", "0", "false", "no")
+
+
+def _print_traceback(exc: BaseException) -> None:
+    import traceback
+
+    print("dpc: traceback (--debug):", file=sys.stderr)
+    traceback.print_exception(exc, file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in argv if not a.startswith("-")), None)
-    # built-in commands (and bare --help) answer without importing any plugin
-    parser = _parser(with_plugins=first is not None and first not in _COMMANDS)
+    # built-in commands answer without importing any plugin; `dpc --help` (and no
+    # command) lists the plugins' commands too
+    parser = _parser(with_plugins=first not in _COMMANDS)
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
@@ -162,30 +312,54 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dpc: error: {exc.message}", file=sys.stderr)
         if exc.hint:
             print(f"  hint: {exc.hint}", file=sys.stderr)
+        if _debug(args):
+            _print_traceback(exc)
+        elif exc.__cause__ is not None:
+            print("  (--debug or DPC_DEBUG=1 shows the traceback)", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
-        print("dpc: interrupted", file=sys.stderr)
+        print("dpc: interrupted (exit 130)", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `dpc schema | head`: the reader left; not an error of ours
         sys.stderr.close()
         return 0
 
 
+def _load(args: argparse.Namespace, defer_checks: bool = False):
+    """The recipe of ``run``/``validate`` with its overlays and overrides; the notes
+    of the overrides (a plugin's config dropped) on stderr."""
+    from dpc.recipe.loader import load_recipe
+
+    loaded = load_recipe(
+        args.recipe, args.overrides, set_files=args.set_files, defer_checks=defer_checks
+    )
+    for note in loaded.notes:
+        print(f"dpc: note: {note}", file=sys.stderr)
+    return loaded
+
+
+def _say(args: argparse.Namespace, text: str) -> None:
+    """A line on stderr, unless ``--quiet``."""
+    if not getattr(args, "quiet", False):
+        print(text, file=sys.stderr)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from dpc.job import Job
     from dpc.manager import get_manager
-    from dpc.recipe.loader import load_recipe
     from dpc.report import Progress
 
     _warn_problems(get_manager())
-    loaded = load_recipe(args.recipe, args.overrides)
+    loaded = _load(args)
     out = args.out or Path("runs") / loaded.recipe.name / time.strftime("%Y%m%d-%H%M%S")
     if out.exists() and not out.is_dir():
         raise DpcError(f"--out {out}: exists and is not a directory", hint="give a directory path")
-    progress = Progress(enabled=None if not args.quiet else False)
+    progress = Progress(enabled=None if not args.quiet else False, quiet=args.quiet)
     seed = args.seed if args.seed is not None else loaded.recipe.seed
-    print(f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}", file=sys.stderr)
-    job = Job(loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots)
+    _say(args, f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}")
+    job = Job(
+        loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots, fresh=args.fresh
+    )
     try:
         outcome = job.run()
     except DpcError:
@@ -193,6 +367,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except Exception as exc:
         print(f"dpc: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         print(f"  the log and report so far are in {out}; please report this bug", file=sys.stderr)
+        if _debug(args):
+            _print_traceback(exc)
         return 1
     finally:
         progress.close()
@@ -206,24 +382,47 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from dpc.report.summary import format_summary, load_report
 
     if report.exists():
-        print(format_summary(load_report(out)))
+        text = format_summary(load_report(out))
+        if args.quiet:  # the head line (recipe, seed, status) and the totals only
+            lines = text.splitlines()
+            text = "\n".join(
+                [lines[0], *(ln for ln in lines[1:] if ln.startswith(("holes ", "servo runs ")))]
+            )
+        print(text.rstrip("\n"))
     return outcome.exit_code
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     from dpc.manager import get_manager
-    from dpc.recipe.loader import load_recipe
     from dpc.recipe.schema import step_kind
 
-    _warn_problems(get_manager())
-    loaded = load_recipe(args.recipe, args.overrides)
+    manager = get_manager()
+    _warn_problems(manager)
+    loaded = _load(args, defer_checks=not args.no_devices)
+    checked = None
+    if not args.no_devices:
+        from dpc.dryrun import dry_run
+
+        checked = dry_run(loaded, manager, fresh=args.fresh)
+    if args.print_resolved:
+        from dpc.recipe.resolved import resolved_yaml
+
+        print(resolved_yaml(loaded).rstrip("\n"))
+        return 0
     r = loaded.recipe
     kinds = ", ".join(step_kind(s) for s in r.steps)
     print(
         f"{args.recipe}: ok — recipe {r.name!r}: tracker {r.devices.tracker.plugin}, robot "
-        f"{r.devices.robot.plugin}, controller {r.controller.plugin}; part {loaded.part.name} with "
-        f"{len(loaded.part.holes)} holes; {r.rounds} round(s); steps: {kinds}"
+        f"{r.devices.robot.plugin}, controller {r.controller.plugin}; part {loaded.part.name} "
+        f"(tracker model {r.models.part or 'not tracked'}) with {len(loaded.part.holes)} holes; "
+        f"{r.rounds} round(s); steps: {kinds}"
     )
+    if checked is not None:
+        for note in checked.notes:
+            print(f"  {note}")
+        for warning in checked.warnings:
+            print(f"dpc: warning: {warning}", file=sys.stderr)
+        print("  devices built in check mode: nothing connected, nothing moved")
     return 0
 
 
@@ -235,7 +434,12 @@ def _cmd_schema(args: argparse.Namespace) -> int:
     else:
         from dpc.recipe.loader import recipe_json_schema
 
-        text = json.dumps(recipe_json_schema(), indent=2)
+        plugins = not args.no_plugins
+        if plugins:
+            from dpc.manager import get_manager
+
+            _warn_problems(get_manager())
+        text = json.dumps(recipe_json_schema(plugins=plugins), indent=2)
     if args.out:
         args.out.write_text(text + "\n")
         print(f"wrote {args.out}")
@@ -250,6 +454,8 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
     from dpc.manager import KINDS, get_manager
 
     manager = get_manager()
+    if args.check:
+        return _plugins_check(args, manager)
     if args.config_markdown or args.index_markdown or args.hooks_markdown:
         return _plugins_markdown(args, manager)
     rows = []
@@ -283,6 +489,34 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
                 f" [{state}]: {problem.what}"
             )
             print(f"    hint: {problem.hint}")
+        return 2
+    return 0
+
+
+def _plugins_check(args: argparse.Namespace, manager: PluginManager) -> int:
+    """``dpc plugins --check NAME``: build each device of one plugin from its default
+    config in check mode (nothing connects); 2 if a factory raises."""
+    from dpc.docgen import plugin_of
+    from dpc.plugincheck import check_plugin_devices
+
+    plugin = plugin_of(manager, args.check)
+    results = check_plugin_devices(manager, plugin)
+    failed = 0
+    for r in results:
+        print(f"{r.kind:<10} {r.name:<12} {r.outcome}: {r.detail}")
+        if r.outcome == "FAILED":
+            failed += 1
+            if r.error is not None and _debug(args):
+                _print_traceback(r.error)
+    if not results:
+        print(f"plugin {plugin!r} registers no device type")
+    _warn_problems(manager)
+    if failed:
+        print(
+            f"dpc: error: {failed} device factor{'y' if failed == 1 else 'ies'} of plugin "
+            f"{plugin!r} raised" + ("" if _debug(args) else " (--debug shows the tracebacks)"),
+            file=sys.stderr,
+        )
         return 2
     return 0
 
@@ -335,9 +569,26 @@ def _cmd_new_plugin(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from dpc.report.summary import format_summary, load_report
+    from dpc.report.summary import format_comparison, format_summary, load_report
 
-    print(format_summary(load_report(args.directory)))
+    dirs = args.directories
+    if len(dirs) > 2:
+        raise DpcError(
+            f"dpc report takes one run folder, or two to compare; got {len(dirs)}",
+            hint="dpc report RUN  or  dpc report RUN_A RUN_B",
+        )
+    if len(dirs) == 1:
+        print(format_summary(load_report(dirs[0])).rstrip("\n"))
+    else:
+        a, b = (load_report(d) for d in dirs)
+        print(format_comparison(a, b, (str(dirs[0]), str(dirs[1]))).rstrip("\n"))
+    return 0
+
+
+def _cmd_completion(args: argparse.Namespace) -> int:
+    from dpc.completion import completion_script
+
+    print(completion_script(_parser(with_plugins=True), args.shell))
     return 0
 
 
@@ -348,6 +599,7 @@ _COMMANDS = {
     "plugins": _cmd_plugins,
     "report": _cmd_report,
     "new-plugin": _cmd_new_plugin,
+    "completion": _cmd_completion,
 }
 
 

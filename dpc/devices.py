@@ -316,6 +316,44 @@ class PoseLearner(Protocol):
 
 
 @dataclass(frozen=True)
+class LearnedEntry:
+    """One stored learned start, as :class:`LearnedPreview` shows it: the size of its
+    correction of the nominal start (mm, deg), how often it was updated, when."""
+
+    correction_mm: float
+    correction_deg: float
+    updates: int = 1
+    updated_at: str | None = None
+
+
+@dataclass(frozen=True)
+class LearnedView:
+    """What a learner holds for one recipe, before a run: ``entries`` by hole id
+    (only those learned with the recipe's tool and part), ``other`` lines about
+    entries that cannot apply (another part version, holes the part lacks),
+    ``problem`` when the store is unusable, ``ignored`` when the run ignores it
+    (``--fresh``), ``source`` where it is kept (a file, or None: memory)."""
+
+    entries: dict[str, LearnedEntry] = field(default_factory=dict)
+    other: list[str] = field(default_factory=list)
+    problem: str | None = None
+    ignored: str | None = None
+    source: str | None = None
+
+
+@runtime_checkable
+class LearnedPreview(Protocol):
+    """Optional :class:`PoseLearner` capability: say before the run what it will
+    start from, so learned state is never hidden (``dpc validate``, ``dpc run``)."""
+
+    def preview(self, tool: str, part: str, holes: list[str]) -> LearnedView:
+        """The stored starts for tracker model ``tool``, part id ``part``
+        (``name@digest``) and ``holes``; the match of TCP and user frame is only
+        known once they are taught, at run time."""
+        ...
+
+
+@dataclass(frozen=True)
 class Registration:
     """Result of registering a part model to a point cloud."""
 

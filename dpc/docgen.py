@@ -53,8 +53,37 @@ _AUTHOR_LINKS = (
 # --- one plugin -------------------------------------------------------------------
 
 
+def plugin_of(manager: PluginManager, name: str) -> str:
+    """The entry-point name of a plugin named by itself (``controllers``) or by a
+    device type it provides (``pid``); PluginError listing both kinds of name."""
+    if name in manager.providers:
+        return name
+    owners = sorted(
+        {
+            reg.provider.plugin
+            for kind in KINDS
+            for n, reg in manager.types(kind).items()
+            if n == name
+        }
+    )
+    if len(owners) == 1:
+        return owners[0]
+    broken = [str(p) for p in manager.problems if p.plugin == name and p.quarantined]
+    devices = sorted({n for kind in KINDS for n in manager.types(kind)})
+    raise PluginError(
+        f"no plugin {name!r} is loaded"
+        + (f" (device {name!r} is provided by {', '.join(owners)})" if owners else "")
+        + (f": {'; '.join(broken)}" if broken else ""),
+        hint=f"give an entry-point name ({', '.join(manager.providers) or 'none'}) or a device "
+        f"name ({', '.join(devices) or 'none'}); `dpc plugins` lists both",
+    )
+
+
 def plugin_markdown(manager: PluginManager, plugin: str) -> str:
-    """The reference page of one registered plugin (its entry-point name)."""
+    """The reference page of one registered plugin (its entry-point name, or the name
+    of a device it provides)."""
+    if plugin not in manager.providers:
+        plugin = plugin_of(manager, plugin)
     provider = manager.providers.get(plugin)
     if provider is None:
         broken = [str(p) for p in manager.problems if p.plugin == plugin and p.quarantined]

@@ -205,6 +205,7 @@ class Job:
         status, error, exit_code = "completed", None, 0
         try:
             self._build_devices()
+            self._say_learned()
             for round_ in range(1, self.recipe.rounds + 1):
                 self.round = round_
                 for index, step in enumerate(self.recipe.steps):
@@ -230,6 +231,20 @@ class Job:
             status, exit_code = "completed_with_failures", 6
         paths = self._finish(status, error, wall0)
         return JobOutcome(status, error, self.out_dir, paths, list(self.results), exit_code)
+
+    def _say_learned(self) -> None:
+        """Say before round 1 what learned poses the controller will start from (the
+        report keeps it as ``meta.learned``): state is never hidden."""
+        from dpc.dryrun import learned_preview
+
+        assert self.report is not None
+        lines, problems = learned_preview(self)
+        if lines:
+            self.report.meta["learned"] = lines
+        for line in lines:
+            self.progress.message(f"learned poses: {line}")
+        for problem in problems:
+            self.report.warn(f"learned poses: {problem}")
 
     def plan(self) -> dict[str, Any]:
         """What the job is meant to do: the holes (and servo runs) of one round, in

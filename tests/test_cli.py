@@ -140,7 +140,7 @@ def test_bad_recipe_is_refused_with_file_and_line(
 
 
 BAD_SETS = {
-    "steps.3.insert.depth_mm=deep": "moving_cube_pose.yaml (from --set): steps[3] → insert → depth_mm: "
+    "steps.3.insert.depth_mm=deep": "--set steps.3.insert.depth_mm=deep: steps[3] → insert → depth_mm: "
     "expected a number, got 'deep'",
     "controller.plugin=nosuch": "controller → plugin: unknown controller plugin 'nosuch'",
     "filter.bogus=1": "filter: unknown key 'bogus'",

@@ -301,5 +301,5 @@ def test_plugins_prints_the_reference_pages(cli, tmp_path: Path) -> None:
     assert res.code == 0 and "| [`sim`](sim.md) | `dpc` (`dpc_sim.plugin`) |" in res.out
     res = cli("plugins", "--config-markdown", "simm")
     assert res.code == 2 and "dpc: error: no plugin 'simm' is loaded" in res.err
-    assert "loaded plugins: " in res.err and "sim" in res.err
+    assert "give an entry-point name (" in res.err and "sim" in res.err
     assert cli("plugins", "--hooks-markdown", "--index-markdown").code == 2  # one page at a time

@@ -324,17 +324,17 @@ def test_override_values_are_yaml(value, parsed) -> None:
         (
             "steps.last.insert=1",
             "--set steps.last.insert=1: steps is a list; address its items by index (0 to 2)\n"
-            "  hint: e.g. --set steps.0.insert=...",
+            "  hint: e.g. --set steps[0].insert=...",
         ),
         (
             "depth_mm",
             "--set depth_mm: expected path.to.key=value\n"
-            "  hint: e.g. --set steps.2.insert.depth_mm=25",
+            "  hint: e.g. --set steps[2].insert.depth_mm=25 (or steps.2.insert.depth_mm=25)",
         ),
         (
             "steps..x=1",
             "--set steps..x=1: empty key in the path 'steps..x'\n"
-            "  hint: e.g. --set steps.2.insert.depth_mm=25",
+            "  hint: e.g. --set steps[2].insert.depth_mm=25 (or steps.2.insert.depth_mm=25)",
         ),
     ],
 )
@@ -349,26 +349,26 @@ def test_overrides_are_validated_and_marked(manager: PluginManager, monkeypatch)
     loaded = load_recipe(
         "inline_part.yaml",
         [
-            "steps.3.insert.depth_mm=25",
+            "steps.3.insert.depth_mm=15",
             "controller.config.gains.x.kp=1.2",
             "devices.tracker.config.noise_scale=0",
         ],
         manager=manager,
     )
-    assert loaded.recipe.steps[3].insert.depth_mm == 25
+    assert loaded.recipe.steps[3].insert.depth_mm == 15
     assert loaded.configs["controller"].gains["x"].kp == 1.2
     assert loaded.configs["tracker"].noise_scale == 0
-    assert loaded.raw["steps"][3]["insert"]["depth_mm"] == 25
+    assert loaded.raw["steps"][3]["insert"]["depth_mm"] == 15
 
     sets = ["steps.3.insert.depth_mm=deep", "devices.robot.config.max_mm_per_itp=-1", "rounds=0"]
     assert _error("inline_part.yaml", manager, sets) == (
-        "inline_part.yaml (from --set): steps[3] → insert → depth_mm: "
+        "--set steps.3.insert.depth_mm=deep: steps[3] → insert → depth_mm: "
         "expected a number, got 'deep'\n"
         "  hint: depth_mm: insertion depth along the tool Z axis (mm)\n"
-        "inline_part.yaml (from --set): devices → robot → config → max_mm_per_itp: "
+        "--set devices.robot.config.max_mm_per_itp=-1: devices → robot → config → max_mm_per_itp: "
         "must be > 0, got -1\n"
         "  hint: max_mm_per_itp: largest linear offset per 8 ms ITP (mm)\n"
-        "inline_part.yaml (from --set): rounds: must be >= 1, got 0\n"
+        "--set rounds=0: rounds: must be >= 1, got 0\n"
         "  hint: rounds: how often the insert steps are repeated (teach steps run once)"
     )
 
@@ -380,7 +380,7 @@ def test_file_errors_keep_their_lines_next_to_overrides(
     assert _error("deep_depth.yaml", manager, ["steps.0.teach_uframe.samples=0"]) == (
         "deep_depth.yaml:11: steps[2] → insert → depth_mm: expected a number, got 'deep'\n"
         "  hint: depth_mm: insertion depth along the tool Z axis (mm)\n"
-        "deep_depth.yaml (from --set): steps[0] → teach_uframe → samples: must be >= 1, got 0\n"
+        "--set steps.0.teach_uframe.samples=0: steps[0] → teach_uframe → samples: must be >= 1, got 0\n"
         "  hint: samples: frames averaged per point"
     )
 

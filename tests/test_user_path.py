@@ -5,10 +5,11 @@ messages' path syntax; learned state is visible; the CLI is consistent."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, run_job
+from conftest import ROOT, assert_no_traceback, recipe, run_job
 
 from dpc.errors import RecipeError
 from dpc.report import load_report
@@ -78,3 +79,141 @@ def test_interrupted_four_hole_job_counts_four(tmp_path: Path) -> None:
     rep.finish("interrupted", 1.0, 2.0, "interrupted by the operator")
     text = format_summary(load_report(tmp_path))
     assert "holes inserted 1/4" in text and "  inserted 1/4" in text
+
+
+# --- 2. validate is a dry run -----------------------------------------------------------
+
+
+def test_validate_refuses_a_wide_pin_naming_pin_and_hole(cli) -> None:
+    res = cli("validate", BLOCK, "--set", "steps[3].insert.pin_diameter_mm=16")
+    assert res.code == 2
+    assert "the pin (⌀16 mm) does not fit hole B1 ⌀15.748 mm" in res.err
+    assert "radial clearance -0.126 mm" in res.err
+    assert_no_traceback(res.err)
+
+
+def test_validate_reports_every_problem_at_once(cli) -> None:
+    """A tracker configured with another part model (found by building it in check
+    mode), a wide pin, a too deep insertion and a tolerance outside the envelope."""
+    res = cli(
+        "validate",
+        BLOCK,
+        "--set",
+        "devices.tracker.config.part_model=cube",
+        "--set",
+        "steps[3].insert.pin_diameter_mm=16",
+        "--set",
+        "steps[3].insert.depth_mm=40",
+        "--set",
+        "tolerance.position_mm=12",
+    )
+    assert res.code == 2
+    assert "model 'block' is not among the models tracker 'sim' sees (tool, cube)" in res.err
+    assert "does not fit hole" in res.err and "deeper than hole B1 25 mm deep" in res.err
+    assert "is not inside the safety envelope (safety.max_step_mm 10 mm)" in res.err
+
+
+def test_validate_says_what_the_devices_see(cli) -> None:
+    res = cli("validate", BLOCK)
+    assert res.code == 0, res.err
+    assert "tracker 'sim' sees models: tool, block" in res.out
+    assert "nothing connected, nothing moved" in res.out
+
+
+def test_validate_on_a_part_file_says_so(cli) -> None:
+    res = cli("validate", ROOT / "recipes/parts/block.yaml")
+    assert res.code == 2 and "this is a part file" in res.err
+    assert "schema_version" not in res.err
+
+
+# --- 3. --set, --set-file, --print-resolved, report A B ---------------------------------
+
+
+def test_set_takes_the_path_the_errors_print() -> None:
+    from dpc.recipe.loader import load_recipe
+
+    for override in ("steps[3].insert.depth_mm=5", "steps.3.insert.depth_mm=5"):
+        assert load_recipe(BLOCK, [override]).recipe.steps[3].insert.depth_mm == 5
+
+
+@pytest.mark.slow
+def test_set_with_brackets_takes_effect_in_a_run(tmp_path: Path) -> None:
+    run = run_job(
+        tmp_path / "run", BLOCK, [*FAST, "steps[3].insert.holes=[B2]", "steps[3].insert.depth_mm=5"]
+    )
+    assert [h["id"] for h in run.holes] == ["B2"] and run.outcome.exit_code == 0
+    assert run.report["meta"]["plan"]["holes"] == 1
+
+
+def test_set_errors_name_the_override_not_a_file_line(cli) -> None:
+    res = cli("validate", BLOCK, "--set", "steps[3].insert.dept=5")
+    assert res.code == 2
+    assert (
+        "dpc: error: --set steps[3].insert.dept=5: steps[3] → insert: unknown key 'dept'" in res.err
+    )
+    assert "did you mean 'depth_mm'" in res.err
+
+
+def test_switching_a_plugin_drops_the_old_config(cli) -> None:
+    thesis = recipe("thesis_simulation")
+    res = cli("validate", thesis, "--set", "controller.plugin=deadbeat", "--no-devices")
+    assert res.code == 0, res.err
+    assert "dropped the config of 'pid'" in res.err and "controller deadbeat" in res.out
+    # config keys given on the command line are the user's: kept (and checked)
+    from dpc.recipe.loader import load_recipe
+
+    loaded = load_recipe(thesis, ["controller.config.gain=0.8", "controller.plugin=deadbeat"])
+    assert loaded.configs["controller"].gain == 0.8
+    assert "dropped the config of 'pid' (interval)" in loaded.notes[0]
+
+
+def test_set_file_overlay_is_deep_merged(tmp_path: Path) -> None:
+    from dpc.recipe.loader import load_recipe
+
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text(
+        "tolerance: {position_mm: 0.04}\n"
+        "controller: {plugin: pid}\n"
+        "devices: {tracker: {config: {noise_scale: 0.5}}}\n",
+        encoding="utf-8",
+    )
+    loaded = load_recipe(BLOCK, ["tolerance.orientation_deg=0.03"], set_files=[overlay])
+    r = loaded.recipe
+    assert (r.tolerance.position_mm, r.tolerance.orientation_deg) == (0.04, 0.03)
+    assert r.controller.plugin == "pid" and loaded.configs["tracker"].noise_scale == 0.5
+    assert r.devices.tracker.plugin == "sim"  # merged, not replaced
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tolerance: {position_mm: wide}\n", encoding="utf-8")
+    with pytest.raises(RecipeError, match=r"--set-file .*bad\.yaml: tolerance → position_mm"):
+        load_recipe(BLOCK, set_files=[bad])
+
+
+def test_print_resolved_is_a_recipe_with_everything_filled_in(cli, tmp_path: Path) -> None:
+    import yaml
+
+    res = cli("validate", BLOCK, "--print-resolved", "--set", "steps[3].insert.depth_mm=5")
+    assert res.code == 0, res.err
+    data = yaml.safe_load(res.out)
+    assert data["models"] == {"tool": "tool", "part": "block"}
+    assert data["steps"][3]["insert"]["depth_mm"] == 5
+    assert data["part"]["size"] == [150.0, 100.0, 60.0]
+    assert data["devices"]["robot"]["config"]["itp_s"] == 0.008  # the plugin's defaults
+    again = tmp_path / "resolved.yaml"
+    again.write_text(res.out, encoding="utf-8")
+    assert cli("validate", again, "--no-devices").code == 0  # it loads back
+
+
+def test_report_compares_two_runs_per_hole(cli, tmp_path: Path) -> None:
+    from dpc.report import RunReport
+
+    from test_report import make_result, make_rows
+
+    for name, n in (("a", 20), ("b", 10)):
+        rep = RunReport(tmp_path / name, "job", 1, (0.05, 0.05), plots=False)
+        rep.add_hole(make_result(make_rows(n=n)))
+        rep.finish("completed", 1.0, 2.0)
+    res = cli("report", tmp_path / "a", tmp_path / "b")
+    assert res.code == 0, res.err
+    assert "status A" in res.out and "Δt_tol s" in res.out
+    row = next(line for line in res.out.splitlines() if line.startswith("1 "))
+    assert "inserted" in row and re.search(r" [+-]\d+\.\d\d ", row), row

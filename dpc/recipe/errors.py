@@ -47,6 +47,8 @@ class Source:
     name: str
     lines: dict[Path_, int] = field(default_factory=dict)
     overridden: Sequence[Path_] = ()
+    labels: Sequence[str] = ()
+    """What set each of ``overridden``: ``--set a.b=1`` or ``--set-file x.yaml``."""
 
     def override_index(self, path: Path_) -> int:
         """Index of the last ``--set`` that replaced ``path`` (or a parent), else -1."""
@@ -74,6 +76,7 @@ class Source:
         """An issue at ``path`` of this file (line from the map, or "(from --set)")."""
         path = tuple(path)
         if self.from_set(path):
+            index = self.override_index(path)
             return Issue(
                 self.name,
                 None,
@@ -81,7 +84,8 @@ class Source:
                 message,
                 hint,
                 from_set=True,
-                order=self.override_index(path),
+                order=index,
+                set_label=self.labels[index] if index < len(self.labels) else None,
             )
         return Issue(
             self.name, self.line_of(path), crumb(path) if where is None else where, message, hint
@@ -113,11 +117,13 @@ class Issue:
     column: int | None = None
     from_set: bool = False
     order: int = field(default=0, compare=False)  # sorts "(from --set)" issues as typed
+    set_label: str | None = None
+    """The override that set the value (``--set a.b=1``): the location of the issue."""
 
     @property
     def location(self) -> str:
         if self.from_set:
-            return f"{self.file} {FROM_SET}"
+            return self.set_label or f"{self.file} {FROM_SET}"
         if self.line is None:
             return self.file
         if self.column is None:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -41,7 +41,7 @@ from dpc.recipe.errors import (
     raise_issues,
     show,
 )
-from dpc.recipe.overrides import apply_overrides_tracked
+from dpc.recipe.overrides import apply_layers
 from dpc.recipe.schema import (
     SCHEMA_VERSION,
     InsertParams,
@@ -268,9 +268,31 @@ class LoadedRecipe:
     'steps[i].registrar' for register_part steps that name their registrar."""
     raw: dict[str, Any]
     """The YAML data after ``--set`` overrides, before validation."""
+    notes: list[str] = field(default_factory=list)
+    """What the overrides did that the user should hear (a plugin's config dropped)."""
+    issues: list[Issue] = field(default_factory=list)
+    """With ``load_recipe(..., defer_checks=True)``: the whole-recipe problems
+    (:func:`check_recipe`) not yet raised, for a dry run to report with its own."""
+    source: Source | None = None
+    """Where each key came from (file lines, ``--set``): for issues found later
+    (:mod:`dpc.dryrun`)."""
 
 
 def _check_schema_version(data: dict[str, Any], source: Source) -> None:
+    if "schema_version" not in data and "holes" in data and "steps" not in data:
+        raise RecipeValidationError(
+            [
+                Issue(
+                    source.name,
+                    1,
+                    "",
+                    "this is a part file (a part description: name, size, holes), not a recipe",
+                    "a recipe names it: `part: "
+                    f"{Path(source.name).name}` (relative to the recipe); `dpc schema --markdown` "
+                    "shows a recipe's keys",
+                )
+            ]
+        )
     if "schema_version" not in data:
         raise RecipeValidationError(
             [
@@ -490,13 +512,21 @@ def _plugin_hint(manager: Any, kind: str, name: str) -> str | None:
 
 
 def load_recipe(
-    path: str | Path, overrides: Sequence[str] = (), manager: Any = None
+    path: str | Path,
+    overrides: Sequence[str] = (),
+    manager: Any = None,
+    set_files: Sequence[str | Path] = (),
+    *,
+    defer_checks: bool = False,
 ) -> LoadedRecipe:
     """Load, validate and check a recipe file.
 
     :param path: the recipe YAML file; a part file it names is relative to it.
-    :param overrides: ``path.to.key=value`` strings (``dpc run --set``), applied to the
-        raw data before validation.
+    :param overrides: ``path.to.key=value`` strings (``dpc run --set``; also
+        ``steps[2].insert.depth_mm=5``), applied to the raw data before validation.
+    :param set_files: overlay YAML files (``--set-file``), deep-merged before ``overrides``.
+    :param defer_checks: return the problems of :func:`check_recipe` in
+        ``LoadedRecipe.issues`` instead of raising them (``dpc validate`` adds its own).
     :param manager: the plugin manager that resolves device and controller names
         (default :func:`dpc.manager.get_manager`).
     :raises RecipeError: with every problem found, as breadcrumb lines.
@@ -505,8 +535,9 @@ def load_recipe(
     doc = read_yaml(path)
     data = _top_mapping(doc, "recipe")
     _check_schema_version(data, doc.source)
-    data, set_paths = apply_overrides_tracked(data, list(overrides))
-    source = Source(doc.source.name, doc.source.lines, set_paths)
+    applied = apply_layers(data, list(set_files), list(overrides))
+    data = applied.data
+    source = Source(doc.source.name, doc.source.lines, applied.paths, applied.labels)
 
     part, part_issues = _resolve_part(data, source, path)
     validated = dict(data)
@@ -520,8 +551,19 @@ def load_recipe(
     raise_issues(issues + plugin_issues + part_issues)
     assert recipe is not None and part is not None
 
-    raise_issues(check_recipe(recipe, part, source))
-    return LoadedRecipe(recipe=recipe, path=path, part=part, configs=configs, raw=data)
+    whole = check_recipe(recipe, part, source)
+    if not defer_checks:
+        raise_issues(whole)
+    return LoadedRecipe(
+        recipe=recipe,
+        path=path,
+        part=part,
+        configs=configs,
+        raw=data,
+        source=source,
+        notes=applied.notes,
+        issues=whole,
+    )
 
 
 # --- whole-recipe checks -------------------------------------------------------------------
@@ -530,7 +572,100 @@ _NEEDS_HOLES = (ProbeHolesParams, TeachApproachParams, InsertParams, RegisterPar
 
 
 def check_recipe(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
-    """Checks that need the whole recipe (its steps in order, and the part)."""
+    """Checks that need the whole recipe (its steps in order, and the part): the
+    order of the steps, hole ids, the pin against each hole it goes into, the
+    insertion depth against the hole depth, one standoff per hole, the tolerance
+    inside the safety envelope."""
+    issues = _check_steps(recipe, part, source)
+    issues.extend(_check_fit(recipe, part, source))
+    issues.extend(_check_envelope(recipe, source))
+    return issues
+
+
+def _check_fit(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
+    """Pin against hole (diameter, depth), and one standoff per hole."""
+    issues: list[Issue] = []
+    ids = part.hole_ids()
+    standoff: dict[str, tuple[float, Path_]] = {}
+    for i, step in enumerate(recipe.steps):
+        kind, params = step_kind(step), step_params(step)
+        selected = ids if getattr(params, "holes", "all") == "all" else list(params.holes)  # type: ignore[attr-defined]
+        selected = [h for h in selected if h in ids]
+        if kind in ("teach_approach", "probe_holes", "register_part"):
+            value = float(params.standoff_mm)  # type: ignore[attr-defined]
+            for h in selected:
+                first = standoff.get(h)
+                if first is not None and abs(first[0] - value) > 1e-9:
+                    issues.append(
+                        source.issue(
+                            ("steps", i, kind, "standoff_mm"),
+                            f"hole {h} gets standoff {value:g} mm here but {first[0]:g} mm in "
+                            f"{crumb(first[1])}: the insertion would travel the wrong distance",
+                            "give every step that targets a hole the same standoff_mm",
+                        )
+                    )
+                elif first is None:
+                    standoff[h] = (value, ("steps", i, kind))
+        if kind != "insert":
+            continue
+        assert isinstance(params, InsertParams)
+        at: Path_ = ("steps", i, "insert")
+        too_wide = [h for h in selected if params.pin_diameter_mm >= part.hole(h).diameter]
+        if too_wide:
+            sizes = ", ".join(f"{h} ⌀{part.hole(h).diameter:g} mm" for h in too_wide)
+            clearance = min((part.hole(h).diameter - params.pin_diameter_mm) / 2 for h in too_wide)
+            issues.append(
+                source.issue(
+                    (*at, "pin_diameter_mm"),
+                    f"the pin (⌀{params.pin_diameter_mm:g} mm) does not fit hole {sizes} of part "
+                    f"{part.name!r}: radial clearance {clearance:.3f} mm",
+                    "pin_diameter_mm must be smaller than the hole diameter (the thesis: a "
+                    "15.24 mm pin in a 15.748 mm hole); check both are in mm",
+                )
+            )
+        too_deep = [h for h in selected if params.depth_mm > part.hole(h).depth]
+        if too_deep:
+            depths = ", ".join(f"{h} {part.hole(h).depth:g} mm deep" for h in too_deep)
+            issues.append(
+                source.issue(
+                    (*at, "depth_mm"),
+                    f"insertion depth {params.depth_mm:g} mm is deeper than hole {depths}: the "
+                    "pin would hit the bottom",
+                    "make depth_mm at most the hole's depth (part description: holes[].depth)",
+                )
+            )
+    return issues
+
+
+def _check_envelope(recipe: Recipe, source: Source) -> list[Issue]:
+    """The tolerance inside the safety envelope: a band at least as wide as the
+    largest allowed step or total correction can never be reached by correcting."""
+    issues: list[Issue] = []
+    tol, safety = recipe.tolerance, recipe.safety
+    said: set[str] = set()
+    for tol_key, tol_value, limit_key, limit, unit in (
+        ("position_mm", tol.position_mm, "max_step_mm", safety.max_step_mm, "mm"),
+        ("position_mm", tol.position_mm, "max_total_mm", safety.max_total_mm, "mm"),
+        ("orientation_deg", tol.orientation_deg, "max_step_deg", safety.max_step_deg, "deg"),
+        ("orientation_deg", tol.orientation_deg, "max_total_deg", safety.max_total_deg, "deg"),
+    ):
+        if tol_value >= limit and tol_key not in said:
+            said.add(tol_key)
+            issues.append(
+                source.issue(
+                    ("tolerance", tol_key),
+                    f"±{tol_value:g} {unit} is not inside the safety envelope "
+                    f"(safety.{limit_key} {limit:g} {unit})",
+                    "the tolerance is the band the tool must reach (thesis: ±0.05 mm / ±0.05°); "
+                    "the envelope bounds the corrections (mm, deg)",
+                )
+            )
+    return issues
+
+
+def _check_steps(recipe: Recipe, part: PartSpec, source: Source) -> list[Issue]:
+    """The order of the steps: user frame before use, targets before inserts, holes
+    that exist, tracked part where needed."""
     issues: list[Issue] = []
     ids = part.hole_ids()
     uframe_known = recipe.uframe is not None
@@ -646,15 +781,92 @@ def _check_hole_ids(
 # --- JSON Schema -------------------------------------------------------------------------------
 
 
-def recipe_json_schema() -> dict[str, Any]:
-    """The JSON Schema of recipes (for editors and ``dpc schema``). Plugin configs are
-    free-form objects here: their schemas come from the plugins."""
+def recipe_json_schema(manager: Any = None, plugins: bool = False) -> dict[str, Any]:
+    """The JSON Schema of recipes (for editors and ``dpc schema``).
+
+    ``plugins``: every ``{plugin, config}`` slot (devices, controllers, registrars,
+    and plugin references inside plugin configs) becomes one alternative per
+    installed plugin of that kind — ``plugin`` fixed to its name, ``config`` that
+    plugin's own schema — so an editor completes and checks plugin options. Without,
+    plugin configs are free-form objects."""
     schema = Recipe.model_json_schema()
-    return {
+    out = {
         "$schema": JSON_SCHEMA_DIALECT,
         "title": f"dpc recipe (schema version {SCHEMA_VERSION})",
         **{k: v for k, v in schema.items() if k != "title"},
     }
+    if plugins:
+        _add_plugin_schemas(out, manager)
+    return out
+
+
+_SLOTS = (
+    (("Devices", "tracker"), "tracker"),
+    (("Devices", "robot"), "robot"),
+    (("Recipe", "controller"), "controller"),
+    (("ServoParams", "controller"), "controller"),
+    (("RegisterPartParams", "registrar"), "registrar"),
+)
+
+
+def _add_plugin_schemas(schema: dict[str, Any], manager: Any) -> None:
+    """Replace the free-form plugin slots of ``schema`` by per-plugin alternatives."""
+    from dpc.manager import KINDS, get_manager
+
+    manager = manager or get_manager()
+    defs = schema.setdefault("$defs", {})
+    for kind in KINDS:
+        variants = []
+        for name, reg in sorted(manager.types(kind).items()):
+            prefix = f"{kind}_{name}__"
+            sub = reg.type.config.model_json_schema(ref_template="#/$defs/" + prefix + "{model}")
+            for key, value in sub.pop("$defs", {}).items():
+                defs[prefix + key] = value
+            defs[prefix + "config"] = sub
+            variants.append(
+                {
+                    "type": "object",
+                    "title": f"{kind} {name}",
+                    "description": reg.type.description,
+                    "properties": {
+                        "plugin": {"const": name, "description": f"{kind} plugin {name!r}"},
+                        "config": {
+                            "anyOf": [{"$ref": f"#/$defs/{prefix}config"}, {"type": "null"}]
+                        },
+                    },
+                    "required": ["plugin"],
+                    "additionalProperties": False,
+                }
+            )
+        defs[f"PluginRef_{kind}"] = {
+            "description": f"a {kind} plugin (`dpc plugins`) and its config",
+            "oneOf": variants or [{"$ref": "#/$defs/PluginRef"}],
+        }
+    root = {"Recipe": schema}
+    for (model, prop), kind in _SLOTS:
+        owner = root.get(model) or defs.get(model)
+        if owner is None or prop not in owner.get("properties", {}):
+            continue
+        _retarget(owner["properties"], prop, kind)
+    for value in list(defs.values()):  # plugin refs inside plugin configs
+        for prop, spec in (value.get("properties") or {}).items():
+            kind = spec.get("plugin_kind") if isinstance(spec, dict) else None
+            if isinstance(kind, str) and kind in KINDS:
+                _retarget(value["properties"], prop, kind)
+
+
+def _retarget(properties: dict[str, Any], prop: str, kind: str) -> None:
+    """Point ``properties[prop]`` (a ``PluginRef``, or one or null) at the kind's union."""
+    spec = properties[prop]
+    target = {"$ref": f"#/$defs/PluginRef_{kind}"}
+    if "anyOf" in spec:
+        spec["anyOf"] = [
+            target if isinstance(o, dict) and "$ref" in o else o for o in spec["anyOf"]
+        ]
+    else:
+        spec.pop("$ref", None)
+        spec.pop("allOf", None)
+        spec.update(target)
 
 
 __all__ = [

@@ -21,7 +21,9 @@ ORIENTATION_AXES = ("w", "p", "r")
 
 
 class ReportError(DpcError):
-    """A run report is missing, unreadable or malformed."""
+    """A run report is missing, unreadable or malformed: invalid input (exit 2)."""
+
+    exit_code = 2
 
 
 def load_report(out_dir: Path | str) -> dict[str, Any]:

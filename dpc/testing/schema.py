@@ -255,6 +255,19 @@ def _check_bad_configs(
     ck.ok("config.errors")
 
 
+def _entry_point_name(module: ModuleType | object) -> str:
+    """The name ``DPC_DISABLED_PLUGINS`` takes for ``module``: the name of the ``dpc``
+    entry point that loads it if one does, else its top-level package (the
+    scaffold's convention: entry point ``acme = "acme.plugin"``)."""
+    from importlib.metadata import entry_points
+
+    module_name = getattr(module, "__name__", type(module).__name__)
+    for ep in entry_points(group="dpc"):
+        if ep.value.split(":")[0] == module_name:
+            return ep.name
+    return module_name.split(".")[0]
+
+
 def check_plugin_module(module: ModuleType | object, name: str | None = None) -> ConformanceReport:
     """Check a plugin module as the plugin manager loads it (rule ``plugin.loads``):
     every ``dpc_*`` function is a known hook marked with ``@hookimpl``, the
@@ -264,7 +277,7 @@ def check_plugin_module(module: ModuleType | object, name: str | None = None) ->
     built: use the ``check_<kind>_type`` functions with a config and context for that."""
     from dpc.manager import KINDS, PluginManager, Provider
 
-    plugin = name or getattr(module, "__name__", type(module).__name__)
+    plugin = name or _entry_point_name(module)
     ck = _Checker(f"plugin {plugin!r}")
     manager = PluginManager()
     try:

@@ -42,7 +42,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from dpc.devices import Controller, DeviceContext, LearnKey, Recall
+from dpc.devices import Controller, DeviceContext, LearnedEntry, LearnedView, LearnKey, Recall
 from dpc.errors import ConfigError
 from dpc.recipe.schema import PluginRef
 from dpc.records import Correction, PoseError
@@ -150,15 +150,20 @@ class LearnedController:
         config: LearnedConfig,
         inner: Controller,
         path: Path | None,
+        *,
+        fresh: bool = False,
     ) -> None:
         self.config = config
         self.inner = inner
         self.path = path
+        self.fresh = fresh and path is not None
+        """``dpc run --fresh``: the file is neither read nor written this run."""
         self._notes: list[str] = []
         self._rejected: set[str] = set()
-        self._writable = path is not None
+        self._writable = path is not None and not self.fresh
         self.entries: dict[str, dict[str, Any]] = {}
-        if path is not None:
+        self._problem: str | None = None
+        if path is not None and not self.fresh:
             got = store.load(path)
             if got.problem:
                 if config.required:
@@ -167,6 +172,7 @@ class LearnedController:
                         hint="fix or remove the file, or set required: false to run without it",
                     )
                 self._writable = False
+                self._problem = got.problem
                 self._notes.append(
                     f"learned poses not used: {got.problem}; this run learns in memory only "
                     "and the file is left as it is"
@@ -187,6 +193,43 @@ class LearnedController:
     def notes(self) -> list[str]:
         out, self._notes = self._notes, []
         return out
+
+    # -- LearnedPreview ---------------------------------------------------------------
+
+    def preview(self, tool: str, part: str, holes: list[str]) -> LearnedView:
+        """The entries stored for ``tool`` and ``part`` (``name@digest``) by hole, and
+        what else the file holds that cannot apply to this recipe."""
+        source = None if self.path is None else str(self.path)
+        if self.fresh:
+            return LearnedView(ignored="--fresh: learned in memory only", source=source)
+        entries: dict[str, LearnedEntry] = {}
+        other: list[str] = []
+        part_name = part.split("@", 1)[0]
+        stale, foreign = set(), set()
+        for entry in self.entries.values():
+            if entry["tool"] != tool or entry["part"].split("@", 1)[0] != part_name:
+                foreign.add(f"{entry['part'].split('@', 1)[0]}/{entry['hole']}")
+                continue
+            if entry["part"] != part:
+                stale.add(entry["hole"])
+                continue
+            if entry["hole"] not in holes:
+                continue
+            corr = Correction(*entry["correction"])
+            entries[entry["hole"]] = LearnedEntry(
+                correction_mm=corr.position_mm,
+                correction_deg=corr.orientation_deg,
+                updates=int(entry.get("updates", 1)),
+                updated_at=entry.get("updated_at"),
+            )
+        if stale:
+            other.append(
+                f"entries for hole(s) {', '.join(sorted(stale))} were learned on another version "
+                f"of part {part_name!r} (its description changed): not used"
+            )
+        if foreign:
+            other.append(f"{len(foreign)} entr(y/ies) for other tools or parts: not used here")
+        return LearnedView(entries, other, self._problem, None, source)
 
     def _mismatch(self, key: LearnKey, entry: dict[str, Any], nominal: np.ndarray) -> str | None:
         c = self.config
@@ -308,4 +351,4 @@ def make_learned(config: LearnedConfig, context: DeviceContext) -> LearnedContro
         path = Path(config.file).expanduser()
         if not path.is_absolute() and context.base_dir is not None:
             path = context.base_dir / path
-    return LearnedController(config, inner, path)
+    return LearnedController(config, inner, path, fresh=bool(getattr(context, "fresh", False)))

@@ -30,7 +30,8 @@ def _make_robot(config: FanucDpmConfig, context: Any) -> Any:
             "robot fanuc_dpm talks to a controller in real time: the recipe needs `clock: real`",
             hint="set `clock: real` (or use the `sim` robot in simulated time)",
         )
-    if config.emulator is None:
+    if config.emulator is None or getattr(context, "check", False):
+        # a dry run (dpc validate) builds the client only: nothing listens, nothing moves
         return FanucDpmRobot(config, context.clock, log=context.log)
     from .emulator import start_in_process
 

@@ -56,12 +56,25 @@ def dpc_cli_commands(subparsers) -> None:
     fk = subparsers.add_parser(
         "fk", help="nominal Fanuc M-20iA flange pose for joint angles J1..J6 (deg)"
     )
-    fk.add_argument("joints", type=float, nargs=6, metavar="J")
+    fk.add_argument(
+        "joints",
+        type=float,
+        nargs="*",
+        metavar="J",
+        help="the six joint angles J1 J2 J3 J4 J5 J6 (deg), e.g. 0 0 0 0 -90 0",
+    )
     fk.set_defaults(handler=_cmd_fk)
 
 
 def _cmd_fk(args: argparse.Namespace) -> int:
+    from dpc.errors import ConfigError
     from dpc.spatial import xyzwpr_from_pose
+
+    if len(args.joints) != 6:
+        raise ConfigError(
+            f"dpc fk takes the six joint angles J1..J6 (deg), got {len(args.joints)}",
+            hint="e.g. dpc fk 0 0 0 0 -90 0",
+        )
 
     from .kinematics import m20ia_flange_pose
 

@@ -40,4 +40,4 @@ steps:
       point: [150, 150, 250]
       orientations: [[180, 0, 0], [160, 0, 0], [180, 20, 0]]
   - teach_approach: {holes: [H1, H2, H3, H4], standoff_mm: 5}
-  - insert: {holes: all, depth_mm: 20, control: pose}
+  - insert: {holes: all, depth_mm: 20, control: pose, pin_diameter_mm: 10}   # fits the 12 mm H4

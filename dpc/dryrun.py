@@ -1,0 +1,148 @@
+"""``dpc validate`` as a dry run: after the recipe loaded (schema, part, plugin
+configs, step order, pin against hole, envelope — :func:`dpc.recipe.loader.load_recipe`),
+build the devices in check mode (:attr:`dpc.devices.DeviceContext.check`: no
+connection, no emulator, nothing moves) and ask them what they can tell:
+
+- a tracker that knows its models (:class:`dpc.devices.ModelCatalog`) must see the
+  recipe's ``models.tool`` and ``models.part``;
+- a controller that keeps learned poses (:class:`dpc.devices.LearnedPreview`) says
+  which of the recipe's holes have a learned start, and what in its file does not
+  belong to this recipe;
+- the learned corrections must fit the safety envelope (``safety.max_total_mm`` /
+  ``max_total_deg``): a learned start beyond it would be refused at run time.
+
+Every problem is collected (:attr:`DryRun.issues`, with file, line and key path)
+and raised together; notes and warnings are returned for the caller to print.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from dpc.devices import LearnedPreview, ModelCatalog
+from dpc.errors import DpcError
+from dpc.recipe.errors import Issue, Source, raise_issues
+from dpc.recipe.loader import LoadedRecipe
+
+
+@dataclass
+class DryRun:
+    """What a dry run found: ``issues`` (problems: exit 2), ``notes`` (what the
+    devices said they see) and ``warnings`` (odd but allowed)."""
+
+    issues: list[Issue] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def dry_run(loaded: LoadedRecipe, manager=None, *, fresh: bool = False) -> DryRun:
+    """Build the devices of ``loaded`` in check mode and check them against the
+    recipe; raise :class:`dpc.recipe.errors.RecipeValidationError` with every
+    problem, else return the notes and warnings."""
+    from dpc.job import Job
+
+    result = DryRun(issues=list(loaded.issues))
+    source = loaded.source or Source(str(loaded.path))
+    recipe = loaded.recipe
+    with tempfile.TemporaryDirectory(prefix="dpc-validate-") as tmp:
+        job = Job(loaded, Path(tmp), manager=manager, plots=False, fresh=fresh, check=True)
+        try:
+            job._build_devices(connect=False)
+        except DpcError as exc:
+            result.issues.append(
+                source.issue(("devices",), f"the devices cannot be built: {exc.message}", exc.hint)
+            )
+        try:
+            _check_models(job, source, result)
+            _check_learned(job, source, result)
+        finally:
+            job._close_devices()
+    if recipe.models.part is not None and recipe.models.part != loaded.part.name:
+        result.notes.append(
+            f"the part {loaded.part.name!r} is tracked as model {recipe.models.part!r} (models.part)"
+        )
+    raise_issues(result.issues)
+    return result
+
+
+def _check_models(job, source: Source, result: DryRun) -> None:
+    tracker = job.tracker
+    if tracker is None:
+        return
+    name = job.recipe.devices.tracker.plugin
+    if not isinstance(tracker, ModelCatalog):
+        result.notes.append(f"tracker {name!r} learns its models from the stream (not checked)")
+        return
+    try:
+        seen = [str(m) for m in tracker.models()]
+    except Exception as exc:  # a plugin's capability that breaks is its bug: say whose
+        result.warnings.append(f"tracker {name!r}: models() failed: {type(exc).__name__}: {exc}")
+        return
+    result.notes.append(f"tracker {name!r} sees models: {', '.join(seen) or 'none'}")
+    models = job.recipe.models
+    for key, wanted in (("tool", models.tool), ("part", models.part)):
+        if wanted is not None and wanted not in seen:
+            result.issues.append(
+                source.issue(
+                    ("models", key),
+                    f"model {wanted!r} is not among the models tracker {name!r} sees "
+                    f"({', '.join(seen) or 'none'})",
+                    "name the model the same in the recipe and the tracker: leave the tracker's "
+                    "model names out of its config (it takes the recipe's), or set models."
+                    f"{key} to one it sees",
+                )
+            )
+
+
+def learned_preview(job) -> tuple[list[str], list[str]]:
+    """What a learned-pose controller of ``job`` holds for the recipe's holes, said
+    before a run starts: (lines to print, problems). A learned correction outside
+    the safety envelope is a problem (it would be refused at run time)."""
+    controller = job.controller
+    if not isinstance(controller, LearnedPreview):
+        return [], []
+    holes = job.plan()["holes_per_round"]
+    try:
+        view = controller.preview(
+            job.recipe.models.tool, f"{job.part.name}@{job.part.digest()}", holes
+        )
+    except Exception as exc:  # a plugin's capability that breaks must not stop the run
+        return [f"learned poses: preview failed: {type(exc).__name__}: {exc}"], []
+    lines, problems = [], []
+    safety = job.recipe.safety
+    where = view.source or "memory"
+    if view.ignored:
+        lines.append(f"{where}: ignored for this run ({view.ignored})")
+        return lines, problems
+    if view.problem:
+        lines.append(f"{where}: not used: {view.problem}")
+    usable = {h: e for h, e in view.entries.items() if h in holes}
+    if usable:
+        lines.append(
+            f"{where}: round 1 starts {len(usable)}/{len(holes)} hole(s) from learned poses "
+            f"({', '.join(usable)}); `dpc run --fresh` ignores them for one run"
+        )
+    elif not view.problem:
+        lines.append(f"{where}: no learned pose for these holes yet: round 1 starts nominal")
+    for hole, e in usable.items():
+        if e.correction_mm > safety.max_total_mm or e.correction_deg > safety.max_total_deg:
+            problems.append(
+                f"hole {hole}: the learned correction {e.correction_mm:.3f} mm / "
+                f"{e.correction_deg:.3f}° exceeds the safety envelope (max_total_mm "
+                f"{safety.max_total_mm:g} / max_total_deg {safety.max_total_deg:g})"
+            )
+    lines.extend(view.other)
+    return lines, problems
+
+
+def _check_learned(job, source: Source, result: DryRun) -> None:
+    lines, problems = learned_preview(job)
+    result.notes.extend(f"learned poses: {line}" for line in lines)
+    result.issues.extend(
+        source.issue(
+            ("controller", "config"), f"learned poses: {p}", "clear it: dpc learned clear FILE"
+        )
+        for p in problems
+    )
