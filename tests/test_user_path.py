@@ -204,9 +204,9 @@ def test_print_resolved_is_a_recipe_with_everything_filled_in(cli, tmp_path: Pat
 
 
 def test_report_compares_two_runs_per_hole(cli, tmp_path: Path) -> None:
-    from dpc.report import RunReport
-
     from test_report import make_result, make_rows
+
+    from dpc.report import RunReport
 
     for name, n in (("a", 20), ("b", 10)):
         rep = RunReport(tmp_path / name, "job", 1, (0.05, 0.05), plots=False)
