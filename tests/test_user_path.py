@@ -217,3 +217,38 @@ def test_report_compares_two_runs_per_hole(cli, tmp_path: Path) -> None:
     assert "status A" in res.out and "Δt_tol s" in res.out
     row = next(line for line in res.out.splitlines() if line.startswith("1 "))
     assert "inserted" in row and re.search(r" [+-]\d+\.\d\d ", row), row
+
+
+# --- 4. learned state is visible -------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_learned_poses_are_said_before_the_run_and_fresh_ignores_them(cli, tmp_path: Path) -> None:
+    learned = tmp_path / "learned.json"
+    sets = [
+        "rounds=1",
+        "steps[2].teach_approach.holes=[H1]",
+        "steps[3].insert.holes=[H1]",
+        f"controller.config.file={learned}",
+    ]
+    args = [a for s in sets for a in ("--set", s)]
+    learned_recipe = recipe("moving_cube_learned")
+    first = cli("run", learned_recipe, *args, "--out", tmp_path / "1", "--no-plots")
+    assert first.code == 0, first.err
+    assert "no learned pose for these holes yet: round 1 starts nominal" in first.err
+    assert learned.exists()
+    second = cli("run", learned_recipe, *args, "--out", tmp_path / "2", "--no-plots")
+    assert second.code == 0, second.err
+    assert "round 1 starts 1/1 hole(s) from learned poses (H1)" in second.err
+    assert "--fresh" in second.err  # the way out is named
+    summary = format_summary(load_report(tmp_path / "2"))
+    assert "learned poses (before the run)" in summary and "learned starts 1/1" in summary
+    before = learned.read_bytes()
+    fresh = cli("run", learned_recipe, *args, "--out", tmp_path / "3", "--no-plots", "--fresh")
+    assert fresh.code == 0, fresh.err
+    assert "ignored for this run (--fresh" in fresh.err
+    assert learned.read_bytes() == before  # neither read nor written
+    r1, r3 = load_report(tmp_path / "1"), load_report(tmp_path / "3")
+    h1, h3 = r1["rounds"][0]["holes"][0], r3["rounds"][0]["holes"][0]
+    assert h1["learned"]["start"] == h3["learned"]["start"] == "nominal"
+    assert h1["time_to_tolerance_s"] == pytest.approx(h3["time_to_tolerance_s"], abs=1e-9)
