@@ -176,6 +176,8 @@ def _f(text: str) -> float:
 def _read_log(path: Path) -> dict[tuple[int, str], dict[str, Any]]:
     """Per (round, hole): times, measured and true errors of the cycles that have
     an estimate, and the time of the 'converged' row."""
+    from dpc.report.writer import log_column
+
     out: dict[tuple[int, str], dict[str, Any]] = {}
     with open(path, newline="", encoding="utf-8") as f:
         for row in csv.DictReader(f):
@@ -193,11 +195,11 @@ def _read_log(path: Path) -> dict[tuple[int, str], dict[str, Any]]:
             )
             if row["state"] == "hold":
                 d["holds"] += 1
-            if row["err_x"] == "":
+            if row[log_column("err", "x")] == "":
                 continue
             d["t"].append(_f(row["t_s"]))
-            d["meas"].append([_f(row[f"err_{a}"]) for a in AXES])
-            d["true"].append([_f(row[f"true_{a}"]) for a in AXES])
+            d["meas"].append([_f(row[log_column("err", a)]) for a in AXES])
+            d["true"].append([_f(row[log_column("true", a)]) for a in AXES])
             if row["state"] == "converged" and d["converged_t"] is None:
                 d["converged_t"] = _f(row["t_s"])
                 d["converged_samples"] = int(row["samples"]) if row["samples"] else None

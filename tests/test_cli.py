@@ -28,6 +28,7 @@ from conftest import (
 )
 
 from dpc.report import LOG_COLUMNS, load_report
+from dpc.report.writer import log_column
 
 MOVING = recipe("moving_cube_pose")
 RECIPES = ["moving_cube_pose", "fixed_cube_position", "thesis_simulation"]
@@ -226,9 +227,11 @@ def test_correction_beyond_max_step_aborts(cli, tmp_path: Path) -> None:
     run = read_run(out)
     assert [r["state"] for r in run.log] == ["aborted"]
     (row,) = run.log
-    assert all(row[f"corr_{a}"] == "" for a in "xyzwpr")
+    assert all(row[log_column("corr", a)] == "" for a in "xyzwpr")
     for a in "xyzwpr":
-        assert float(row[f"err_{a}"]) == pytest.approx(h1["final_error_measured"][a], abs=1e-6)
+        assert float(row[log_column("err", a)]) == pytest.approx(
+            h1["final_error_measured"][a], abs=1e-6
+        )
     assert max_abs(h1["final_error_measured"], "xyz") > 0.5
 
 
@@ -259,10 +262,10 @@ def test_nan_frames_converge_without_sending_nan(cli, tmp_path: Path) -> None:
     assert res.code == 0, res.err
     run = read_run(out)
     assert any(r["state"] == "hold" for r in run.log)
-    sent = [r for r in run.log if r["corr_x"] != ""]
+    sent = [r for r in run.log if r["corr_x_mm"] != ""]
     assert sent
     for r in sent:
-        assert all(r[f"corr_{a}"] not in ("", "nan", "inf", "-inf") for a in "xyzwpr"), r
+        assert all(r[log_column("corr", a)] not in ("", "nan", "inf", "-inf") for a in "xyzwpr"), r
     assert max_abs(run.hole("H1")["final_error_true"], "xyz") <= TOL_MM
 
 

@@ -27,6 +27,7 @@ from dpc.job import Job
 from dpc.manager import PluginManager, Provider
 from dpc.plugin import hookimpl
 from dpc.recipe.loader import load_recipe
+from dpc.report.writer import log_column
 from dpc.spatial import invert, pose_from_xyzwpr, xyzwpr_from_pose
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -192,7 +193,7 @@ def test_fault_mid_correction_stops_the_client_and_the_step(tmp_path, kind, reas
     # the log up to then is intact: the correction before the fault, nothing after
     rows = read_log(out)
     assert [r["state"] for r in rows] == ["correct"]
-    assert all(np.isfinite(float(rows[0][f"corr_{a}"])) for a in "xyzwpr")
+    assert all(np.isfinite(float(rows[0][log_column("corr", a)])) for a in "xyzwpr")
     # the client sent nothing after the faulty exchange began, and never reconnected
     robot = job.robot
     emu = robot.emulator

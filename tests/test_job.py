@@ -38,18 +38,21 @@ from dpc.manager import PluginManager, Provider
 from dpc.plugin import hookimpl
 from dpc.recipe.loader import load_recipe
 from dpc.report import LOG_COLUMNS, HoleResult, load_report
+from dpc.report.writer import log_column
 
 HOLES = ["H1", "H2", "H3", "H4"]
 
 
 def _finite(row: dict[str, str], prefix: str) -> bool:
     return all(
-        row[f"{prefix}{a}"] != "" and math.isfinite(float(row[f"{prefix}{a}"])) for a in AXES
+        row[log_column(prefix.rstrip("_"), a)] != ""
+        and math.isfinite(float(row[log_column(prefix.rstrip("_"), a)]))
+        for a in AXES
     )
 
 
 def _sent(row: dict[str, str]) -> bool:
-    return any(row[f"corr_{a}"] != "" for a in AXES)
+    return any(row[log_column("corr", a)] != "" for a in AXES)
 
 
 def _manager(*plugins: tuple[object, str]) -> PluginManager:
@@ -99,7 +102,9 @@ def test_moving_cube_pose_inserts_every_hole(job_cache) -> None:
                 assert _finite(r, "err_") and _finite(r, "true_")
             if r["state"] == "correct":
                 assert _finite(r, "corr_")
-        assert float(rows[-1]["err_x"]) == pytest.approx(h["final_error_measured"]["x"], abs=1e-6)
+        assert float(rows[-1]["err_x_mm"]) == pytest.approx(
+            h["final_error_measured"]["x"], abs=1e-6
+        )
         assert max_abs(h["final_error_measured"], POSITION) <= TOL_MM
         assert max_abs(h["final_error_measured"], ORIENTATION) <= TOL_DEG
         assert h["insertion"]["clear"] is True
@@ -124,8 +129,8 @@ def test_fixed_cube_position_corrects_position_only(job_cache) -> None:
         assert max_abs(h["initial_error_measured"], POSITION) > TOL_MM  # there was work to do
         sent = [r for r in run.rows(h["id"]) if _sent(r)]
         assert sent, f"{h['id']}: no correction sent"
-        assert all(float(r[f"corr_{a}"]) == 0.0 for r in sent for a in ORIENTATION)
-        assert any(float(r[f"corr_{a}"]) != 0.0 for r in sent for a in POSITION)
+        assert all(float(r[log_column("corr", a)]) == 0.0 for r in sent for a in ORIENTATION)
+        assert any(float(r[log_column("corr", a)]) != 0.0 for r in sent for a in POSITION)
 
 
 @pytest.mark.slow
@@ -321,7 +326,7 @@ def test_accumulated_correction_beyond_the_envelope_keeps_earlier_rows(
     every row logged before it is in log.csv, identical to the unlimited run."""
     pid = ["controller.plugin=pid", *ONE_HOLE]  # the PID corrects in many small steps
     base = [r for r in job_cache("moving_cube_pose", *pid).rows("H1") if _sent(r)]
-    acc = np.cumsum([[float(r[f"corr_{a}"]) for a in POSITION] for r in base], axis=0)
+    acc = np.cumsum([[float(r[log_column("corr", a)]) for a in POSITION] for r in base], axis=0)
     norms = np.linalg.norm(acc, axis=1)
     j = next((j for j in range(1, len(norms)) if norms[j] > norms[:j].max() + 0.01), None)
     assert j is not None, f"the accumulated correction never grows: {norms}"
@@ -333,7 +338,7 @@ def test_accumulated_correction_beyond_the_envelope_keeps_earlier_rows(
     assert [r for r in rows if _sent(r)] == base[:j]
     h1 = run.hole("H1")
     assert h1["status"] == "aborted" and "max_total_mm" in h1["reason"]
-    assert h1["final_error_measured"]["x"] == pytest.approx(float(rows[-1]["err_x"]), abs=1e-6)
+    assert h1["final_error_measured"]["x"] == pytest.approx(float(rows[-1]["err_x_mm"]), abs=1e-6)
 
 
 @pytest.mark.slow

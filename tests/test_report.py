@@ -169,9 +169,9 @@ def test_csv_written_row_by_row(tmp_path):
             data = list(csv.DictReader(f))
         assert len(data) == k + 1
     assert data[0]["state"] == "measure"
-    assert data[0]["true_x"] == "" and data[0]["corr_x"] == ""  # None → empty cell
-    assert float(data[1]["err_x"]) == pytest.approx(rows[1].error_measured.x)
-    assert float(data[1]["corr_r"]) == pytest.approx(rows[1].correction.r)
+    assert data[0]["true_x_mm"] == "" and data[0]["corr_x_mm"] == ""  # None → empty cell
+    assert float(data[1]["err_x_mm"]) == pytest.approx(rows[1].error_measured.x)
+    assert float(data[1]["corr_r_deg"]) == pytest.approx(rows[1].correction.r)
     assert data[2]["hole"] == "H1" and data[2]["samples"] == "10"
     rep.close()
     rep.close()  # idempotent
@@ -284,9 +284,42 @@ def test_plot_hole_pose_and_position_only(tmp_path):
     assert p2.name == "round2_holeH_3.png"
     from matplotlib.image import imread
 
-    assert imread(p1).shape[:2] == (700, 1000) == imread(p2).shape[:2]
+    assert imread(p1).shape[:2] == (800, 1400) == imread(p2).shape[:2]
     with pytest.raises(ValueError):
         plot_hole([], tmp_path / "b.png", "empty", TOL)
+
+
+def test_plot_panels_share_the_run_scale_and_zoom_on_the_band(tmp_path):
+    """The overview panels of every hole use the run's scale (comparable); the zoom
+    panel is ±4 tolerances; corrections, the insertion and samples are drawn."""
+    from dpc.report.plots import ZOOM_TOLERANCES, plot_scale
+
+    big, small = make_rows(e0=(5.0, 0, 0, 1.0, 0, 0)), make_rows(hole="H2")
+    scale = plot_scale({"H1": big, "H2": small}, [2.0])
+    assert scale.t_max_s == 2.0 and scale.position_mm == pytest.approx(5.001, abs=1e-3)
+    captured = {}
+    import matplotlib.figure
+
+    real_savefig = matplotlib.figure.Figure.savefig
+
+    def spy(fig, *a, **kw):
+        captured["axes"] = fig.axes
+        return real_savefig(fig, *a, **kw)
+
+    matplotlib.figure.Figure.savefig = spy
+    try:
+        plot_hole(
+            small, tmp_path / "h2.png", "H2", TOL, 0.5, insertion_window_s=(1.0, 1.5), scale=scale
+        )
+    finally:
+        matplotlib.figure.Figure.savefig = real_savefig
+    axes = [a for a in captured["axes"] if a.get_title()]
+    overview, zoom = axes[0], axes[1]
+    assert overview.get_ylim()[1] >= 5.0  # the big hole's scale, not its own 2 mm
+    assert zoom.get_ylim() == pytest.approx((-ZOOM_TOLERANCES * TOL[0], ZOOM_TOLERANCES * TOL[0]))
+    assert overview.get_xlim()[1] >= 2.0
+    line = next(ln for ln in overview.get_lines() if ln.get_marker() == "o")
+    assert len(line.get_xdata()) == len(small)  # a marker at every sample
 
 
 # --------------------------------------------------------------------- summary

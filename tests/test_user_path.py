@@ -252,3 +252,33 @@ def test_learned_poses_are_said_before_the_run_and_fresh_ignores_them(cli, tmp_p
     h1, h3 = r1["rounds"][0]["holes"][0], r3["rounds"][0]["holes"][0]
     assert h1["learned"]["start"] == h3["learned"]["start"] == "nominal"
     assert h1["time_to_tolerance_s"] == pytest.approx(h3["time_to_tolerance_s"], abs=1e-9)
+
+
+# --- 5. reports a person reads ----------------------------------------------------------
+
+
+def test_log_header_names_a_unit_for_every_physical_column() -> None:
+    from dpc.report import LOG_COLUMNS
+
+    unitless = {"round", "hole", "cycle", "state", "samples"}  # ids, counts, text
+    for column in LOG_COLUMNS:
+        if column not in unitless:
+            assert column.endswith(("_s", "_mm", "_deg")), column
+
+
+@pytest.mark.slow
+def test_report_shows_teach_results_totals_and_servo_runs(cli, tmp_path: Path) -> None:
+    res = cli("run", recipe("thesis_simulation"), "--out", tmp_path / "t", "--no-plots")
+    assert res.code == 0, res.err
+    assert "servo run with_pid: within tolerance" in res.err
+    assert "hole with_pid" not in res.err and "hole with_pid" not in res.out
+    text = cli("report", tmp_path / "t").out
+    assert "user frame   uframe2sensor [" in text and "angle BA–BC" in text
+    assert "servo runs within tolerance 2/2" in text and "total s" in text
+    assert "time per servo run median" in text and "whole job" in text
+
+
+def test_report_of_a_missing_folder_is_invalid_input(cli, tmp_path: Path) -> None:
+    res = cli("report", tmp_path / "nope")
+    assert res.code == 2 and "no such directory" in res.err
+    assert_no_traceback(res.err)

@@ -224,12 +224,17 @@ def _round_line(holes: list[Mapping[str, Any]], plan: Mapping[str, Any]) -> str:
     totals = [_num(h.get("time_total_s")) for h in holes]
     totals = [v for v in totals if v is not None]
     if totals:
-        out += f", time per hole incl. insertion median {_median(totals):.2f} s"
+        out += f", {_per(holes)} median {_median(totals):.2f} s"
     if any(isinstance(h.get("learned"), Mapping) for h in holes):
         out += f", learned starts {st['learned_starts']}/{st['holes']}"
         if st["learned_discarded"]:
             out += f" ({st['learned_discarded']} discarded)"
     return out
+
+
+def _per(holes: list[Mapping[str, Any]]) -> str:
+    servo = all(_is_servo(h) for h in holes)
+    return "time per servo run" if servo else "time per hole incl. insertion"
 
 
 def _median(values: list[float]) -> float:

@@ -27,6 +27,15 @@ REPORT_FILE = "report.json"
 LOG_FILE = "log.csv"
 PLOTS_DIR = "plots"
 
+AXIS_UNITS = {"x": "mm", "y": "mm", "z": "mm", "w": "deg", "p": "deg", "r": "deg"}
+
+
+def log_column(prefix: str, axis: str) -> str:
+    """The ``log.csv`` column of one axis, with its unit: ``("err", "x")`` →
+    ``"err_x_mm"``, ``("corr", "w")`` → ``"corr_w_deg"``."""
+    return f"{prefix}_{axis}_{AXIS_UNITS[axis]}"
+
+
 LOG_COLUMNS: tuple[str, ...] = (
     "round",
     "hole",
@@ -35,13 +44,19 @@ LOG_COLUMNS: tuple[str, ...] = (
     "clock_s",
     "state",
     "samples",
-    *(f"err_{a}" for a in AXES),
-    *(f"true_{a}" for a in AXES),
-    *(f"corr_{a}" for a in AXES),
+    *(log_column("err", a) for a in AXES),
+    *(log_column("true", a) for a in AXES),
+    *(log_column("corr", a) for a in AXES),
     "pending_mm",
 )
-"""The columns of ``log.csv``: ``err_*`` measured error, ``true_*`` ground truth
-(empty when unknown), ``corr_*`` the correction sent (empty when none)."""
+"""The columns of ``log.csv``, each physical one named with its unit: ``t_s`` time
+since the start of the hole's correction and ``clock_s`` the job clock (s);
+``samples`` the tracker frames the filter used (a count); ``err_*`` the measured
+error, ``true_*`` the ground truth (empty when unknown), ``corr_*`` the correction
+sent (empty when none), in mm (x, y, z) and deg (w, p, r), user frame;
+``pending_mm`` the offset the robot had not yet executed (mm). ``round``, ``hole``,
+``cycle`` and ``state`` are the round number, hole id, cycle index and what the
+cycle did."""
 
 
 def _cell(value: float | int | None) -> str:
@@ -286,9 +301,12 @@ class RunReport:
             self._log.close()
 
     def _draw_plots(self) -> None:
-        from .plots import plot_filename, plot_hole, plot_round_overview
+        from .plots import plot_filename, plot_hole, plot_round_overview, plot_scale
 
         results = {(h.round, str(h.id)): h for h in self.holes}
+        # one scale for every hole of the run (servo runs among themselves): comparable plots
+        ends = [h.insertion_window_s[1] for h in self.holes if h.insertion_window_s]
+        scale = plot_scale(self.rows, ends)
         used: set[str] = set()
         by_round: dict[int, dict[str, list[CycleRecord]]] = {}
         for (rnd, hole), rows in self.rows.items():
@@ -314,6 +332,8 @@ class RunReport:
                     title,
                     self.tolerance,
                     result.time_to_tolerance_s if result else None,
+                    insertion_window_s=result.insertion_window_s if result else None,
+                    scale=scale,
                 )
             except Exception as e:  # a plot must never cost the report
                 self.warnings.append(f"plot of round {rnd} hole {hole} failed: {error_text(e)}")
