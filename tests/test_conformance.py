@@ -742,6 +742,7 @@ def test_broken_dpm_semantics_fail():
 
     err = fails("robot.moves", check_robot_type, sim_robot_type(_broken_sim(move_tool=metres)))
     assert "offsets are mm in the tool frame" in str(err)
+    assert "metres instead of millimetres?" in str(err)  # as the tracker rule asks
 
     def drops(self: Any, correction: Correction) -> None:
         _sim_cls().apply(self, correction)

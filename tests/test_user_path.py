@@ -282,3 +282,158 @@ def test_report_of_a_missing_folder_is_invalid_input(cli, tmp_path: Path) -> Non
     res = cli("report", tmp_path / "nope")
     assert res.code == 2 and "no such directory" in res.err
     assert_no_traceback(res.err)
+
+
+# --- 6. CLI consistency ------------------------------------------------------------------
+
+
+def _all_actions():
+    import argparse
+
+    from dpc.cli import _parser
+
+    def walk(parser, prefix):
+        for action in parser._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            if isinstance(action, argparse._SubParsersAction):
+                helps = {c.dest: c.help for c in action._choices_actions}
+                for name, sub in action.choices.items():
+                    yield f"{prefix} {name}", None, helps.get(name)
+                    yield from walk(sub, f"{prefix} {name}")
+                continue
+            yield prefix, action, action.help
+
+    yield from walk(_parser(with_plugins=True), "dpc")
+
+
+def test_every_command_and_option_has_help() -> None:
+    missing = [
+        f"{where} {(a.option_strings or [a.dest])[0] if a else ''}".strip()
+        for where, a, text in _all_actions()
+        if not text
+    ]
+    assert not missing, missing
+
+
+def test_dpc_help_lists_the_plugin_commands_and_exit_codes(cli) -> None:
+    res = cli("--help")
+    for command in ("fk", "learned", "emulate", "record", "noise", "register", "stereo"):
+        assert f"    {command}" in res.out, command
+    assert "130 interrupted" in res.out and "2 invalid input" in res.out
+
+
+def test_fk_with_too_few_joints_says_what_it_needs(cli) -> None:
+    res = cli("fk", "0", "0", "0")
+    assert res.code == 2
+    assert "takes the six joint angles J1..J6 (deg), got 3" in res.err
+    assert "the following arguments are required" not in res.err
+
+
+@pytest.mark.slow
+def test_quiet_is_quiet(cli, tmp_path: Path) -> None:
+    res = cli(
+        "run",
+        BLOCK,
+        *[a for s in FAST for a in ("--set", s)],
+        "--out",
+        tmp_path / "q",
+        "--quiet",
+        "--no-plots",
+    )
+    assert res.code == 0, res.err
+    assert res.err == ""  # no progress, no hole lines
+    assert "hole B1" not in res.out and "holes inserted 3/3" in res.out
+
+
+def test_config_markdown_takes_a_device_name(cli) -> None:
+    by_device, by_plugin = (
+        cli("plugins", "--config-markdown", "pid"),
+        cli("plugins", "--config-markdown", "controllers"),
+    )
+    assert by_device.code == 0 and by_device.out == by_plugin.out
+    assert "# Plugin `controllers`" in by_device.out
+
+
+def test_plugins_check_builds_the_devices_from_defaults(cli) -> None:
+    res = cli("plugins", "--check", "sim")
+    assert res.code == 0, res.err
+    assert "robot      sim" in res.out and "tracker    sim" in res.out
+    assert "sees models tool, cube" in res.out
+
+
+def _raising_factory_manager(monkeypatch):
+    import types
+
+    import dpc.manager
+    from dpc.manager import PluginManager, Provider
+    from dpc.plugin import EmptyConfig, TrackerType, hookimpl
+
+    def factory(config, context):
+        raise RuntimeError("licence dongle missing")
+
+    @hookimpl
+    def dpc_trackers():
+        return [TrackerType(name="acme_cam", factory=factory, config=EmptyConfig)]
+
+    module = types.ModuleType("acme_cam.plugin")
+    module.dpc_trackers = dpc_trackers
+    manager = PluginManager()
+    manager.load_entrypoints()
+    manager.register(module, Provider("acme_cam", "acme-cam", "1.0", "acme_cam.plugin"))
+    monkeypatch.setattr(dpc.manager, "_MANAGER", manager)
+
+
+def test_plugins_check_fails_when_a_factory_raises_and_debug_shows_why(cli, monkeypatch) -> None:
+    _raising_factory_manager(monkeypatch)
+    res = cli("plugins", "--check", "acme_cam")
+    assert res.code == 2
+    assert "FAILED: the factory raised: RuntimeError: licence dongle missing" in res.out
+    assert "Traceback" not in res.err and "--debug" in res.err
+    res = cli("--debug", "plugins", "--check", "acme_cam")
+    assert res.code == 2 and "Traceback (most recent call last)" in res.err
+    assert 'raise RuntimeError("licence dongle missing")' in res.err
+
+
+def test_debug_env_shows_the_traceback_of_a_plugin_error(cli, monkeypatch) -> None:
+    _raising_factory_manager(monkeypatch)
+    res = cli("validate", BLOCK, "--set", "devices.tracker.plugin=acme_cam")
+    assert res.code == 2 and "licence dongle missing" in res.err
+    assert "Traceback" not in res.err
+    monkeypatch.setenv("DPC_DEBUG", "1")
+    res = cli("validate", BLOCK, "--set", "devices.tracker.plugin=acme_cam")
+    assert res.code == 2 and "Traceback (most recent call last)" in res.err
+
+
+def test_conformance_hint_names_the_entry_point_that_works() -> None:
+    import types
+
+    from dpc.testing import check_plugin_module
+
+    module = types.ModuleType("abb_egm.plugin")
+
+    def dpc_robotz():  # a misnamed hook
+        return []
+
+    module.dpc_robotz = dpc_robotz
+    with pytest.raises(Exception, match="did you mean dpc_robots") as info:
+        check_plugin_module(module)
+    text = str(info.value)
+    assert "DPC_DISABLED_PLUGINS=abb_egm)" in text  # the name that works, not abb_egm.plugin
+
+
+def test_fanuc_loopback_says_the_operator_is_emulated(caplog) -> None:
+    from dpc_fanuc.client import FanucDpmRobot
+    from dpc_fanuc.config import FanucDpmConfig
+
+    from dpc.clock import RealClock
+    from dpc.devices import JogTarget
+
+    robot = FanucDpmRobot(FanucDpmConfig(), RealClock(), emulator=object())
+    robot._call = lambda *a, **k: None  # no controller: only the operator prompt is under test
+    robot._wait_done = lambda *a, **k: None
+    with caplog.at_level("WARNING"):
+        robot.jog(
+            JogTarget(kind="hole_approach", description="jog over H1", part="cube", hole="H1")
+        )
+    assert "operator (emulated, nothing to do" in caplog.text and "jog over H1" in caplog.text

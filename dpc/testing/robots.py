@@ -185,7 +185,12 @@ def _check_robot_poses(
         and rotation_angle_deg(p1[:3, :3] @ want[:3, :3].T) <= tol_deg,
         rule,
         f"move_tool({-move_mm:g} mm along tool Z) moved the commanded tool {moved:.6g} mm, "
-        f"{dmm:.4g} mm away from where asked (offsets are mm in the tool frame)",
+        f"{dmm:.4g} mm away from where asked (offsets are mm in the tool frame)"
+        + (
+            " — metres instead of millimetres?"
+            if 0 < moved < 0.01 * move_mm or 100 * move_mm < moved
+            else ""
+        ),
     )
     with ck.rule(rule, "in move_to(the start pose)"):
         robot.move_to(p0)

@@ -12,10 +12,12 @@ def add_commands(subparsers: Any) -> None:
     p = subparsers.add_parser("learned", help="show or clear a learned-poses file")
     sub = p.add_subparsers(dest="learned_command", metavar="ACTION", required=True)
     show = sub.add_parser("show", help="list the learned poses in a file")
-    show.add_argument("file", type=Path)
+    show.add_argument(
+        "file", type=Path, help="the learned-poses file (JSON; the recipe's controller.config.file)"
+    )
     show.set_defaults(handler=_show)
     clear = sub.add_parser("clear", help="remove learned poses (all, or one hole's)")
-    clear.add_argument("file", type=Path)
+    clear.add_argument("file", type=Path, help="the learned-poses file (JSON)")
     clear.add_argument("--hole", default=None, metavar="ID", help="only this hole's entries")
     clear.set_defaults(handler=_clear)
 

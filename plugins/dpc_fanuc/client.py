@@ -614,7 +614,14 @@ class FanucDpmRobot:
     def jog(self, target: Any) -> None:
         """Ask the operator to jog to a teaching target and wait until confirmed on the
         controller (the emulator's operator is exact)."""
-        self.log.warning("fanuc_dpm: operator: %s", target.description)
+        if self.emulator is not None:  # a loopback run: nobody needs to touch anything
+            self.log.warning(
+                "fanuc_dpm: operator (emulated, nothing to do — the loopback emulator jogs "
+                "exactly): %s",
+                target.description,
+            )
+        else:
+            self.log.warning("fanuc_dpm: operator: %s", target.description)
         if target.kind == "tip_on_point":
             if target.point_uframe is None:
                 raise DeviceError("fanuc_dpm: jog tip_on_point without point_uframe")

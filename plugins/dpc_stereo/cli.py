@@ -37,7 +37,12 @@ def add_commands(subparsers: Any) -> None:
     cal.add_argument(
         "--right", nargs="+", required=True, metavar="IMAGE", help="right images, same order"
     )
-    cal.add_argument("--pattern", choices=("charuco", "chessboard"), default="charuco")
+    cal.add_argument(
+        "--pattern",
+        choices=("charuco", "chessboard"),
+        default="charuco",
+        help="calibration target: ChArUco board or plain chessboard",
+    )
     cal.add_argument(
         "--squares",
         default="12x9",
@@ -59,60 +64,82 @@ def add_commands(subparsers: Any) -> None:
     cal.set_defaults(handler=_cmd_calibrate)
 
     loc = sub.add_parser("locate", help="pose of a target model in an image pair")
-    loc.add_argument("--calib", type=Path, required=True)
-    loc.add_argument("--model", type=Path, required=True)
-    loc.add_argument("left", type=Path)
-    loc.add_argument("right", type=Path)
-    loc.add_argument("--json", action="store_true")
+    loc.add_argument(
+        "--calib", type=Path, required=True, help="stereo calibration file (YAML/JSON)"
+    )
+    loc.add_argument(
+        "--model", type=Path, required=True, help="target model file (YAML; positions in mm)"
+    )
+    loc.add_argument("left", type=Path, help="left camera image")
+    loc.add_argument("right", type=Path, help="right camera image")
+    loc.add_argument("--json", action="store_true", help="print the result as JSON")
     loc.set_defaults(handler=_cmd_locate)
 
     tri = sub.add_parser(
         "triangulate", help="3-D points (left camera frame, mm) of the targets in an image pair"
     )
-    tri.add_argument("--calib", type=Path, required=True)
-    tri.add_argument("left", type=Path)
-    tri.add_argument("right", type=Path)
-    tri.add_argument("--json", action="store_true")
+    tri.add_argument(
+        "--calib", type=Path, required=True, help="stereo calibration file (YAML/JSON)"
+    )
+    tri.add_argument("left", type=Path, help="left camera image")
+    tri.add_argument("right", type=Path, help="right camera image")
+    tri.add_argument("--json", action="store_true", help="print the points (mm) as JSON")
     tri.set_defaults(handler=_cmd_triangulate)
 
     det = sub.add_parser("detect", help="targets found (and blobs rejected) in one image")
-    det.add_argument("image", type=Path)
-    det.add_argument("--json", action="store_true")
+    det.add_argument("image", type=Path, help="camera image (8- or 16-bit)")
+    det.add_argument("--json", action="store_true", help="print the targets (px) as JSON")
     det.set_defaults(handler=_cmd_detect)
 
     inf = sub.add_parser("info", help="check a calibration file and summarise the rig")
-    inf.add_argument("--calib", type=Path, required=True)
-    inf.add_argument("--json", action="store_true")
+    inf.add_argument(
+        "--calib", type=Path, required=True, help="stereo calibration file (YAML/JSON)"
+    )
+    inf.add_argument("--json", action="store_true", help="print the summary as JSON")
     inf.set_defaults(handler=_cmd_info)
 
     ren = sub.add_parser(
         "render", help="render a test dataset from a known rig (images, truth, calibration)"
     )
-    ren.add_argument("--out", type=Path, required=True)
-    ren.add_argument("--pairs", type=int, default=5)
+    ren.add_argument("--out", type=Path, required=True, help="folder to write the image pairs to")
+    ren.add_argument("--pairs", type=int, default=5, help="image pairs to render")
     ren.add_argument(
         "--calib-pairs", type=int, default=0, help="also render ChArUco calibration pairs"
     )
-    ren.add_argument("--width", type=int, default=2448)
-    ren.add_argument("--height", type=int, default=2048)
-    ren.add_argument("--focal-mm", type=float, default=16.0)
-    ren.add_argument("--pixel-um", type=float, default=3.45)
-    ren.add_argument("--baseline-mm", type=float, default=600.0)
+    ren.add_argument("--width", type=int, default=2448, help="image width (px)")
+    ren.add_argument("--height", type=int, default=2048, help="image height (px)")
+    ren.add_argument("--focal-mm", type=float, default=16.0, help="lens focal length (mm)")
+    ren.add_argument("--pixel-um", type=float, default=3.45, help="pixel pitch (µm)")
+    ren.add_argument(
+        "--baseline-mm", type=float, default=600.0, help="distance between the cameras (mm)"
+    )
     ren.add_argument(
         "--toe-in-deg", type=float, default=9.0, help="per camera; 0 for parallel cameras"
     )
     ren.add_argument("--k1", type=float, default=-0.08, help="radial distortion k1 of both cameras")
-    ren.add_argument("--k2", type=float, default=0.12)
+    ren.add_argument("--k2", type=float, default=0.12, help="radial distortion k2 of both cameras")
     ren.add_argument(
-        "--distance-mm", type=float, nargs=2, default=(1300.0, 2200.0), metavar=("MIN", "MAX")
+        "--distance-mm",
+        type=float,
+        nargs=2,
+        default=(1300.0, 2200.0),
+        metavar=("MIN", "MAX"),
+        help="distance of the scene from the cameras, between MIN and MAX (mm)",
     )
-    ren.add_argument("--tool-mm", type=float, default=6.0, help="tool target diameter")
-    ren.add_argument("--cube-mm", type=float, default=9.0, help="cube target diameter")
+    ren.add_argument("--tool-mm", type=float, default=6.0, help="tool target diameter (mm)")
+    ren.add_argument("--cube-mm", type=float, default=9.0, help="cube target diameter (mm)")
     ren.add_argument("--noise", type=float, default=1.0, help="read noise σ (DN)")
     ren.add_argument("--blur", type=float, default=0.8, help="Gaussian blur σ (px)")
-    ren.add_argument("--spurious", type=int, nargs=2, default=(1, 3), metavar=("MIN", "MAX"))
+    ren.add_argument(
+        "--spurious",
+        type=int,
+        nargs=2,
+        default=(1, 3),
+        metavar=("MIN", "MAX"),
+        help="spurious bright blobs per image, between MIN and MAX",
+    )
     ren.add_argument("--hide", type=int, default=1, help="targets hidden per pair")
-    ren.add_argument("--seed", type=int, default=0)
+    ren.add_argument("--seed", type=int, default=0, help="random seed ≥ 0 of the scene")
     ren.set_defaults(handler=_cmd_render)
 
 
