@@ -437,3 +437,58 @@ def test_fanuc_loopback_says_the_operator_is_emulated(caplog) -> None:
             JogTarget(kind="hole_approach", description="jog over H1", part="cube", hole="H1")
         )
     assert "operator (emulated, nothing to do" in caplog.text and "jog over H1" in caplog.text
+
+
+# --- 7. editor and shell -------------------------------------------------------------------
+
+
+def test_schema_has_each_plugin_config_under_its_plugin_name(cli) -> None:
+    import json
+
+    import yaml
+
+    jsonschema = pytest.importorskip("jsonschema")
+    res = cli("schema")
+    assert res.code == 0, res.err
+    schema = json.loads(res.out)
+    variants = schema["$defs"]["PluginRef_controller"]["oneOf"]
+    pid = next(v for v in variants if v["properties"]["plugin"]["const"] == "pid")
+    ref = pid["properties"]["config"]["anyOf"][0]["$ref"].rsplit("/", 1)[-1]
+    assert "interval" in schema["$defs"][ref]["properties"]  # the pid's own option
+    validator = jsonschema.Draft202012Validator(schema)
+    for path in sorted((ROOT / "recipes").glob("*.yaml")):
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        assert not list(validator.iter_errors(data)), path.name
+    data = yaml.safe_load(BLOCK.read_text(encoding="utf-8"))
+    data["controller"] = {"plugin": "pid", "config": {"intervall": "measured"}}
+    assert list(validator.iter_errors(data))  # a misspelt plugin option is flagged
+    data["controller"] = {"plugin": "pid", "config": {"interval": "measured"}}
+    assert not list(validator.iter_errors(data))
+
+
+def test_bash_completion_knows_commands_plugins_and_recipe_keys(cli, tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+
+    res = cli("completion", "bash")
+    assert res.code == 0, res.err
+    script = tmp_path / "dpc.bash"
+    script.write_text(res.out, encoding="utf-8")
+    assert "steps[0].insert.depth_mm=" in res.out and " pid " in res.out
+    if shutil.which("bash") is None:
+        pytest.skip("no bash to run the script")
+
+    def complete(*words: str) -> list[str]:
+        line = " ".join(words)
+        cmd = (
+            f"source {script}; COMP_WORDS=({line}); COMP_CWORD={len(words) - 1}; "
+            '_shtab_dpc; printf "%s\\n" "${COMPREPLY[@]}"'
+        )
+        out = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=30)
+        return out.stdout.split()
+
+    assert "validate" in complete("dpc", "val")
+    assert "fk" in complete("dpc", "f")  # a plugin's command
+    assert "tolerance.position_mm=" in complete("dpc", "run", "x.yaml", "--set", "tolerance.po")
+    assert "pid" in complete("dpc", "plugins", "--check", "p")
+    assert cli("completion", "zsh").out.startswith("#compdef dpc")
