@@ -39,7 +39,7 @@ fi
 stamp=.venv/.dpc-installed
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! .venv/bin/python -c 'import dpc, dpc_sim' 2>/dev/null; then
-  echo "bootstrap: installing dpc and its dependencies into .venv (first time: about a minute)" >&2
+  echo "bootstrap: installing dpc and its dependencies into .venv (first time: a few minutes, see the README)" >&2
   .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v "is ignored" >&2 || true
   .venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test]' 2>&1 | grep -v "is ignored" >&2 || true
   .venv/bin/python -c 'import dpc, dpc_sim, dpc_controllers' || { echo "bootstrap: installation failed" >&2; exit 1; }
