@@ -68,7 +68,9 @@ def measure_setup() -> dict[str, Any]:
     warm = cache.is_dir() and any(cache.iterdir())
     with tempfile.TemporaryDirectory(prefix="dpc-setup-") as tmp:
         clone = Path(tmp) / "dpc"
-        subprocess.run(["git", "clone", "--quiet", "--no-hardlinks", str(ROOT), str(clone)], check=True)
+        subprocess.run(
+            ["git", "clone", "--quiet", "--no-hardlinks", str(ROOT), str(clone)], check=True
+        )
         t0 = time.perf_counter()
         subprocess.run(["bash", "scripts/bootstrap.sh"], cwd=clone, check=True, capture_output=True)
         seconds = time.perf_counter() - t0
@@ -79,7 +81,9 @@ def _run_job(plots: bool) -> dict[str, float]:
     dpc = ROOT / ".venv" / "bin" / "dpc"
     with tempfile.TemporaryDirectory(prefix="dpc-speed-") as tmp:
         out = Path(tmp) / "run"
-        cmd = [str(dpc), "run", JOB, "--out", str(out), "--quiet"] + ([] if plots else ["--no-plots"])
+        cmd = [str(dpc), "run", JOB, "--out", str(out), "--quiet"] + (
+            [] if plots else ["--no-plots"]
+        )
         t0 = time.perf_counter()
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
         command_s = time.perf_counter() - t0
@@ -93,9 +97,10 @@ def measure_speed(repeats: int) -> dict[str, Any]:
     out: dict[str, Any] = {"job": JOB, "repeats": repeats, "load": _load()}
     for key, plots in (("with_plots", True), ("no_plots", False)):
         runs = [_run_job(plots) for _ in range(repeats)]
-        out[key] = {
-            k: round(statistics.median(r[k] for r in runs), 2) for k in runs[0]
-        } | {"speed_min": round(min(r["speed"] for r in runs), 1), "speed_max": round(max(r["speed"] for r in runs), 1)}
+        out[key] = {k: round(statistics.median(r[k] for r in runs), 2) for k in runs[0]} | {
+            "speed_min": round(min(r["speed"] for r in runs), 1),
+            "speed_max": round(max(r["speed"] for r in runs), 1),
+        }
     return out
 
 
@@ -140,7 +145,9 @@ def blocks(text: str) -> dict[str, str]:
     """The figure blocks of a document: name → text between the markers."""
     return {
         m.group(1)[len("<!-- figures:") : -len(" -->")]: m.group(2)
-        for m in re.finditer(r"(<!-- figures:[a-z_]+ -->)(.*?)<!-- /figures:[a-z_]+ -->", text, re.S)
+        for m in re.finditer(
+            r"(<!-- figures:[a-z_]+ -->)(.*?)<!-- /figures:[a-z_]+ -->", text, re.S
+        )
     }
 
 
@@ -165,7 +172,11 @@ def write_blocks(rec: dict[str, Any]) -> list[str]:
 def _commit() -> str:
     try:
         return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -176,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-setup", action="store_true", help="keep the recorded set-up time")
     ap.add_argument("--repeats", type=int, default=3, help="runs per speed figure (median)")
     ap.add_argument("--write", action="store_true", help="rewrite the README blocks")
-    ap.add_argument("--render", action="store_true", help="only re-render the blocks from the record")
+    ap.add_argument(
+        "--render", action="store_true", help="only re-render the blocks from the record"
+    )
     args = ap.parse_args(argv)
     rec: dict[str, Any] = json.loads(RECORD.read_text()) if RECORD.exists() else {}
     if not args.render:
