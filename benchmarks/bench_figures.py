@@ -108,7 +108,10 @@ def measure_speed(repeats: int) -> dict[str, Any]:
 
 
 def render(name: str, rec: dict[str, Any]) -> str:
-    """The text of block ``name`` from the record ``rec``."""
+    """The text of block ``name`` from the record ``rec``. Speed is simulated time
+    over the job's own wall time (``report.json``: building the devices to the last
+    hole, without the imports before and the plots after); the command times are
+    what a user waits for."""
     where = f"{rec['machine']}, {rec['date']}, `benchmarks/bench_figures.py`"
     s = rec["speed"]
     wp, np_ = s["with_plots"], s["no_plots"]
@@ -124,15 +127,18 @@ def render(name: str, rec: dict[str, Any]) -> str:
         )
     if name == "speed":
         return (
-            f"the four-hole job runs {np_['speed']:.0f}× faster than real time without plots "
-            f"({np_['speed_min']:.0f}–{np_['speed_max']:.0f}×) and {wp['speed']:.0f}× with its "
-            f"five plots; the whole `dpc run` command takes {np_['command_s']:.1f} s / "
-            f"{wp['command_s']:.1f} s ({where}, median of {s['repeats']}, {s['load']})"
+            f"the four-hole job ({np_['sim_s']:.0f} s of simulated time) runs "
+            f"{np_['speed']:.0f}× faster than real time ({np_['speed_min']:.0f}–"
+            f"{np_['speed_max']:.0f}×; the job itself, without imports and plots); the whole "
+            f"`dpc run` command takes {np_['command_s']:.1f} s with `--no-plots` and "
+            f"{wp['command_s']:.1f} s drawing its five plots ({where}, median of "
+            f"{s['repeats']}, {s['load']})"
         )
     if name == "sim_speed":
         return (
-            f"≈ {np_['speed']:.0f}× faster than real time for the four-hole job without plots, "
-            f"{wp['speed']:.0f}× with them ({where})"
+            f"≈ {np_['speed']:.0f}× faster than real time for the four-hole job: "
+            f"{np_['sim_s']:.0f} s simulated in {np_['job_wall_s']:.1f} s, without the plots; "
+            f"{where}, {s['load']}"
         )
     raise KeyError(name)
 

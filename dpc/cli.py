@@ -76,6 +76,11 @@ def _add_recipe_args(parser: argparse.ArgumentParser) -> None:
         help="a YAML file shaped like (part of) a recipe, deep-merged into it (mappings key "
         "by key, lists and values replaced), like a ROS 2 parameters file; repeatable",
     )
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="ignore learned-pose files for this run (neither read nor written)",
+    )
 
 
 def _exit_codes_text() -> str:
@@ -126,11 +131,6 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         help="print only warnings, errors, where the report is and the holes inserted",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
-    run.add_argument(
-        "--fresh",
-        action="store_true",
-        help="ignore learned-pose files for this run (neither read nor written)",
-    )
 
     val = sub.add_parser(
         "validate",
@@ -152,9 +152,6 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         "--no-devices",
         action="store_true",
         help="check the recipe only; do not build the devices (faster: no simulator imported)",
-    )
-    val.add_argument(
-        "--fresh", action="store_true", help="as `dpc run --fresh`: learned poses ignored"
     )
 
     sch = sub.add_parser(
@@ -185,7 +182,7 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     docs.add_argument(
         "--config-markdown",
         metavar="PLUGIN",
-        help="the reference page of one plugin (its entry-point name, e.g. dpc_controllers, or "
+        help="the reference page of one plugin (its entry-point name, e.g. controllers, or "
         "a device name it provides, e.g. pid): device types, config fields, commands",
     )
     docs.add_argument(

@@ -46,11 +46,18 @@ def test_render_names_machine_and_method() -> None:
         "speed": {
             "repeats": 3,
             "load": "load average 2.0 / 2.0 / 2.0",
-            "with_plots": {"speed": 31.0, "command_s": 9.0, "speed_min": 30.0, "speed_max": 32.0},
-            "no_plots": {"speed": 42.0, "command_s": 4.0, "speed_min": 41.0, "speed_max": 44.0},
+            "with_plots": {"speed": 31.0, "command_s": 9.0, "sim_s": 73.0, "job_wall_s": 2.4},
+            "no_plots": {
+                "speed": 42.0,
+                "command_s": 4.0,
+                "speed_min": 41.0,
+                "speed_max": 44.0,
+                "sim_s": 73.0,
+                "job_wall_s": 1.7,
+            },
         },
     }
     assert "1.5 min on 2-core Test CPU" in bench.render("setup", rec)
     speed = bench.render("speed", rec)
-    assert "42× faster than real time without plots (41–44×)" in speed and "31× with" in speed
+    assert "runs 42× faster than real time (41–44×" in speed and "9.0 s drawing its five" in speed
     assert "2-core Test CPU" in bench.render("sim_speed", rec)
