@@ -94,15 +94,27 @@ def test_an_unknown_kind_is_a_usage_error(cli, tmp_path):
 
 
 def test_help_stays_fast_and_lists_the_command():
+    """`dpc --help` loads the plugins (it lists their commands) but none of the heavy
+    libraries their devices need; a built-in command's help loads no plugin at all."""
     proc = subprocess.run(
         [sys.executable, "-X", "importtime", "-m", "dpc.cli", "--help"],
         capture_output=True,
         text=True,
         cwd=ROOT,
     )
-    assert proc.returncode == 0 and "new-plugin" in proc.stdout
+    assert proc.returncode == 0 and "new-plugin" in proc.stdout and "    fk" in proc.stdout
     imported = {line.split("|")[-1].strip() for line in proc.stderr.splitlines()}
-    assert not {"dpc.scaffold", "dpc.testing", "numpy", "pydantic"} & imported
+    heavy = {"dpc.scaffold", "dpc.testing", "scipy", "pinocchio", "open3d", "cv2", "matplotlib"}
+    assert not heavy & imported
+    proc = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "dpc.cli", "new-plugin", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    imported = {line.split("|")[-1].strip() for line in proc.stderr.splitlines()}
+    assert proc.returncode == 0
+    assert not {"dpc.scaffold", "dpc.testing", "numpy", "pydantic", "dpc_sim"} & imported
 
 
 @pytest.mark.parametrize("kind", KINDS)
