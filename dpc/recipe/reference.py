@@ -41,6 +41,13 @@ hand. Units are millimetres and degrees everywhere. Unknown keys are errors.
 Steps are single-key mappings naming their kind, e.g. `- insert: {depth_mm: 20}`;
 in rounds after the first only `insert` and `servo` steps run again. A plugin's
 `config` is validated by the schema that plugin registers (see `dpc plugins`).
+
+On the command line, `--set 'steps[2].insert.depth_mm=25'` (the path as errors print
+it; `steps.2.insert.depth_mm=25` works too) overrides one value, `--set-file
+overlay.yaml` deep-merges a file shaped like (part of) a recipe, and `dpc validate
+--print-resolved` prints the recipe as it will run. The part's tracker model
+(`models.part`) is the part's name unless given; a checked pin must be narrower than
+every hole it goes into, and the insertion no deeper than the hole.
 """
 
 
