@@ -431,15 +431,22 @@ def _delta(a: Any, b: Any, spec: str) -> str:
     return format(fb - fa, "+" + spec)
 
 
+def _run_line(label: str, name: str, report: Mapping[str, Any]) -> str:
+    meta = report.get("meta") if isinstance(report.get("meta"), Mapping) else {}
+    devices = ", ".join(
+        f"{k} {meta[k]}" for k in ("controller", "tracker", "robot") if meta.get(k) is not None
+    )
+    seed = report.get("seed")
+    return (
+        f"{label}: {name}  (recipe {report.get('recipe')}, seed {'-' if seed is None else seed}, "
+        f"status {report.get('status')}" + (f"; {devices}" if devices else "") + ")"
+    )
+
+
 def format_comparison(a: Mapping[str, Any], b: Mapping[str, Any], names: tuple[str, str]) -> str:
     """Two runs side by side, per round and hole: status, time to tolerance, time
     of the whole hole, final true (else measured) error, and B − A of the times."""
-    lines = [
-        f"A: {names[0]}  (recipe {a.get('recipe')}, seed {a.get('seed')}, status {a.get('status')})"
-    ]
-    lines.append(
-        f"B: {names[1]}  (recipe {b.get('recipe')}, seed {b.get('seed')}, status {b.get('status')})"
-    )
+    lines = [_run_line("A", names[0], a), _run_line("B", names[1], b)]
     ka, kb = _by_key(a), _by_key(b)
     keys = list(ka) + [k for k in kb if k not in ka]
     header = [
