@@ -380,11 +380,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if report.exists():
         text = format_summary(load_report(out))
-        if args.quiet:  # the head line (recipe, seed, status) and the totals only
+        if args.quiet:  # the head line (recipe, seed, status), the totals and the warnings
             lines = text.splitlines()
-            text = "\n".join(
-                [lines[0], *(ln for ln in lines[1:] if ln.startswith(("holes ", "servo runs ")))]
-            )
+            warn = next((i for i, ln in enumerate(lines) if ln.startswith("warnings (")), None)
+            kept = [ln for ln in lines[1:warn] if ln.startswith(("holes ", "servo runs "))]
+            text = "\n".join([lines[0], *kept, *(lines[warn:] if warn is not None else [])])
         print(text.rstrip("\n"))
     return outcome.exit_code
 
