@@ -82,11 +82,18 @@ def _check_models(job, source: Source, result: DryRun) -> None:
         return
     result.notes.append(f"tracker {name!r} sees models: {', '.join(seen) or 'none'}")
     models = job.recipe.models
+    config = job.loaded.raw.get("devices", {}).get("tracker", {}).get("config") or {}
     for key, wanted in (("tool", models.tool), ("part", models.part)):
         if wanted is not None and wanted not in seen:
+            # point at the tracker's own name for the model when its config gives one
+            at = (
+                ("devices", "tracker", "config", f"{key}_model")
+                if isinstance(config, dict) and config.get(f"{key}_model")
+                else ("models", key)
+            )
             result.issues.append(
                 source.issue(
-                    ("models", key),
+                    at,
                     f"model {wanted!r} is not among the models tracker {name!r} sees "
                     f"({', '.join(seen) or 'none'})",
                     "name the model the same in the recipe and the tracker: leave the tracker's "
