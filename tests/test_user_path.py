@@ -491,4 +491,11 @@ def test_bash_completion_knows_commands_plugins_and_recipe_keys(cli, tmp_path: P
     assert "fk" in complete("dpc", "f")  # a plugin's command
     assert "tolerance.position_mm=" in complete("dpc", "run", "x.yaml", "--set", "tolerance.po")
     assert "pid" in complete("dpc", "plugins", "--check", "p")
-    assert cli("completion", "zsh").out.startswith("#compdef dpc")
+    zsh_script = cli("completion", "zsh").out
+    assert zsh_script.startswith("#compdef dpc") and "_dpc_set_keys" in zsh_script
+    if shutil.which("zsh") is not None:  # parses
+        (tmp_path / "_dpc").write_text(zsh_script, encoding="utf-8")
+        check = subprocess.run(
+            ["zsh", "-n", str(tmp_path / "_dpc")], capture_output=True, timeout=30
+        )
+        assert check.returncode == 0, check.stderr
