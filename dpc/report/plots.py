@@ -257,5 +257,6 @@ def plot_round_overview(
 def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format="png", dpi=DPI)
+    # zlib level 1: a third less time than the default for ~10 % more bytes
+    fig.savefig(path, format="png", dpi=DPI, pil_kwargs={"compress_level": 1})
     return path
