@@ -20,6 +20,17 @@ from dpc.paths import PathPolicy
 from dpc.records import Correction, Measurement, PoseError
 
 
+@dataclass(frozen=True)
+class ModelNames:
+    """The tracker model names a recipe uses (``models:``): ``tool`` for the robot tool,
+    ``part`` for the work-piece (None: the part is not tracked, e.g. probed). A tracker
+    that simulates or emulates the cell names its models after these unless its config
+    says otherwise, so a recipe states each name once."""
+
+    tool: str = "tool"
+    part: str | None = None
+
+
 @dataclass
 class DeviceContext:
     """What a plugin factory gets besides its validated config.
@@ -41,6 +52,22 @@ class DeviceContext:
     builder: Callable[[str, Any], Any] | None = None
     """Set by the job: ``builder(kind, ref)`` makes another device from a
     :class:`dpc.recipe.schema.PluginRef` (a wrapping controller builds its inner one)."""
+    models: ModelNames = field(default_factory=ModelNames)
+    """The recipe's tracker model names (``models:``; the part's defaults to its name)."""
+    check: bool = False
+    """True when ``dpc validate`` builds the devices for a dry run: a factory must not
+    open connections, start emulators or move anything (``connect()`` is never called);
+    it may read files and report what it can see (:class:`ModelCatalog`)."""
+    fresh: bool = False
+    """True with ``dpc run --fresh``: devices that keep state between runs (learned
+    poses) neither read nor write it for this run."""
+
+    def part_model(self) -> str:
+        """The tracker model name of the part: the recipe's ``models.part``, else the
+        part's name, else ``"cube"`` (no part known)."""
+        if self.models.part:
+            return self.models.part
+        return str(getattr(self.part, "name", None) or "cube")
 
     paths: PathPolicy | None = None
     """Set by the job: the folders the recipe's file names may resolve into."""
@@ -98,6 +125,18 @@ class Tracker(Protocol):
 
     def close(self) -> None:
         """Release the device; idempotent."""
+        ...
+
+
+@runtime_checkable
+class ModelCatalog(Protocol):
+    """Optional tracker capability: the model names it can report, known before it
+    streams (a simulated cell, an emulator, a configured model file). ``dpc validate``
+    checks the recipe's ``models`` against it; a tracker that learns its models only
+    from the stream (a live bridge) does not offer it."""
+
+    def models(self) -> list[str]:
+        """The names of the models this tracker can see (e.g. ``["tool", "cube"]``)."""
         ...
 
 
@@ -281,6 +320,44 @@ class PoseLearner(Protocol):
 
     def notes(self) -> list[str]:
         """Warnings for the report since the last call (file problems, discarded poses)."""
+        ...
+
+
+@dataclass(frozen=True)
+class LearnedEntry:
+    """One stored learned start, as :class:`LearnedPreview` shows it: the size of its
+    correction of the nominal start (mm, deg), how often it was updated, when."""
+
+    correction_mm: float
+    correction_deg: float
+    updates: int = 1
+    updated_at: str | None = None
+
+
+@dataclass(frozen=True)
+class LearnedView:
+    """What a learner holds for one recipe, before a run: ``entries`` by hole id
+    (only those learned with the recipe's tool and part), ``other`` lines about
+    entries that cannot apply (another part version, holes the part lacks),
+    ``problem`` when the store is unusable, ``ignored`` when the run ignores it
+    (``--fresh``), ``source`` where it is kept (a file, or None: memory)."""
+
+    entries: dict[str, LearnedEntry] = field(default_factory=dict)
+    other: list[str] = field(default_factory=list)
+    problem: str | None = None
+    ignored: str | None = None
+    source: str | None = None
+
+
+@runtime_checkable
+class LearnedPreview(Protocol):
+    """Optional :class:`PoseLearner` capability: say before the run what it will
+    start from, so learned state is never hidden (``dpc validate``, ``dpc run``)."""
+
+    def preview(self, tool: str, part: str, holes: list[str]) -> LearnedView:
+        """The stored starts for tracker model ``tool``, part id ``part``
+        (``name@digest``) and ``holes``; the match of TCP and user frame is only
+        known once they are taught, at run time."""
         ...
 
 

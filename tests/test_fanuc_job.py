@@ -27,6 +27,7 @@ from dpc.job import Job
 from dpc.manager import PluginManager, Provider
 from dpc.plugin import hookimpl
 from dpc.recipe.loader import load_recipe
+from dpc.report.writer import log_column
 from dpc.spatial import invert, pose_from_xyzwpr, xyzwpr_from_pose
 
 pytestmark = pytest.mark.realtime  # wall-clock timing: run serially by scripts/test.sh
@@ -200,7 +201,7 @@ def test_fault_mid_correction_stops_the_client_and_the_step(tmp_path, kind, reas
     rows = read_log(out)
     assert [r["state"] for r in rows] == ["correct", "failed"]
     assert rows[1]["cycle"] == "2" and rows[1]["hole"] == "H1"
-    assert all(np.isfinite(float(rows[0][f"corr_{a}"])) for a in "xyzwpr")
+    assert all(np.isfinite(float(rows[0][log_column("corr", a)])) for a in "xyzwpr")
     # the client sent nothing after the faulty exchange began, and never reconnected
     robot = job.robot
     emu = robot.emulator

@@ -11,7 +11,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, Discriminator, Field, Tag, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    Discriminator,
+    Field,
+    Tag,
+    model_validator,
+)
 
 from dpc.part import PartSpec
 from dpc.quantities import WPR, XYZ, XYZWPR, Count, Number, StrictModel, plausible
@@ -20,9 +27,10 @@ SCHEMA_VERSION = 1
 
 Mm = Annotated[Number, plausible(0.001, 10_000.0, "mm")]
 """A length in a cell (mm): from a micron to 10 m."""
-TolMm = Annotated[Number, plausible(0.001, 5.0, "mm")]
-"""A position tolerance (mm): a tracker resolves microns, a pin needs less than 5 mm."""
-TolDeg = Annotated[Number, plausible(0.001, 5.0, "deg")]
+TolMm = Annotated[Number, plausible(0.001, 20.0, "mm")]
+"""A position tolerance (mm): a tracker resolves microns; beyond 20 mm no pin is guided
+(whether the tolerance fits the envelope and the hole is the dry run's check)."""
+TolDeg = Annotated[Number, plausible(0.001, 20.0, "deg")]
 """An orientation tolerance (deg)."""
 StepMm = Annotated[Number, plausible(0.01, 500.0, "mm")]
 """A correction limit (mm)."""
@@ -76,8 +84,9 @@ class Models(Strict):
         "tool", description="tracker model of the robot tool; its origin is at the TCP"
     )
     part: str | None = Field(
-        "cube",
-        description="tracker model of the part; null when the part is not tracked (probed instead)",
+        None,
+        description="tracker model of the part; when not given, the part's name (part.name); "
+        "write null when the part is not tracked (probed instead)",
     )
 
 
@@ -455,3 +464,11 @@ class Recipe(Strict):
         description="how often the insert steps are repeated (teach steps run once)",
     )
     steps: list[Step] = Field(min_length=1, description="what the job does, in order")
+
+    @model_validator(mode="after")
+    def _part_model_from_part(self) -> Recipe:
+        """One name for one thing: ``models.part`` not given is the part's name."""
+        if "part" not in self.models.model_fields_set and isinstance(self.part, PartSpec):
+            self.models.part = self.part.name
+            self.models.model_fields_set.discard("part")
+        return self
