@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -46,6 +46,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from dpc.devices import DeviceContext, JogTarget
 from dpc.errors import ConfigError, DeviceError
 from dpc.records import Correction
+from dpc.response import ROBOT_PRESETS, RobotResponse, parse_dynamics
 from dpc.spatial import (
     check_transform,
     invert,
@@ -54,6 +55,7 @@ from dpc.spatial import (
     pose_from_xyzwpr,
     wpr_to_matrix,
 )
+from dpc_sim.dynamics import OffsetResponse, PathResponse, ResponseChain
 from dpc_sim.world import WORLD_KEY, GrossMove, SimWorld
 
 if TYPE_CHECKING:
@@ -149,6 +151,34 @@ class SimRobotConfig(BaseModel):
         (0.0, 0.0, 0.0, 0.0, -90.0, 0.0),
         description="joint angles J1..J6 (deg) at start; default: upper arm vertical, tool down",
     )
+    dynamics: str | dict[str, Any] = Field(
+        "ideal",
+        description="how the arm responds between the interpolator and the tool: a preset "
+        "(ideal: in place the instant an offset is consumed; nominal: 16 ms dead time, 33 ms "
+        "servo lag, a 10 Hz mode with ζ 0.05, 0.02 mm backlash; pessimistic: 40 ms, 50 ms, "
+        "8 Hz / 0.03, 0.04 mm) or a mapping of dead_time_s, servo_lag_s, mode_hz, "
+        "mode_damping, backlash_mm that may start from `preset: NAME`",
+    )
+
+    @property
+    def response(self) -> RobotResponse:
+        """The arm's response model (:class:`dpc.response.RobotResponse`) of ``dynamics``."""
+        return parse_dynamics(self.dynamics, ROBOT_PRESETS, "dynamics")
+
+    @model_validator(mode="after")
+    def _check_dynamics(self) -> SimRobotConfig:
+        try:
+            response = self.response
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        nyquist = 1.0 / (2.0 * self.itp_s)
+        if response.mode_hz >= nyquist:
+            raise ValueError(
+                f"dynamics → mode_hz: {response.mode_hz} Hz is at or above the Nyquist rate "
+                f"of the {self.itp_s * 1000:g} ms ITP ({nyquist:g} Hz); the interpolator "
+                "cannot excite nor the model represent it"
+            )
+        return self
 
     @model_validator(mode="after")
     def _check_joints(self) -> SimRobotConfig:
@@ -189,6 +219,7 @@ class _Motion:
     settle0: np.ndarray
     settle1: np.ndarray
     linear: bool
+    path: PathResponse | None = None
 
 
 def _rotvec_matrix(rv: np.ndarray) -> np.ndarray:
@@ -280,6 +311,13 @@ class SimRobot:
         self._rem_rot = np.zeros(3)  # rotation vector (rad), uframe
         self._tick = self._tick_at(self.clock.now())
         self._motion: _Motion | None = None
+        self.response: RobotResponse = config.response
+        self._chain: ResponseChain | None = None
+        self._offsets: OffsetResponse | None = None
+        self._tails: list[PathResponse] = []
+        if not self.response.is_ideal:
+            self._chain = ResponseChain(self.response, self.itp_s)
+            self._offsets = OffsetResponse(self._chain, self.clock.now())
         self._closed = False
         self.connected = False
         self.last_move_tool: MoveToolRecord | None = None
@@ -471,11 +509,15 @@ class SimRobot:
         k = n - self._tick
         if k <= 0:
             return
+        first = self._tick + 1
         self._tick = n
         if not self._tracking:
             return
-        moved = False
         dist = float(np.linalg.norm(self._rem_lin))
+        ang = float(np.linalg.norm(self._rem_rot))
+        if self._offsets is not None and (dist > 0.0 or ang > 0.0):
+            self._push_offsets(first, k, dist, ang)
+        moved = False
         if dist > 0.0:
             s = k * self._max_mm
             if s >= dist:
@@ -486,7 +528,6 @@ class SimRobot:
                 self._rem_lin = self._rem_lin - step
             self._cmd[:3, 3] += step
             moved = True
-        ang = float(np.linalg.norm(self._rem_rot))
         if ang > 0.0:
             phi = k * self._max_rad
             if phi >= ang:
@@ -500,6 +541,23 @@ class SimRobot:
         if moved:
             self._q_valid = False
             self._true_flange = None
+
+    def _push_offsets(self, first: int, k: int, dist: float, ang: float) -> None:
+        """Feed the arm's response the commanded offset of each of the ``k`` ITPs from
+        ITP ``first`` on (the interpolator's output, before it is executed above)."""
+        m = 1
+        if dist > 0.0:
+            m = max(m, math.ceil(dist / self._max_mm - 1e-12))
+        if ang > 0.0:
+            m = max(m, math.ceil(ang / self._max_rad - 1e-12))
+        j = np.arange(1, min(k, m) + 1, dtype=float)
+        rows = np.repeat(self._offsets.commanded[None, :], len(j), axis=0)
+        if dist > 0.0:
+            rows[:, :3] += np.outer(np.minimum(j * self._max_mm, dist) / dist, self._rem_lin)
+        if ang > 0.0:
+            frac = np.minimum(j * self._max_rad, ang) / ang
+            rows[:, 3:] += np.outer(frac, np.degrees(self._rem_rot))
+        self._offsets.push(first, rows)
 
     def joints(self) -> np.ndarray:
         """Current joint angles J1..J6 (deg): nominal IK of the commanded pose."""
@@ -519,11 +577,15 @@ class SimRobot:
         m = self._moving()
         if m is not None:
             _, q, settle = self._motion_state(m, need_cmd=False)
-            return self._true_flange_at(q, settle)
-        q = self.joints()
-        if self._true_flange is None or (self._joint_rate is not None and self._joint_rate.any()):
-            self._true_flange = self._true_flange_at(q, self._settle)
-        return self._true_flange.copy()
+            T = self._true_flange_at(q, settle)
+        else:
+            q = self.joints()
+            if self._true_flange is None or (
+                self._joint_rate is not None and self._joint_rate.any()
+            ):
+                self._true_flange = self._true_flange_at(q, self._settle)
+            T = self._true_flange.copy()
+        return T if self._offsets is None else self._with_response(T)
 
     def true_tool2world(self) -> np.ndarray:
         """The real tool (true TCP) pose in the world now (mm), for the simulated tracker."""
@@ -600,24 +662,63 @@ class SimRobot:
     def _motion_state(
         self, m: _Motion, *, need_cmd: bool = True
     ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-        """(commanded tool2uframe, joints, settle error) of a move in progress; the
-        commanded pose of a joint move is only computed when ``need_cmd``."""
+        """(commanded tool2uframe, the arm's joints, settle error) of a move in progress;
+        the commanded pose of a joint move is only computed when ``need_cmd``. The arm is
+        at the path parameter of its response (lagging, overshooting), the command at the
+        commanded profile."""
         span = m.t_arrive - m.t0
         s = _smooth((self.clock.now() - m.t0) / span) if span > 0 else 1.0
-        settle = m.settle0 + s * (m.settle1 - m.settle0)
+        a = m.path.fraction(self.clock.now()) if m.path is not None else s
+        settle = m.settle0 + a * (m.settle1 - m.settle0)
         if not m.linear:
-            q = m.q0 + s * (m.q1 - m.q0)
+            q = m.q0 + a * (m.q1 - m.q0)
             cmd = None
             if need_cmd:
-                cmd = self._world2uframe @ self.nominal.flange2world(q) @ self._tcp
+                qc = q if a == s else m.q0 + s * (m.q1 - m.q0)
+                cmd = self._world2uframe @ self.nominal.flange2world(qc) @ self._tcp
             return cmd, q, settle
+        cmd = self._linear_path(m, s)
+        arm = cmd if a == s else self._linear_path(m, a)
+        q = self.nominal.ik(self.uframe2world @ arm @ self._tcp_inv, m.q0 + a * (m.q1 - m.q0))
+        return cmd, q, settle
+
+    @staticmethod
+    def _linear_path(m: _Motion, s: float) -> np.ndarray:
+        """The tool2uframe at path parameter ``s`` of a linear move (may exceed 0..1)."""
         rel = _matrix_rotvec(m.cmd1[:3, :3] @ m.cmd0[:3, :3].T)
-        cmd = make_transform(
+        return make_transform(
             _rotvec_matrix(rel * s) @ m.cmd0[:3, :3],
             m.cmd0[:3, 3] + s * (m.cmd1[:3, 3] - m.cmd0[:3, 3]),
         )
-        q = self.nominal.ik(self.uframe2world @ cmd @ self._tcp_inv, m.q0 + s * (m.q1 - m.q0))
-        return cmd, q, settle
+
+    def _end_tangent(self, m: _Motion) -> np.ndarray:
+        """d(tool2uframe)/ds at the end of a move as [mm, mm, mm, deg, deg, deg]
+        (position of the tool point; rotation vector of the pre-multiplied rotation)."""
+        if m.linear:
+            a, b, h = m.cmd0, m.cmd1, 1.0
+        else:
+            h = 1e-4
+            qh = m.q1 - h * (m.q1 - m.q0)
+            a = self._world2uframe @ self.nominal.flange2world(qh) @ self._tcp
+            b = m.cmd1
+        rv = _matrix_rotvec(b[:3, :3] @ a[:3, :3].T)
+        return np.concatenate([b[:3, 3] - a[:3, 3], np.degrees(rv)]) / h
+
+    def _with_response(self, flange2world: np.ndarray) -> np.ndarray:
+        """The true flange displaced by the arm's response: the deviation of the DPM
+        offsets and the tails of past gross moves, applied about the tool point."""
+        assert self._offsets is not None
+        now = self.clock.now()
+        e = self._offsets.deviation(now)
+        for tail in self._tails:
+            e = e + tail.tail(now)
+        if not np.any(np.abs(e) > 1e-12):
+            return flange2world
+        tool2uframe = self._world2uframe @ flange2world @ self._true_tcp
+        R = _rotvec_matrix(np.radians(e[3:]))
+        p = tool2uframe[:3, 3]
+        delta2uframe = make_transform(R, p + e[:3] - R @ p)
+        return self.uframe2world @ delta2uframe @ self._world2uframe @ flange2world
 
     def _true_flange_at(self, q: np.ndarray, settle: np.ndarray) -> np.ndarray:
         if self._joint_shift is not None:
@@ -670,6 +771,12 @@ class SimRobot:
             settle1,
             linear,
         )
+        if self._chain is not None and self._offsets is not None:
+            keep_s = self._chain.settle_time_s()
+            self._tails = [p for p in self._tails if t0 - p.t_arrive_s < keep_s]
+            m.path = PathResponse(self._chain, t0, m.t_arrive, _smooth, self._end_tangent(m))
+            self._tails.append(m.path)
+            self._offsets.rebase(self._tick_at(t0), engage_sign=np.sign(m.path.end_tangent[:3]))
         # the final state holds from arrival on; queries before it see the motion
         self._motion = m
         self._cmd = cmd1.copy()
