@@ -6,6 +6,7 @@ and the validation of ``dynamics:``."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +172,102 @@ def test_a_bad_dynamics_value_is_a_recipe_error(cli):
     assert res.code == 2
     assert "dynamics → mode_hz" in res.err and "Nyquist" in res.err
     assert_no_traceback(res.err)
+
+
+# ---------------------------------------------------------------- the tracker's side
+
+
+def sim_cell(robot_dynamics, tracker_dynamics, **tracker):
+    from dpc_sim.tracker import SimTrackerConfig, make_sim_tracker
+
+    from dpc.part import load_part
+
+    part = load_part(Path(__file__).resolve().parents[1] / "recipes" / "parts" / "thesis_cube.yaml")
+    ctx = DeviceContext(clock=SimClock(), seed=5, part=part)
+    kw = dict(kinematic_error_mm=0.0, repeatability_mm=0.0, true_tcp=(0, 0, 200, 0, 0, 0))
+    r = make_sim_robot(SimRobotConfig(dynamics=robot_dynamics, **kw), ctx)
+    t = make_sim_tracker(
+        SimTrackerConfig(dynamics=tracker_dynamics, dropout_prob=0.0, **tracker), ctx
+    )
+    r.connect()
+    t.connect()
+    return r, t, ctx
+
+
+def test_tracker_latency_is_a_pipeline_delay_and_it_sees_the_ringing_arm():
+    r, t, _ctx = sim_cell("nominal", "nominal", noise_scale=0.0)
+    r.move_to(ABOVE_CUBE)
+    frames = [t.read(1.0) for _ in range(30)]
+    for f in frames:
+        assert f.received - f.timestamp == pytest.approx(0.050, abs=1e-9)
+    # each frame is the true (ringing) tool at its exposure time: a twin cell queried
+    # at those instants sees the same poses
+    r2, _, ctx2 = sim_cell("nominal", "nominal", noise_scale=0.0)
+    r2.move_to(ABOVE_CUBE)
+    s2w_inv = np.linalg.inv(r2.world.sensor2world)
+    after = [f for f in frames if f.timestamp >= ctx2.clock.now()]
+    assert len(after) > 20
+    for f in after:
+        ctx2.clock.sleep_until(f.timestamp)
+        np.testing.assert_allclose(f.poses["tool"], s2w_inv @ r2.true_tool2world(), atol=1e-9)
+    z = [f.poses["tool"][:3, 3] for f in after]
+    assert np.ptp(np.array(z), axis=0).max() > 0.005  # it rings
+
+
+def test_tracker_noise_is_ar1_with_the_static_sigma():
+    r, t, _ctx = sim_cell("ideal", {"preset": "nominal", "latency_s": 0.02})
+    assert t.latency_s == 0.02
+    r.move_to(ABOVE_CUBE)
+    z = []
+    truth = (np.linalg.inv(r.world.sensor2world) @ r.true_tool2world())[:3, 3]
+    for _ in range(3000):
+        f = t.read(1.0)
+        if "tool" in f.poses:
+            z.append(f.poses["tool"][:3, 3] - truth)
+    z = np.array(z)
+    np.testing.assert_allclose(z.std(axis=0), (0.011, 0.009, 0.021), rtol=0.12)
+    for i in range(3):
+        assert np.corrcoef(z[:-1, i], z[1:, i])[0, 1] == pytest.approx(0.43, abs=0.06)
+
+
+def test_explicit_latency_overrides_the_preset_and_bad_keys_are_named():
+    from dpc_sim.tracker import SimTrackerConfig
+
+    assert SimTrackerConfig().response.latency_s == 0.015
+    assert SimTrackerConfig(dynamics="pessimistic", latency_s=0.03).response.latency_s == 0.03
+    with pytest.raises(ValidationError, match="noise_correlation"):
+        SimTrackerConfig(dynamics={"noise_correlation": 1.2})
+    with pytest.raises(ValidationError, match="lag_s"):
+        SimTrackerConfig(dynamics={"lag_s": 0.01})
+
+
+# ---------------------------------------------------------------- the emulators' side
+
+
+def test_ctrack_emulator_takes_the_tracker_dynamics():
+    from dpc_ctrack.config import EmulatorConfig
+    from dpc_ctrack.emulator import Emulator
+    from dpc_ctrack.noise_model import CTrackNoise
+
+    cfg = EmulatorConfig(dynamics="nominal")
+    emu = Emulator(cfg, lambda: (0.0, {}), ["tool"], rng=np.random.default_rng(0))
+    assert emu.latency_s == 0.050 and emu.noise.correlated.rho == 0.43
+    assert EmulatorConfig().response.latency_s == 0.015  # ideal: as before
+    assert EmulatorConfig(dynamics="nominal", latency_s=0.03).response.latency_s == 0.03
+    with pytest.raises(ValidationError, match="noise_correlation"):
+        EmulatorConfig(dynamics={"noise_correlation": -0.1})
+    noise = CTrackNoise(np.random.default_rng(2), correlation=0.43)
+    z = np.array([noise.perturb(np.eye(4), "tool", k)[2, 3] for k in range(3000)])
+    assert np.corrcoef(z[:-1], z[1:])[0, 1] == pytest.approx(0.43, abs=0.06)
+
+
+def test_fanuc_emulator_takes_the_robot_dynamics():
+    from dpc_fanuc.config import EmulatorConfig
+    from dpc_fanuc.emulator import make_standalone
+
+    cfg = EmulatorConfig(robot={"jog_s": 0.5}, dynamics="pessimistic")
+    assert cfg.robot_config == {"jog_s": 0.5, "dynamics": "pessimistic"}
+    with pytest.raises(ValidationError, match="mode_hz"):
+        EmulatorConfig(dynamics={"mode_hz": 100.0})
+    emu = make_standalone(robot={"dynamics": "nominal"})
+    assert emu.robot.response.dead_time_s == 0.016 and emu.robot._offsets is not None

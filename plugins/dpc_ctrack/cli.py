@@ -10,6 +10,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from dpc.errors import ConfigError, DeviceError, TrackingLost
 
 # -- parsers ------------------------------------------------------------------------------
@@ -94,6 +96,20 @@ def add_commands(subparsers: Any) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="emulator config value, e.g. --set noise_scale=0 or --set sensor_motion.drift_mm_s=[0.1,0,0]",
+    )
+    emu.add_argument(
+        "--dynamics",
+        default=None,
+        metavar="PRESET|MAPPING",
+        help="the tracker's latency and noise colour: ideal (default), nominal, pessimistic, or a "
+        "YAML mapping, e.g. '{preset: nominal, latency_s: 0.04}'",
+    )
+    emu.add_argument(
+        "--robot-dynamics",
+        default="ideal",
+        metavar="PRESET|MAPPING",
+        help="the simulated arm's response (the sim robot's dynamics): ideal (default), nominal, "
+        "pessimistic, or a YAML mapping",
     )
     emu.add_argument(
         "--reference",
@@ -212,9 +228,11 @@ def build_standalone_emulator(
     port: int = 0,
     duration_s: float | None = None,
     max_frames: int | None = None,
+    robot_dynamics: Any = "ideal",
 ) -> Any:
     """An :class:`~dpc_ctrack.emulator.Emulator` of a stand-alone simulated cell: the
-    ``sim`` robot (no settling, instant jog) holding the tool 5 mm over a hole of the part."""
+    ``sim`` robot (no settling, instant jog; its response ``robot_dynamics``, a preset or
+    mapping) holding the tool 5 mm over a hole of the part."""
     from dpc_sim.robot import SimRobotConfig, make_sim_robot
 
     from dpc.clock import RealClock
@@ -224,7 +242,12 @@ def build_standalone_emulator(
 
     part = part or _default_part()
     context = DeviceContext(clock=RealClock(), seed=seed, part=part)
-    robot = make_sim_robot(SimRobotConfig(jog_s=0.0, settle_s=0.0), context)
+    robot_cfg = _validate(
+        SimRobotConfig,
+        {"jog_s": 0.0, "settle_s": 0.0, "dynamics": robot_dynamics},
+        "--robot-dynamics",
+    )
+    robot = make_sim_robot(robot_cfg, context)
     robot.connect()
     cell = SimCell(config, context)
     hole_id = hole or part.holes[0].id
@@ -257,6 +280,8 @@ def cmd_emulate_ctrack(args: argparse.Namespace) -> int:
     data = _config_data(args.config, args.overrides)
     if args.rate is not None:
         data["rate_hz"] = args.rate
+    if args.dynamics is not None:
+        data["dynamics"] = yaml.safe_load(args.dynamics)
     if args.reference and "reference" not in data:
         data["reference"] = ReferenceModelConfig().model_dump()
     config = _validate(EmulatorConfig, data, "emulator config")
@@ -274,6 +299,7 @@ def cmd_emulate_ctrack(args: argparse.Namespace) -> int:
         port=args.port,
         duration_s=args.duration,
         max_frames=args.frames,
+        robot_dynamics=yaml.safe_load(args.robot_dynamics),
     )
     try:
         port = emu.bind()

@@ -158,7 +158,8 @@ class Emulator:
     ``sample()`` → ``(t, {model: model2sensor})`` gives the true poses; the emulator
     adds the C-Track measurement model (:class:`CTrackNoise`), the fault injection of
     the config, and sends each frame ``latency_s`` after its exposure, stamped with
-    the exposure time ``t`` (on ``clock``).
+    the exposure time ``t`` (on ``clock``). Latency and noise colour come from the
+    config's ``dynamics`` (the ``sim`` tracker's model, :mod:`dpc_sim.noise`).
     """
 
     def __init__(
@@ -194,7 +195,9 @@ class Emulator:
             dropout_frames=c.dropout_frames,
             targets=c.targets,
             residual_mm=c.residual_mm,
+            correlation=c.response.noise_correlation,
         )
+        self.latency_s = c.response.latency_s
         self.port: int | None = None
         self.frames_sent = 0
         self.lines_sent = 0
@@ -302,7 +305,7 @@ class Emulator:
                 )
                 if not stopped and (self.max_frames is None or k < self.max_frames):
                     t_exp, truth = self.sample()
-                    outbox.append((t_exp + c.latency_s, self._frame_line(k, t_exp, truth)))
+                    outbox.append((t_exp + self.latency_s, self._frame_line(k, t_exp, truth)))
                 k = max(
                     k + 1, int((self.clock.now() - t_start) / period) + 1
                 )  # skip exposures missed
@@ -384,7 +387,7 @@ class Emulator:
         for name in self.models:
             T = truth.get(name)
             seen = T is not None and self.noise.visible(name)
-            pose = self.noise.perturb(T) if seen and T is not None else None
+            pose = self.noise.perturb(T, name, k) if seen and T is not None else None
             samples.append(
                 ModelSample(
                     name,

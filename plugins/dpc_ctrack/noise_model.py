@@ -36,8 +36,12 @@ class CTrackNoise:
         dropout_frames: int = 3,
         targets: dict[str, int] | None = None,
         residual_mm: float = 0.015,
+        correlation: float = 0.0,
     ) -> None:
+        from dpc_sim.noise import CorrelatedNoise
+
         self.rng = rng
+        self.correlated = CorrelatedNoise(rng, correlation)
         self.sigma_mm = np.asarray(sigma_mm, dtype=float) * scale
         self.sigma_rad = math.radians(sigma_deg) * scale
         self.dropout_prob = dropout_prob
@@ -57,13 +61,16 @@ class CTrackNoise:
             return False
         return True
 
-    def perturb(self, model2sensor: np.ndarray) -> np.ndarray:
-        """The pose as measured: noise along the sensor axes, rotation noise pre-multiplied."""
+    def perturb(self, model2sensor: np.ndarray, model: str = "", frame: int = 0) -> np.ndarray:
+        """The pose as measured: noise along the sensor axes, rotation noise pre-multiplied;
+        frame to frame correlated (AR(1), :class:`dpc_sim.noise.CorrelatedNoise`) per
+        ``model`` when the correlation is not 0 (``frame``: the frame index)."""
         out = np.array(model2sensor, dtype=float)
         if self.sigma_rad:
-            out[:3, :3] = rotvec_matrix(self.rng.normal(0.0, self.sigma_rad, 3)) @ out[:3, :3]
+            rv = self.correlated.draw(f"{model}:rot", self.sigma_rad, frame)
+            out[:3, :3] = rotvec_matrix(rv) @ out[:3, :3]
         if np.any(self.sigma_mm):
-            out[:3, 3] += self.rng.normal(0.0, 1.0, 3) * self.sigma_mm
+            out[:3, 3] += self.correlated.draw(f"{model}:pos", self.sigma_mm, frame)
         return out
 
     def targets_seen(self, name: str, visible: bool) -> int:

@@ -76,6 +76,8 @@ def run_emulator(args: argparse.Namespace) -> int:
         )
     faults = [parse_fault(f) for f in args.fault]
     robot = _robot_options(args.robot)
+    if args.dynamics is not None:
+        robot["dynamics"] = yaml.safe_load(args.dynamics)
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr
     )
@@ -92,9 +94,9 @@ def run_emulator(args: argparse.Namespace) -> int:
             max_runtime_s=args.duration,
         )
     except ValidationError as exc:
-        raise ConfigError(
-            f"--robot: {exc.errors()[0]['loc'][0]}: {exc.errors()[0]['msg']}"
-        ) from None
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise ConfigError(f"--robot: {where + ': ' if where else ''}{first['msg']}") from None
     if args.realtime:
         print(f"scheduling: {set_realtime()}", file=sys.stderr)
     emulator.start()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class FaultSpec(BaseModel):
@@ -52,14 +52,25 @@ class EmulatorConfig(BaseModel):
         2.5, gt=0, description="controller-side limit of one offset's W, P, R (deg)"
     )
     faults: list[FaultSpec] = Field(default_factory=list, description="faults to inject (tests)")
+    dynamics: str | dict[str, Any] | None = Field(
+        None,
+        description="the simulated arm's response between the interpolator and the tool (the `sim` "
+        "robot's `dynamics`: ideal, nominal, pessimistic or a mapping); overrides robot.dynamics "
+        "(default: the sim robot's, ideal)",
+    )
 
-    @field_validator("robot")
-    @classmethod
-    def _check_robot(cls, v: dict[str, Any]) -> dict[str, Any]:
+    @property
+    def robot_config(self) -> dict[str, Any]:
+        """The simulated robot's config, with ``dynamics`` applied."""
+        extra = {} if self.dynamics is None else {"dynamics": self.dynamics}
+        return {**self.robot, **extra}
+
+    @model_validator(mode="after")
+    def _check_robot(self) -> EmulatorConfig:
         from dpc_sim.robot import SimRobotConfig  # lazy: only when a recipe asks for an emulator
 
-        SimRobotConfig(**v)
-        return v
+        SimRobotConfig(**self.robot_config)
+        return self
 
 
 class FanucDpmConfig(BaseModel):

@@ -970,7 +970,7 @@ def start_in_process(config: EmulatorConfig, context: Any) -> FanucDpmEmulator:
     placed in the job's simulated cell (shared through ``context``)."""
     from dpc_sim.robot import SimRobotConfig, make_sim_robot
 
-    sim = make_sim_robot(SimRobotConfig(**config.robot), context)
+    sim = make_sim_robot(SimRobotConfig(**config.robot_config), context)
     emulator = FanucDpmEmulator(
         sim,
         host="127.0.0.1",

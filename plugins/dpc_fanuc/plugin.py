@@ -136,6 +136,13 @@ def dpc_cli_commands(subparsers: Any) -> None:
         help="simulated robot option, e.g. --robot jog_s=0.5 (repeatable)",
     )
     p.add_argument(
+        "--dynamics",
+        default=None,
+        metavar="PRESET|MAPPING",
+        help="the simulated arm's response (the sim robot's dynamics): ideal (default), nominal, "
+        "pessimistic, or a YAML mapping, e.g. '{preset: nominal, backlash_mm: 0}'",
+    )
+    p.add_argument(
         "--fault",
         action="append",
         default=[],

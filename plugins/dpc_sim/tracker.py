@@ -9,16 +9,19 @@ ground truth for reports.
 from __future__ import annotations
 
 from collections import deque
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dpc.clock import SimClock
 from dpc.devices import DeviceContext
 from dpc.errors import ConfigError, TrackingLost
 from dpc.records import Measurement
+from dpc.response import TrackerResponse
 from dpc.spatial import invert, pose_from_xyzwpr
 
+from .noise import CorrelatedNoise, check_tracker_dynamics, tracker_response
 from .part_motion import PartMotion, PartMotionConfig
 
 XYZWPR = tuple[float, float, float, float, float, float]
@@ -32,7 +35,20 @@ class SimTrackerConfig(BaseModel):
     rate_hz: float = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz"
     )
-    latency_s: float = Field(0.015, ge=0, le=1.0, description="delay from exposure to delivery (s)")
+    latency_s: float | None = Field(
+        None,
+        ge=0,
+        le=1.0,
+        description="delay from exposure to delivery (s); overrides the latency of `dynamics` "
+        "(default: the preset's, 15 ms for ideal)",
+    )
+    dynamics: str | dict[str, Any] = Field(
+        "ideal",
+        description="pipeline latency and noise colour: a preset (ideal: 15 ms, white noise; "
+        "nominal: 50 ms, frame-to-frame correlation 0.43 — the wander of 10-frame means of "
+        "thesis §3.4; pessimistic: 70 ms, 0.6) or a mapping of latency_s, noise_correlation "
+        "that may start from `preset: NAME`",
+    )
     noise_mm: tuple[float, float, float] = Field(
         (0.011, 0.009, 0.021),
         description="σ of the position noise along the sensor X, Y, Z axes (mm); §3.4 p-p 0.06/0.05/0.12",
@@ -71,6 +87,16 @@ class SimTrackerConfig(BaseModel):
     probe_noise_mm: float = Field(0.01, ge=0, description="σ of a probed point (mm)")
     probe_time_s: float = Field(0.5, ge=0, description="operator time per probed point (s)")
 
+    @model_validator(mode="after")
+    def _check_dynamics(self) -> SimTrackerConfig:
+        check_tracker_dynamics(self.dynamics, self.latency_s)
+        return self
+
+    @property
+    def response(self) -> TrackerResponse:
+        """Latency and noise colour (:class:`dpc.response.TrackerResponse`) of this tracker."""
+        return tracker_response(self.dynamics, self.latency_s)
+
 
 class SimTracker:
     """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober`` and ``GroundTruth``."""
@@ -85,8 +111,10 @@ class SimTracker:
         self.world = world
         self.clock = clock
         self.rate_hz = config.rate_hz
-        self.latency_s = config.latency_s
+        self.response: TrackerResponse = config.response
+        self.latency_s = self.response.latency_s
         self._rng = rng
+        self._noise = CorrelatedNoise(rng, self.response.noise_correlation)
         self._frames: deque[Measurement] = deque(maxlen=64)
         self._next_index = 0
         self._t0 = clock.now()
@@ -208,7 +236,7 @@ class SimTracker:
         poses: dict[str, np.ndarray] = {}
         for name, T in truth.items():
             if self._visible(name):
-                poses[name] = self._noisy(T)
+                poses[name] = self._noisy(name, T, self._next_index)
         c = self.config
         if c.nan_every and self._next_index % c.nan_every == 0 and c.tool_model in poses:
             poses[c.tool_model] = np.full((4, 4), np.nan)
@@ -236,13 +264,16 @@ class SimTracker:
             return False
         return True
 
-    def _noisy(self, T: np.ndarray) -> np.ndarray:
+    def _noisy(self, name: str, T: np.ndarray, frame: int) -> np.ndarray:
+        """The measured pose: AR(1) noise (white for the ideal preset) along the sensor
+        axes and a small rotation pre-multiplied (marginal σ of the config)."""
         if not np.any(self._sigma_mm) and not self._sigma_rad:
             return T.copy()
-        dR = self._Rotation.from_rotvec(self._rng.normal(0.0, self._sigma_rad, 3)).as_matrix()
+        rv = self._noise.draw(f"{name}:rot", self._sigma_rad, frame)
+        dR = self._Rotation.from_rotvec(rv).as_matrix()
         out = T.copy()
         out[:3, :3] = dR @ T[:3, :3]
-        out[:3, 3] = T[:3, 3] + self._rng.normal(0.0, 1.0, 3) * self._sigma_mm
+        out[:3, 3] = T[:3, 3] + self._noise.draw(f"{name}:pos", self._sigma_mm, frame)
         return out
 
 
