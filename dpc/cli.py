@@ -57,6 +57,38 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress display")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
 
+    ide = sub.add_parser(
+        "identify",
+        help="measure how the cell's arm responds to DPM offsets (dead time, lag, mode)",
+        description="Step the robot by small DPM offsets on each axis (x, y, z, w, p, r) at the "
+        "origin of the recipe's first teach_uframe step (or where it stands), watch the tool with "
+        "the tracker and fit dead time, servo lag, the dominant structural mode and the lost "
+        "motion, cell-wide and per axis (docs/identify.md). Exit 3 when the steps are not seen "
+        "or the fit is poor (nothing written).",
+    )
+    ide.add_argument("recipe", type=Path, help="recipe YAML file (its devices are used)")
+    ide.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
+    ide.add_argument("--seed", type=_seed, default=None, help="simulation seed ≥ 0")
+    ide.add_argument("--json", action="store_true", help="print the result as JSON")
+    ide.add_argument(
+        "--out", type=Path, default=None, help="write the response file (JSON) for `response:`"
+    )
+    where = ide.add_mutually_exclusive_group()
+    where.add_argument(
+        "--here", action="store_true", help="step where the robot stands (no move first)"
+    )
+    where.add_argument(
+        "--at",
+        default=None,
+        metavar="X,Y,Z,W,P,R",
+        help="commanded tool pose in uframe to step at (mm, deg)",
+    )
+    ide.add_argument("--step-mm", type=float, default=0.3, help="linear step (mm; default 0.3)")
+    ide.add_argument(
+        "--step-deg", type=float, default=0.05, help="rotation step (deg; default 0.05)"
+    )
+    ide.add_argument("--axes", default="x,y,z,w,p,r", help="axes to step (default x,y,z,w,p,r)")
+
     val = sub.add_parser("validate", help="check a recipe without running it")
     val.add_argument("recipe", type=Path)
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE")
@@ -341,8 +373,64 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from dpc.errors import ConfigError
+    from dpc.identify import AXES, StepPlan, format_identification, identify_recipe
+    from dpc.manager import get_manager
+    from dpc.recipe.loader import load_recipe
+    from dpc.response import save_response_file
+
+    _warn_problems(get_manager())
+    axes = tuple(a.strip().lower() for a in args.axes.split(",") if a.strip())
+    bad = [a for a in axes if a not in AXES]
+    if bad or not axes:
+        raise ConfigError(
+            f"--axes {args.axes}: unknown axis {', '.join(bad) or '(none)'}", hint="use x,y,z,w,p,r"
+        )
+    for name, value in (("--step-mm", args.step_mm), ("--step-deg", args.step_deg)):
+        if not (value > 0 and value < 5):
+            raise ConfigError(f"{name} {value}: expected a step in (0, 5)")
+    at = None
+    if args.at is not None:
+        from dpc.spatial import pose_from_xyzwpr
+
+        try:
+            values = [float(v) for v in args.at.split(",")]
+        except ValueError:
+            values = []
+        if len(values) != 6:
+            raise ConfigError(f"--at {args.at}: expected six numbers X,Y,Z,W,P,R (mm, deg)")
+        at = pose_from_xyzwpr(values)
+    if args.out is not None and args.out.is_dir():
+        raise ConfigError(
+            f"--out {args.out}: is a directory", hint="give a file path, e.g. cell.json"
+        )
+    loaded = load_recipe(args.recipe, args.overrides)
+    plan = StepPlan(step_mm=args.step_mm, step_deg=args.step_deg, axes=axes)
+    result = identify_recipe(
+        loaded,
+        plan,
+        seed=args.seed,
+        at=at,
+        here=args.here,
+        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+    )
+    if args.out is not None:
+        try:
+            save_response_file(result.file, args.out)
+        except OSError as exc:
+            raise DpcError(f"--out {args.out}: cannot write the response file: {exc}") from None
+        print(f"dpc: response file written: {args.out}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result.summary(), indent=2))
+    else:
+        print(format_identification(result))
+    return 0
+
+
 _COMMANDS = {
     "run": _cmd_run,
+    "identify": _cmd_identify,
     "validate": _cmd_validate,
     "schema": _cmd_schema,
     "plugins": _cmd_plugins,
