@@ -99,6 +99,7 @@ class AxisRecord:
     """exposure times of the frames (s)"""
     values: list[np.ndarray] = field(default_factory=list)
     """tool position (mm, sensor frame) or rotation vector (deg, sensor frame) per frame"""
+    _arrays: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def rotational(self) -> bool:
@@ -112,34 +113,45 @@ def _poles_residues(
     servo_lag_s: float, mode_hz: float, damping: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Poles p_k of H and the coefficients c_k = N(p_k) / (p_k D'(p_k)) of its unit step
-    response s(t) = 1 + Σ c_k e^{p_k t} (t > 0)."""
+    response s(t) = 1 + Σ c_k e^{p_k t} (t > 0); D'(p_k) = τ Π_{j≠k} (p_k − p_j)."""
     tau = max(servo_lag_s, 1e-5)
     if mode_hz <= 0:
         return np.array([-1.0 / tau], dtype=complex), np.array([-1.0], dtype=complex)
     w = 2.0 * math.pi * mode_hz
     wd = w * math.sqrt(max(1.0 - damping * damping, 1e-12))
-    poles = np.array([-1.0 / tau, -damping * w + 1j * wd, -damping * w - 1j * wd])
-    num = np.array([2.0 * damping * w, w * w])
-    dden = np.polyder(np.polymul([tau, 1.0], [1.0, 2.0 * damping * w, w * w]))
-    return poles, np.polyval(num, poles) / (poles * np.polyval(dden, poles))
+    poles = [complex(-1.0 / tau), complex(-damping * w, wd), complex(-damping * w, -wd)]
+    coefs = []
+    for k, p in enumerate(poles):
+        dprime = tau
+        for j, q in enumerate(poles):
+            if j != k:
+                dprime *= p - q
+        coefs.append((2.0 * damping * w * p + w * w) / (p * dprime))
+    return np.array(poles), np.array(coefs)
+
+
+def _step_matrix(t: np.ndarray, poles: np.ndarray, coefs: np.ndarray) -> np.ndarray:
+    """Unit step response at times ``t`` (any shape) after the step; 0 before."""
+    out = np.zeros(t.shape)
+    after = t > 0
+    out[after] = 1.0 + (np.exp(t[after][:, None] * poles) @ coefs).real
+    return out
 
 
 def step_response(t: np.ndarray, servo_lag_s: float, mode_hz: float, damping: float) -> np.ndarray:
     """Unit step response of the lag (and mode) at times ``t`` after the step (0 before)."""
-    t = np.asarray(t, dtype=float)
-    poles, coefs = _poles_residues(servo_lag_s, mode_hz, damping)
-    tp = np.maximum(t, 0.0)
-    acc = 1.0 + (coefs * np.exp(np.multiply.outer(tp, poles))).sum(axis=-1).real
-    return np.where(t > 0, acc, 0.0)
+    return _step_matrix(np.asarray(t, dtype=float), *_poles_residues(servo_lag_s, mode_hz, damping))
 
 
-def _basis(rec: AxisRecord, t: np.ndarray, theta: tuple[float, float, float, float]) -> np.ndarray:
-    d, tau, f, z = theta
+def _basis(
+    rec: AxisRecord, t: np.ndarray, d: float, poles: np.ndarray, coefs: np.ndarray
+) -> np.ndarray:
+    changes = rec.changes
+    times = np.array([c[0] for c in changes]) + d
+    du = np.array([c[1] for c in changes]) / rec.amplitude
+    pre = np.array([c[2] for c in changes])
+    S = _step_matrix(t[None, :] - times[:, None], poles, coefs)  # (changes, frames)
     t0 = t[0] if len(t) else 0.0
-    times = np.array([c[0] for c in rec.changes]) + d
-    du = np.array([c[1] for c in rec.changes]) / rec.amplitude
-    pre = np.array([c[2] for c in rec.changes])
-    S = step_response(t[None, :] - times[:, None], tau, f, z)  # (changes, frames)
     return np.column_stack([np.ones_like(t), t - t0, (du * pre) @ S, (du * ~pre) @ S])
 
 
@@ -159,17 +171,23 @@ class AxisFit:
 
 
 def _arrays(rec: AxisRecord) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(rec.times, dtype=float), np.asarray(rec.values, dtype=float)
+    if rec._arrays is None or len(rec._arrays[0]) != len(rec.times):
+        rec._arrays = (np.asarray(rec.times, dtype=float), np.asarray(rec.values, dtype=float))
+    return rec._arrays
 
 
 def _residuals(
     records: list[AxisRecord], theta: tuple[float, float, float, float]
 ) -> tuple[np.ndarray, dict[str, float], dict[str, np.ndarray]]:
     out, gains, per_axis = [], {}, {}
+    poles, coefs = _poles_residues(theta[1], theta[2], theta[3])
     for rec in records:
         t, Y = _arrays(rec)
-        A = _basis(rec, t, theta)
-        beta, *_ = np.linalg.lstsq(A, Y, rcond=None)
+        A = _basis(rec, t, theta[0], poles, coefs)
+        try:  # normal equations: 4 well-scaled columns
+            beta = np.linalg.solve(A.T @ A, A.T @ Y)
+        except np.linalg.LinAlgError:
+            beta, *_ = np.linalg.lstsq(A, Y, rcond=None)
         r = (Y - A @ beta) / rec.amplitude
         gains[rec.axis] = float(np.linalg.norm(beta[3])) / rec.amplitude
         per_axis[rec.axis] = r
@@ -187,27 +205,33 @@ def fit_response(
 
     n_frames = sum(len(r.times) for r in records)
 
-    def run(with_mode: bool, starts: list[tuple[float, ...]]) -> tuple[float, np.ndarray]:
-        best: tuple[float, np.ndarray] | None = None
-        for x0 in starts:
-            if with_mode:
-                lo, hi = [0.0, 1e-4, 1.0, 0.002], [0.3, 0.5, 40.0, 0.9]
+    def run(
+        with_mode: bool, starts: list[tuple[float, ...]], keep: int = 4
+    ) -> tuple[float, np.ndarray]:
+        """Best of the starts: each screened with a few iterations, the ``keep`` best
+        refined to convergence."""
+        if with_mode:
+            lo, hi = [0.0, 1e-4, 1.0, 0.002], [0.3, 0.5, 40.0, 0.9]
 
-                def fun(x: np.ndarray) -> np.ndarray:
-                    return _residuals(records, (x[0], x[1], x[2], x[3]))[0]
-            else:
-                lo, hi = [0.0, 1e-4], [0.3, 0.5]
+            def fun(x: np.ndarray) -> np.ndarray:
+                return _residuals(records, (x[0], x[1], x[2], x[3]))[0]
+        else:
+            lo, hi = [0.0, 1e-4], [0.3, 0.5]
 
-                def fun(x: np.ndarray) -> np.ndarray:
-                    return _residuals(records, (x[0], x[1], 0.0, 0.0))[0]
+            def fun(x: np.ndarray) -> np.ndarray:
+                return _residuals(records, (x[0], x[1], 0.0, 0.0))[0]
 
-            x0c = np.clip(np.asarray(x0, dtype=float), lo, hi)
-            sol = least_squares(fun, x0c, bounds=(lo, hi), x_scale="jac", diff_step=1e-3)
-            cost = float(np.mean(sol.fun**2))
-            if best is None or cost < best[0]:
-                best = (cost, sol.x)
-        assert best is not None
-        return best
+        def solve(x0: np.ndarray, max_nfev: int | None) -> tuple[float, np.ndarray]:
+            sol = least_squares(
+                fun, x0, bounds=(lo, hi), x_scale="jac", diff_step=1e-3, max_nfev=max_nfev
+            )
+            return float(np.mean(sol.fun**2)), sol.x
+
+        x0s = [np.clip(np.asarray(x0, dtype=float), lo, hi) for x0 in starts]
+        if len(x0s) > keep:
+            screened = sorted((solve(x0, 25) for x0 in x0s), key=lambda cx: cx[0])
+            x0s = [x for _, x in screened[:keep]]
+        return min((solve(x0, None) for x0 in x0s), key=lambda cx: cx[0])
 
     if start is not None:
         s0 = start
@@ -218,8 +242,13 @@ def fit_response(
     else:
         d0 = _dead_time_guess(records)
         plain = run(False, [(d0, 0.02), (d0, 0.06)])
+        # a grid of frequencies from two (d, τ) guesses: the frames (29 Hz at the tracker)
+        # alias modes near their Nyquist rate, so neighbouring minima are common
+        grid = (4.0, 6.0, 8.0, 10.0, 12.5, 15.0, 18.0, 23.0, 30.0)
         mode = run(
-            True, [(plain[1][0], plain[1][1], f, 0.05) for f in (4.0, 7.0, 11.0, 16.0, 24.0)]
+            True,
+            [(plain[1][0], plain[1][1], f, 0.05) for f in grid]
+            + [(d0, 0.02, f, 0.05) for f in grid],
         )
     with_mode = bool(mode[0] < 0.8 * plain[0] and mode[1][3] < 0.85 and 1.05 < mode[1][2] < 39.0)
     x = mode[1] if with_mode else np.array([plain[1][0], plain[1][1], 0.0, 0.0])
