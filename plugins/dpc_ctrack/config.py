@@ -3,14 +3,13 @@ unknown keys are errors). Units: mm, degrees, seconds."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Literal
 
-from dpc_sim.noise import check_tracker_dynamics, tracker_response
+from dpc_sim.noise import TrackerDynamicsConfig
 from dpc_sim.part_motion import PartMotionConfig
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dpc.net import is_loopback
-from dpc.response import TrackerResponse
 
 XYZWPR = tuple[float, float, float, float, float, float]
 
@@ -163,7 +162,7 @@ class FaultsConfig(_Strict):
     )
 
 
-class EmulatorConfig(_Strict):
+class EmulatorConfig(_Strict, TrackerDynamicsConfig):
     """The C-Track emulator: the simulated cell seen at 29 Hz with the noise of thesis §3.4.
 
     In a recipe (``emulator:`` of the ``ctrack`` tracker) it runs in a thread of the
@@ -173,19 +172,6 @@ class EmulatorConfig(_Strict):
 
     rate_hz: float = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at up to 29 Hz"
-    )
-    latency_s: float | None = Field(
-        None,
-        ge=0,
-        le=1.0,
-        description="delay from exposure to sending (s); overrides the latency of `dynamics` "
-        "(default: the preset's, 15 ms for ideal)",
-    )
-    dynamics: str | dict[str, Any] = Field(
-        "ideal",
-        description="the emulated tracker's pipeline latency and noise colour, as the `sim` "
-        "tracker's `dynamics`: ideal (15 ms, white), nominal (50 ms, correlation 0.43), "
-        "pessimistic (70 ms, 0.6) or a mapping of latency_s, noise_correlation",
     )
     noise_mm: tuple[float, float, float] = Field(
         THESIS_SIGMA_MM,
@@ -224,16 +210,6 @@ class EmulatorConfig(_Strict):
         default_factory=PartMotionConfig, description="how the part moves"
     )
     faults: FaultsConfig = Field(default_factory=FaultsConfig, description="fault injection")
-
-    @model_validator(mode="after")
-    def _check_dynamics(self) -> EmulatorConfig:
-        check_tracker_dynamics(self.dynamics, self.latency_s)
-        return self
-
-    @property
-    def response(self) -> TrackerResponse:
-        """Latency and noise colour of the emulated tracker (the ``sim`` tracker's model)."""
-        return tracker_response(self.dynamics, self.latency_s)
 
 
 class CTrackConfig(_Strict):

@@ -25,6 +25,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, Field, model_validator
 
 from dpc.errors import ConfigError
 from dpc.response import TRACKER_PRESETS, TrackerResponse, parse_dynamics
@@ -81,3 +82,33 @@ def check_tracker_dynamics(dynamics: str | Mapping[str, Any], latency_s: float |
         tracker_response(dynamics, latency_s)
     except ConfigError as exc:
         raise ValueError(str(exc)) from None
+
+
+class TrackerDynamicsConfig(BaseModel):
+    """The config keys of a simulated tracker's latency and noise colour (the ``sim``
+    tracker, the C-Track emulator): ``dynamics`` and an overriding ``latency_s``."""
+
+    latency_s: float | None = Field(
+        None,
+        ge=0,
+        le=1.0,
+        description="delay from exposure to delivery (s); overrides the latency of `dynamics` "
+        "(default: the preset's, 15 ms for ideal)",
+    )
+    dynamics: str | dict[str, Any] = Field(
+        "ideal",
+        description="pipeline latency and noise colour: a preset (ideal: 15 ms, white noise; "
+        "nominal: 50 ms, frame-to-frame correlation 0.43 — the wander of 10-frame means of "
+        "thesis §3.4; pessimistic: 70 ms, 0.6) or a mapping of latency_s, noise_correlation "
+        "that may start from `preset: NAME`",
+    )
+
+    @model_validator(mode="after")
+    def _check_tracker_dynamics(self) -> TrackerDynamicsConfig:
+        check_tracker_dynamics(self.dynamics, self.latency_s)
+        return self
+
+    @property
+    def response(self) -> TrackerResponse:
+        """Latency and noise colour (:class:`dpc.response.TrackerResponse`)."""
+        return tracker_response(self.dynamics, self.latency_s)

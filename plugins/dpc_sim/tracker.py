@@ -9,10 +9,9 @@ ground truth for reports.
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field
 
 from dpc.clock import SimClock
 from dpc.devices import DeviceContext
@@ -21,33 +20,19 @@ from dpc.records import Measurement
 from dpc.response import TrackerResponse
 from dpc.spatial import invert, pose_from_xyzwpr
 
-from .noise import CorrelatedNoise, check_tracker_dynamics, tracker_response
+from .noise import CorrelatedNoise, TrackerDynamicsConfig
 from .part_motion import PartMotion, PartMotionConfig
 
 XYZWPR = tuple[float, float, float, float, float, float]
 
 
-class SimTrackerConfig(BaseModel):
+class SimTrackerConfig(TrackerDynamicsConfig):
     """Simulated tracker (defaults: a Creaform C-Track as measured in thesis §3.4)."""
 
     model_config = ConfigDict(extra="forbid")
 
     rate_hz: float = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz"
-    )
-    latency_s: float | None = Field(
-        None,
-        ge=0,
-        le=1.0,
-        description="delay from exposure to delivery (s); overrides the latency of `dynamics` "
-        "(default: the preset's, 15 ms for ideal)",
-    )
-    dynamics: str | dict[str, Any] = Field(
-        "ideal",
-        description="pipeline latency and noise colour: a preset (ideal: 15 ms, white noise; "
-        "nominal: 50 ms, frame-to-frame correlation 0.43 — the wander of 10-frame means of "
-        "thesis §3.4; pessimistic: 70 ms, 0.6) or a mapping of latency_s, noise_correlation "
-        "that may start from `preset: NAME`",
     )
     noise_mm: tuple[float, float, float] = Field(
         (0.011, 0.009, 0.021),
@@ -86,16 +71,6 @@ class SimTrackerConfig(BaseModel):
     )
     probe_noise_mm: float = Field(0.01, ge=0, description="σ of a probed point (mm)")
     probe_time_s: float = Field(0.5, ge=0, description="operator time per probed point (s)")
-
-    @model_validator(mode="after")
-    def _check_dynamics(self) -> SimTrackerConfig:
-        check_tracker_dynamics(self.dynamics, self.latency_s)
-        return self
-
-    @property
-    def response(self) -> TrackerResponse:
-        """Latency and noise colour (:class:`dpc.response.TrackerResponse`) of this tracker."""
-        return tracker_response(self.dynamics, self.latency_s)
 
 
 class SimTracker:
