@@ -374,6 +374,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
+    import math
+    import os
+
     from dpc.errors import ConfigError
     from dpc.identify import AXES, StepPlan, format_identification, identify_recipe
     from dpc.manager import get_manager
@@ -398,12 +401,15 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             values = [float(v) for v in args.at.split(",")]
         except ValueError:
             values = []
-        if len(values) != 6:
-            raise ConfigError(f"--at {args.at}: expected six numbers X,Y,Z,W,P,R (mm, deg)")
+        if len(values) != 6 or not all(math.isfinite(v) for v in values):
+            raise ConfigError(f"--at {args.at}: expected six finite numbers X,Y,Z,W,P,R (mm, deg)")
         at = pose_from_xyzwpr(values)
-    if args.out is not None and args.out.is_dir():
+    if args.out is not None and (
+        args.out.is_dir() or not args.out.parent.is_dir() or not os.access(args.out.parent, os.W_OK)
+    ):
         raise ConfigError(
-            f"--out {args.out}: is a directory", hint="give a file path, e.g. cell.json"
+            f"--out {args.out}: a directory, or in a missing or unwritable folder",
+            hint="give a file path in a writable folder, e.g. cell.json",
         )
     loaded = load_recipe(args.recipe, args.overrides)
     plan = StepPlan(step_mm=args.step_mm, step_deg=args.step_deg, axes=axes)
@@ -419,7 +425,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         try:
             save_response_file(result.file, args.out)
         except OSError as exc:
-            raise DpcError(f"--out {args.out}: cannot write the response file: {exc}") from None
+            raise ConfigError(f"--out {args.out}: cannot write the response file: {exc}") from None
         print(f"dpc: response file written: {args.out}", file=sys.stderr)
     if args.json:
         print(json.dumps(result.summary(), indent=2))

@@ -35,13 +35,16 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
 
 from dpc.errors import ConfigError
 
 PRESET_NAMES = ("ideal", "nominal", "pessimistic")
+
+_Number = Annotated[float, Strict()]
+"""A float (an int is accepted); not a boolean, not a string."""
 RESPONSE_FORMAT = "dpc-response"
 RESPONSE_VERSION = 1
 
@@ -53,28 +56,28 @@ class _Finite(BaseModel):
 class RobotResponse(_Finite):
     """The arm's response to a commanded offset, per axis (s, Hz, mm)."""
 
-    dead_time_s: float = Field(
+    dead_time_s: _Number = Field(
         0.0,
         ge=0.0,
         le=1.0,
         description="dead time from the offset being consumed to the servo starting to move (s)",
     )
-    servo_lag_s: float = Field(
+    servo_lag_s: _Number = Field(
         0.0,
         ge=0.0,
         le=1.0,
         description="first-order servo time constant = 1 / position-loop gain (s)",
     )
-    mode_hz: float = Field(
+    mode_hz: _Number = Field(
         0.0,
         ge=0.0,
         le=200.0,
         description="natural frequency of the dominant structural mode (Hz); 0: no mode",
     )
-    mode_damping: float = Field(
+    mode_damping: _Number = Field(
         0.0, ge=0.0, lt=1.0, description="damping ratio ζ of that mode (0 ≤ ζ < 1)"
     )
-    backlash_mm: float = Field(
+    backlash_mm: _Number = Field(
         0.0, ge=0.0, le=1.0, description="lost motion at the tool per axis on a reversal (mm)"
     )
 
@@ -92,10 +95,10 @@ class RobotResponse(_Finite):
 class TrackerResponse(_Finite):
     """The tracker's pipeline latency and noise colour (s, unitless)."""
 
-    latency_s: float = Field(
+    latency_s: _Number = Field(
         0.015, ge=0.0, le=1.0, description="delay from exposure to delivery of a frame (s)"
     )
-    noise_correlation: float = Field(
+    noise_correlation: _Number = Field(
         0.0, ge=0.0, lt=1.0, description="lag-one correlation of the frame noise (AR(1)); 0: white"
     )
 

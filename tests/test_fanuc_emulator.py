@@ -566,3 +566,36 @@ def test_itp_ticks_every_8_ms(emulator):
     assert stats["ticks"] >= 25
     assert stats["period_p50_ms"] == pytest.approx(8.0, abs=0.5)
     assert stats["period_mean_ms"] == pytest.approx(8.0, rel=0.25)
+
+
+def test_a_nominal_arm_behind_the_protocol_arrives_after_consumption():
+    """With the sim robot's nominal dynamics, the status's pending offset is the ITP
+    task's side: zero before the arm is there (dead time + 33 ms lag + ringing)."""
+    emu = make_standalone(
+        seed=1,
+        robot={
+            "kinematic_error_mm": 0.0,
+            "repeatability_mm": 0.0,
+            "settle_s": 0.01,
+            "dynamics": {"preset": "nominal", "backlash_mm": 0.0},
+        },
+        idle_timeout_s=30,
+        max_runtime_s=60,
+    ).start()
+    robot = make_robot(emu)
+    arm = emu.robot.world.robot  # the cell's view: every call under the emulator's lock
+    try:
+        tracking(robot)
+        time.sleep(2.5)  # the move's ringing dies down (ζω ≈ 3 s⁻¹: e⁻⁸)
+        x0 = arm.true_tool2uframe()[0, 3]
+        robot.apply(Correction(0.3, 0.0, 0.0))
+        wait_consumed(robot)
+        lag = 0.3 - (arm.true_tool2uframe()[0, 3] - x0)
+        time.sleep(2.0)
+        arrived = arm.true_tool2uframe()[0, 3] - x0
+        robot.stop_tracking()
+    finally:
+        robot.close()
+        emu.stop()
+    assert lag > 0.05  # consumed, not arrived (a loaded machine only adds to it)
+    assert arrived == pytest.approx(0.3, abs=0.01)

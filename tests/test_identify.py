@@ -92,6 +92,6 @@ def test_identify_bad_options(cli):
     res = cli("identify", recipe("moving_cube_pose"), "--axes", "x,q")
     assert res.code == 2 and "unknown axis q" in res.err
     res = cli("identify", recipe("moving_cube_pose"), "--at", "1,2,3")
-    assert res.code == 2 and "six numbers" in res.err
+    assert res.code == 2 and "six finite numbers" in res.err
     res = cli("identify", recipe("moving_cube_pose"), "--step-mm", "-1")
     assert res.code == 2 and "--step-mm" in res.err

@@ -67,6 +67,8 @@ def test_parse_names_mappings_and_instances():
         ({"servo_lag_s": -0.01}, "servo_lag_s"),
         ({"mode_hz": math.inf}, "mode_hz"),
         ({"mode_damping": 1.0}, "mode_damping"),
+        ({"dead_time_s": True}, "dead_time_s"),
+        ({"mode_hz": "10"}, "mode_hz"),
         (3, "expected a preset name or a mapping"),
     ],
 )

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, Strict, model_validator
 
 from dpc.errors import ConfigError
 from dpc.response import TRACKER_PRESETS, TrackerResponse, parse_dynamics
@@ -88,7 +88,7 @@ class TrackerDynamicsConfig(BaseModel):
     """The config keys of a simulated tracker's latency and noise colour (the ``sim``
     tracker, the C-Track emulator): ``dynamics`` and an overriding ``latency_s``."""
 
-    latency_s: float | None = Field(
+    latency_s: Annotated[float, Strict()] | None = Field(
         None,
         ge=0,
         le=1.0,
