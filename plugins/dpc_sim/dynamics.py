@@ -43,7 +43,6 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from scipy.linalg import expm
 
 from dpc.response import RobotResponse
 
@@ -103,6 +102,8 @@ class ResponseChain:
 
     def step_matrices(self, h_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(Φ, Γ) of a zero-order-hold step of ``h_s`` seconds: ``x ← Φ x + Γ u``."""
+        from scipy.linalg import expm  # here: `dpc --help` imports this module, not scipy
+
         n = self.order
         M = np.zeros((n + 1, n + 1))
         M[:n, :n] = self.A
