@@ -20,6 +20,15 @@ fine methods (ICP on the exact surface, open3d point-to-plane and generalized IC
 the sampled reference) on the first scans, and a part whose holes are drilled
 0.2–0.3 mm / 0.2° off the description (the measured holes follow the part, the
 predicted ones cannot). The exit status is 0 even when a target fails.
+
+Scans as integrators store them (``dpc_open3d.synth.world_scene``; no viewpoint is
+given to the registrar): ``moved`` (one scan moved into a cell frame), ``merged``
+(3–4 scans from around the part, merged), ``clutter`` (on a table, a fixture
+block and a sphere beside it, 10 % outliers), ``density`` (thinned unevenly,
+an occluder). Each is also registered by the plain open3d pipeline in the same run:
+voxel downsampling, normals, FPFH, RANSAC on feature matches against the reference
+sampled from the description, point-to-plane ICP on the 1 mm cloud — whose pose is
+taken as is (it has no notion of the hole pattern).
 """
 
 from __future__ import annotations
@@ -303,6 +312,150 @@ def import_time() -> float:
     return float(out.stdout.strip())
 
 
+def world_items(per_kind: int, seed: int = 2024) -> list:
+    """``per_kind`` scans of each world kind (cubes of 80, 101.6, 120 mm in turn),
+    each with at least two holes seen."""
+    from dpc_open3d.synth import WORLD_KINDS, world_scene
+
+    from dpc.part import load_part
+
+    parts = [load_part(CLOUDS / "parts" / f"{n}.yaml") for n in ("cube080", "cube101", "cube120")]
+    items = []
+    for kind in WORLD_KINDS:
+        k = 0
+        for i in range(per_kind):
+            part = parts[i % 3]
+            while True:
+                k += 1
+                sc = world_scene(
+                    part, np.random.default_rng([seed, WORLD_KINDS.index(kind), k]), kind
+                )
+                if len(sc.visible_holes()) >= 2:
+                    break
+            cos = {h: v["face_cosine"] for h, v in sc.holes.items()}
+            items.append(
+                (
+                    f"{kind}:{part.name}_{i}",
+                    part,
+                    sc.points,
+                    sc.part2cloud,
+                    sc.visible_holes(),
+                    cos,
+                    part,
+                )
+            )
+    return items
+
+
+def plain_open3d(points: np.ndarray, part: Any, seed: int = 0) -> np.ndarray:
+    """part2cloud from the plain open3d pipeline: FPFH + RANSAC + point-to-plane ICP."""
+    from dpc_open3d.model import sample_model
+    from dpc_open3d.o3d import open3d
+
+    o3d = open3d()
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(seed)
+    voxel = float(np.clip(min(part.size) / 40.0, 1.0, 5.0))
+    scan = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    down = scan.voxel_down_sample(voxel)
+    s = sample_model(part, voxel)
+    ref = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s.points))
+    ref.normals = o3d.utility.Vector3dVector(s.normals)
+    down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
+    f_scan = reg.compute_fpfh_feature(
+        down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
+    )
+    f_ref = reg.compute_fpfh_feature(
+        ref, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
+    )
+    dist = 1.5 * voxel
+    glob = reg.registration_ransac_based_on_feature_matching(
+        down, ref, f_scan, f_ref, True, dist, reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+        reg.RANSACConvergenceCriteria(100000, 0.999),
+    )  # fmt: skip
+    fine_src = scan.voxel_down_sample(1.0)
+    s2 = sample_model(part, 0.7)
+    ref2 = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s2.points))
+    ref2.normals = o3d.utility.Vector3dVector(s2.normals)
+    icp = reg.registration_icp(
+        fine_src, ref2, 1.0, glob.transformation, reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(1e-7, 1e-7, 60),
+    )  # fmt: skip
+    return np.linalg.inv(np.asarray(icp.transformation))
+
+
+def run_plain(items: list) -> list[dict[str, Any]]:
+    rows = []
+    for name, part, pts, T, visible, _cos, true_part in items:
+        t0, c0 = time.perf_counter(), time.process_time()
+        P = plain_open3d(pts, part)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        E = np.linalg.inv(T) @ P
+        right = bool(_rot_deg(E[:3, :3]) < 0.5 and np.linalg.norm(E[:3, 3]) < 0.5)
+        truth = _truth_holes(true_part, T)
+        est = _truth_holes(part, P)
+        errs = [float(np.linalg.norm(est[h][0] - truth[h][0])) for h in visible]
+        axes = [_axis_deg(est[h][1], truth[h][1]) for h in visible]
+        rows.append(
+            {
+                "name": name,
+                "right_pose": right,
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "center_visible_mm": errs,
+                "axis_visible_deg": axes,
+            }
+        )
+        print(
+            f"  [plain open3d] {name}: {'ok' if right else 'WRONG'}, {wall:.2f} s", file=sys.stderr
+        )
+    return rows
+
+
+def print_world(rows: list[dict[str, Any]], plain: list[dict[str, Any]]) -> dict[str, Any]:
+    from dpc_open3d.synth import WORLD_KINDS
+
+    print(
+        "\n## scans in a cell frame, merged, cluttered (no viewpoint given): dpc vs plain open3d\n"
+    )
+    print(
+        "| kind | method | right pose | refused | visible centre max mm | visible axis max ° "
+        "| wall median s | wall max s | CPU median s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    out: dict[str, Any] = {}
+    for kind in WORLD_KINDS:
+        d = [r for r in rows if r["name"].startswith(kind + ":")]
+        p = [r for r in plain if r["name"].startswith(kind + ":")]
+        dc = [h["center_err_mm"] for r in d for h in r["holes"] if h["kind"] == "visible"]
+        da = [h["axis_err_deg"] for r in d for h in r["holes"] if h["kind"] == "visible"]
+        pc = [e for r in p for e in r["center_visible_mm"]]
+        pa = [e for r in p for e in r["axis_visible_deg"]]
+        for who, rr, c, a in (("dpc", d, dc, da), ("plain open3d", p, pc, pa)):
+            if not rr:
+                continue
+            w = [r["wall_s"] for r in rr]
+            print(
+                f"| {kind} | {who} | {sum(r['right_pose'] for r in rr)}/{len(rr)} | "
+                f"{sum(bool(r.get('refused')) for r in rr)} | {max(c) if c else float('nan'):.4f} | "
+                f"{max(a) if a else float('nan'):.4f} | {np.median(w):.2f} | {max(w):.2f} | "
+                f"{np.median([r.get('cpu_s', float('nan')) for r in rr]):.2f} |"
+            )
+        out[kind] = {
+            "dpc_right": sum(r["right_pose"] for r in d),
+            "plain_right": sum(r["right_pose"] for r in p),
+            "scans": len(d),
+            "dpc_center_max_mm": max(dc) if dc else None,
+            "dpc_axis_max_deg": max(da) if da else None,
+            "dpc_wall_max_s": max(r["wall_s"] for r in d) if d else None,
+        }
+    for r in rows:
+        if not r["right_pose"]:
+            print(f"  dpc: {r['name']}: {r.get('refused') or 'wrong pose'}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scans", type=int, default=24, help="generated scans (default 24)")
@@ -315,11 +468,22 @@ def main(argv: list[str] | None = None) -> int:
         default=6,
         help="scans of the part with off-nominal holes (0: none)",
     )
-    ap.add_argument("--quick", action="store_true", help="8 scans, no comparisons")
+    ap.add_argument(
+        "--world", type=int, default=3, help="world scans per kind, dpc and plain open3d (0: none)"
+    )
+    ap.add_argument(
+        "--world-plain",
+        type=int,
+        default=None,
+        help="scans per kind for the plain pipeline (default: all)",
+    )
+    ap.add_argument(
+        "--quick", action="store_true", help="8 scans, 1 world scan per kind, no comparisons"
+    )
     ap.add_argument("--json", type=Path, default=None, help="write every figure as JSON")
     args = ap.parse_args(argv)
     if args.quick:
-        args.scans, args.compare, args.perturbed = 8, 0, 0
+        args.scans, args.compare, args.perturbed, args.world = 8, 0, 0, 1
 
     from dpc_open3d.config import RegistrarConfig
 
@@ -411,6 +575,22 @@ def main(argv: list[str] | None = None) -> int:
                     f"{label:36s} centre error median {np.median(v):.3f} mm, max {np.max(v):.3f} mm (n={len(v)})"
                 )
 
+    world = None
+    if args.world:
+        witems = world_items(args.world)
+        wrows = run_set(witems, RegistrarConfig(), "world")
+        per = args.world if args.world_plain is None else args.world_plain
+        from dpc_open3d.synth import WORLD_KINDS
+
+        pitems = [
+            it
+            for kind in WORLD_KINDS
+            for it in [x for x in witems if x[0].startswith(kind + ":")][:per]
+        ]
+        prows = run_plain(pitems)
+        world = print_world(wrows, prows)
+        results["world"] = {"summary": world, "scans": wrows, "plain": prows}
+
     s = summary
     checks = [
         ("right symmetric pose in every scan", s["right_pose"] == s["scans"]),
@@ -431,6 +611,22 @@ def main(argv: list[str] | None = None) -> int:
             s["wall_100k_s"].get("max", math.inf) <= TARGETS["time_100k_s"],
         ),
     ]
+    if world is not None:
+        wr = results["world"]["scans"]
+        wc = [h["center_err_mm"] for r in wr for h in r["holes"] if h["kind"] == "visible"]
+        wa = [h["axis_err_deg"] for r in wr for h in r["holes"] if h["kind"] == "visible"]
+        checks += [
+            ("world scans: right symmetric pose in every scan", all(r["right_pose"] for r in wr)),
+            (
+                f"world scans: visible hole centre ≤ {TARGETS['center_visible_mm']} mm",
+                bool(wc) and max(wc) <= TARGETS["center_visible_mm"],
+            ),
+            (
+                f"world scans: visible hole axis ≤ {TARGETS['axis_visible_deg']}°",
+                bool(wa) and max(wa) <= TARGETS["axis_visible_deg"],
+            ),
+            ("world scans: registrar ≤ 0.5 s per scan (max)", max(r["wall_s"] for r in wr) <= 0.5),
+        ]
     results["targets"] = {name: ok for name, ok in checks}
     print("\n## targets\n")
     for name, ok in checks:

@@ -20,11 +20,22 @@ Figures:
 4. time per pair (detection + matching + pose of both models; wall and CPU, with
    the machine's load average, since the benchmark shares the machine);
 5. calibration from a rendered ChArUco set: focal lengths (%) and baseline (mm)
-   against the truth.
+   against the truth;
+6. the families of targets as a ring-lit cell shows them (``dpc_stereo.families``:
+   saturated cores, exposure differing between the cameras, motion blur, grazing
+   views to 60°, partly covered targets, glints and bright edges, uneven
+   illumination, low contrast), each solved by dpc *and* by the plain OpenCV
+   pipeline in the same run: a fixed threshold (background + 40 DN), the grey
+   centroid of each connected component (area ≥ 12 px), ``cv2.undistortPoints``,
+   nearest match within 1.5 px of the epipolar line, ``cv2.triangulatePoints``, and
+   a Kabsch fit of the model. The plain pipeline is *given* the correspondence of its
+   3-D points to the model targets (the nearest true target within 2 mm), which
+   dpc has to find itself: the comparison favours the plain pipeline.
 
     .venv/bin/python benchmarks/bench_stereo.py                # 40 pairs + 16 calibration pairs (~3 min)
     .venv/bin/python benchmarks/bench_stereo.py --quick        # 8 pairs, 10 calibration pairs
     .venv/bin/python benchmarks/bench_stereo.py --pairs 100 --json stereo.json
+    .venv/bin/python benchmarks/bench_stereo.py --pairs 0 --no-calibration --family-pairs 10
 """
 
 from __future__ import annotations
@@ -248,6 +259,34 @@ def _stats(v) -> str:
     return f"median {np.median(a):.4f}  p95 {np.percentile(a, 95):.4f}  worst {a.max():.4f}  (n={a.size})"
 
 
+def _pose_checks(
+    prefix: str, allp: list[float], allo: list[float], solved: int, attempted: int
+) -> list[tuple[str, bool, str]]:
+    """The issue's pose targets as (name, pass, value)."""
+    return [
+        (
+            f"{prefix}model position error ≤ 0.015 mm median",
+            float(np.median(allp)) <= TARGET_POS_MEDIAN_MM,
+            f"{np.median(allp):.4f} mm",
+        ),
+        (
+            f"{prefix}model position error ≤ 0.03 mm worst",
+            float(np.max(allp)) <= TARGET_POS_WORST_MM,
+            f"{np.max(allp):.4f} mm",
+        ),
+        (
+            f"{prefix}orientation error ≤ 0.02° median",
+            float(np.median(allo)) <= TARGET_ORI_MEDIAN_DEG,
+            f"{np.median(allo):.4f}°",
+        ),
+        (
+            f"{prefix}every model with ≥ 4 targets seen solved",
+            solved == attempted,
+            f"{solved}/{attempted}",
+        ),
+    ]
+
+
 def report(p: dict | None, c: dict | None) -> tuple[list[tuple[str, bool, str]], str]:
     lines = []
     checks: list[tuple[str, bool, str]] = []
@@ -290,26 +329,7 @@ def report(p: dict | None, c: dict | None) -> tuple[list[tuple[str, bool, str]],
                 p["centre_rms_px"] <= TARGET_CENTRE_RMS_PX,
                 f"{p['centre_rms_px']:.4f} px",
             ),
-            (
-                "model position error ≤ 0.015 mm median",
-                float(np.median(allp)) <= TARGET_POS_MEDIAN_MM,
-                f"{np.median(allp):.4f} mm",
-            ),
-            (
-                "model position error ≤ 0.03 mm worst",
-                float(np.max(allp)) <= TARGET_POS_WORST_MM,
-                f"{np.max(allp):.4f} mm",
-            ),
-            (
-                "orientation error ≤ 0.02° median",
-                float(np.median(allo)) <= TARGET_ORI_MEDIAN_DEG,
-                f"{np.median(allo):.4f}°",
-            ),
-            (
-                "every model with ≥ 4 targets seen solved",
-                p["solved"] == p["attempted"],
-                f"{p['solved']}/{p['attempted']}",
-            ),
+            *_pose_checks("", allp, allo, p["solved"], p["attempted"]),
             (
                 "≤ 50 ms per pair (median wall)",
                 float(np.median(p["wall_ms"])) <= TARGET_MS_PER_PAIR,
@@ -349,6 +369,216 @@ def report(p: dict | None, c: dict | None) -> tuple[list[tuple[str, bool, str]],
     return checks, "\n".join(lines)
 
 
+# --------------------------------------------------------------------------- families
+
+
+def _render_family(args: tuple[int, str, int]) -> tuple[np.ndarray, np.ndarray, dict, dict]:
+    from dpc_stereo.families import FAMILIES, family_scene, render_family
+    from dpc_stereo.render import RigSpec
+
+    seed, family, k = args
+    rig = RigSpec()
+    rng = np.random.default_rng([seed, 1000 + FAMILIES.index(family), k])
+    scene, imaging, extra = family_scene(rig, rng, family)
+    pair = render_family(rig, scene, imaging, extra, seed=int(rng.integers(2**31)))
+    models = {
+        n: (m.points, m.diameter, m.normals, m.offset2targets) for n, m in scene.models.items()
+    }
+    return pair.left, pair.right, pair.truth, models
+
+
+def _plain_centres(img: np.ndarray) -> np.ndarray:
+    """The plain pipeline's targets: fixed threshold, connected components, grey centroid."""
+    import cv2
+
+    bg = float(np.median(img[::8, ::8]))
+    thr = bg + 40.0 * (1.0 if img.dtype == np.uint8 else 257.0)
+    binary = (img > thr).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    out = []
+    for i in range(1, n):
+        x, y, w, h, area = stats[i]
+        if area < 12 or max(w, h) > 250:
+            continue
+        win = img[y : y + h, x : x + w].astype(np.float64) - bg
+        wts = win * (lab[y : y + h, x : x + w] == i)
+        m = cv2.moments(wts.astype(np.float32))
+        if m["m00"] > 0:
+            out.append((x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]))
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
+def plain_pipeline(left, right, cal, models: dict, truth: dict) -> dict[str, np.ndarray]:
+    """Poses (reported frame → left camera) of the models the plain OpenCV pipeline
+    solves: threshold + centroid + epipolar match + triangulate + Kabsch, with the
+    correspondence to the model given from the truth."""
+    import cv2
+    from scipy.spatial.transform import Rotation
+
+    ul, ur = _plain_centres(left), _plain_centres(right)
+    if not len(ul) or not len(ur):
+        return {}
+    xl = cv2.undistortPoints(ul.reshape(-1, 1, 2), cal.M1, cal.D1).reshape(-1, 2)
+    xr = cv2.undistortPoints(ur.reshape(-1, 1, 2), cal.M2, cal.D2).reshape(-1, 2)
+    T = np.asarray(cal.T, dtype=float).ravel()
+    E = np.array([[0, -T[2], T[1]], [T[2], 0, -T[0]], [-T[1], T[0], 0]]) @ cal.R
+    hl = np.column_stack([xl, np.ones(len(xl))])
+    hr = np.column_stack([xr, np.ones(len(xr))])
+    lines = hl @ E.T
+    dist = np.abs(lines @ hr.T) / np.hypot(lines[:, 0], lines[:, 1])[:, None] * cal.M2[0, 0]
+    pairs = []
+    for i in range(len(xl)):
+        j = int(np.argmin(dist[i]))
+        if dist[i, j] < 1.5 and int(np.argmin(dist[:, j])) == i:
+            pairs.append((i, j))
+    if not pairs:
+        return {}
+    il, ir = np.array(pairs).T
+    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    P2 = np.hstack([cal.R, T[:, None]])
+    Xh = cv2.triangulatePoints(P1, P2, xl[il].T, xr[ir].T)
+    X = (Xh[:3] / Xh[3]).T
+    out = {}
+    for name, (pts, _d, _n, offset) in models.items():
+        T2 = np.array(truth["targets2left"][name])
+        true = pts @ T2[:3, :3].T + T2[:3, 3]
+        src, dst = [], []
+        for i, c in enumerate(true):
+            d = np.linalg.norm(X - c, axis=1)
+            if d.min() < 2.0:
+                src.append(pts[i])
+                dst.append(X[int(np.argmin(d))])
+        if len(src) < 4:
+            continue
+        src, dst = np.array(src), np.array(dst)
+        rot, _ = Rotation.align_vectors(dst - dst.mean(0), src - src.mean(0))
+        R = rot.as_matrix()
+        M = np.eye(4)
+        M[:3, :3], M[:3, 3] = R, dst.mean(0) - R @ src.mean(0)
+        out[name] = M @ offset
+    return out
+
+
+def run_families(n: int, seed: int, jobs: int) -> dict:
+    from dpc_stereo.families import FAMILIES
+    from dpc_stereo.model import TargetModel
+    from dpc_stereo.pipeline import StereoLocator
+    from dpc_stereo.render import RigSpec
+    from dpc_stereo.scenes import seen_in_both
+
+    from dpc.spatial import invert, rotation_angle_deg
+
+    items = [(seed, f, k) for f in FAMILIES for k in range(n)]
+    t0 = time.perf_counter()
+    pool = _pool(jobs)
+    rendered = _map(pool, _render_family, items)
+    if pool is not None:
+        pool.close()
+        pool.join()
+    render_s = time.perf_counter() - t0
+    cal = RigSpec().calibration()
+    loc = StereoLocator(cal, [], threads=1)
+    loc.models = [TargetModel(nm, *rendered[0][3][nm]) for nm in ("tool", "cube")]
+    loc.process(rendered[0][0], rendered[0][1])  # warm up
+    fams: dict[str, dict] = {}
+    for (_, family, k), (left, right, truth, models) in zip(items, rendered, strict=True):
+        f = fams.setdefault(
+            family,
+            {
+                m: {"attempted": 0, "solved": 0, "pos": [], "ori": [], "fail": []}
+                for m in ("dpc", "plain")
+            }
+            | {"ms": [], "cpu_ms": [], "saturated": 0, "targets": 0},
+        )
+        loc.models = [TargetModel(nm, *models[nm]) for nm in ("tool", "cube")]
+        c0, w0 = time.process_time(), time.perf_counter()
+        res = loc.process(left, right)
+        f["ms"].append(1e3 * (time.perf_counter() - w0))
+        f["cpu_ms"].append(1e3 * (time.process_time() - c0))
+        f["saturated"] += int(sum(np.count_nonzero(b.saturated) for b in res.blobs))
+        f["targets"] += int(sum(len(b) for b in res.blobs))
+        plain = plain_pipeline(left, right, cal, models, truth)
+        for name in ("tool", "cube"):
+            if len(seen_in_both(truth, name)) < 4:
+                continue
+            T = np.array(truth["poses"][name])
+            for who, pose, why in (
+                (
+                    "dpc",
+                    res.poses[name].pose if name in res.poses else None,
+                    res.failures.get(name),
+                ),
+                ("plain", plain.get(name), "fewer than 4 targets matched"),
+            ):
+                g = f[who]
+                g["attempted"] += 1
+                if pose is None:
+                    g["fail"].append(f"pair {k} {name}: {why}")
+                    continue
+                g["solved"] += 1
+                E = invert(T) @ pose
+                g["pos"].append(float(np.linalg.norm(E[:3, 3])))
+                g["ori"].append(rotation_angle_deg(E[:3, :3]))
+    return {"pairs_per_family": n, "render_s": render_s, "families": fams}
+
+
+def report_families(fr: dict) -> tuple[list[tuple[str, bool, str]], str]:
+    lines = [
+        f"families: {fr['pairs_per_family']} pairs each, 2448×2048 (render {fr['render_s']:.0f} s); "
+        "dpc vs the plain OpenCV pipeline (given the correspondences) on the same pairs",
+        f"  {'family':13s} {'who':5s} {'solved':>7s} {'pos med':>8s} {'pos max':>8s} {'ori med':>8s} "
+        f"{'ori max':>8s}  {'ms/pair':>7s} {'cpu ms':>7s}  saturated",
+    ]
+    checks: list[tuple[str, bool, str]] = []
+    allp, allo, solved, attempted, ms, cpu = [], [], 0, 0, [], []
+    for family, f in fr["families"].items():
+        for who in ("dpc", "plain"):
+            g = f[who]
+            pm = np.median(g["pos"]) if g["pos"] else float("nan")
+            px = np.max(g["pos"]) if g["pos"] else float("nan")
+            om = np.median(g["ori"]) if g["ori"] else float("nan")
+            ox = np.max(g["ori"]) if g["ori"] else float("nan")
+            extra = (
+                f"  {np.median(f['ms']):7.1f} {np.median(f['cpu_ms']):7.1f}  {f['saturated']}/{f['targets']}"
+                if who == "dpc"
+                else ""
+            )
+            lines.append(
+                f"  {family:13s} {who:5s} {g['solved']:3d}/{g['attempted']:<3d} {pm:8.4f} {px:8.4f} "
+                f"{om:8.4f} {ox:8.4f}{extra}"
+            )
+        d, p = f["dpc"], f["plain"]
+        for msg in d["fail"]:
+            lines.append(f"    dpc not found: {msg}")
+        better = d["solved"] > p["solved"] or (
+            d["solved"] == p["solved"]
+            and (not p["pos"] or (d["pos"] and np.median(d["pos"]) < np.median(p["pos"])))
+        )
+        checks.append(
+            (
+                f"{family}: dpc better than the plain pipeline",
+                bool(better),
+                f"solved {d['solved']} vs {p['solved']}, median {np.median(d['pos']) if d['pos'] else float('nan'):.4f} "
+                f"vs {np.median(p['pos']) if p['pos'] else float('nan'):.4f} mm",
+            )
+        )
+        allp += d["pos"]
+        allo += d["ori"]
+        solved += d["solved"]
+        attempted += d["attempted"]
+        ms += f["ms"]
+        cpu += f["cpu_ms"]
+    checks += _pose_checks("families: ", allp, allo, solved, attempted)
+    checks += [
+        (
+            "families: ≤ 50 ms per pair (median wall)",
+            float(np.median(ms)) <= TARGET_MS_PER_PAIR,
+            f"{np.median(ms):.1f} ms (worst {np.max(ms):.1f}); CPU median {np.median(cpu):.1f} ms",
+        ),
+    ]
+    return checks, "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=40)
@@ -368,10 +598,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--quick", action="store_true", help="8 pairs and 10 calibration pairs")
     ap.add_argument("--no-calibration", action="store_true")
+    ap.add_argument(
+        "--family-pairs",
+        type=int,
+        default=5,
+        help="pairs per family of realistic targets, dpc vs the plain pipeline (0: skip)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON")
     args = ap.parse_args(argv)
     if args.quick:
-        args.pairs, args.calib_pairs = 8, 10
+        args.pairs, args.calib_pairs, args.family_pairs = 8, 10, 2
     if args.opencv_threads is not None:
         import cv2
 
@@ -382,7 +618,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.no_calibration or args.calib_pairs <= 0
         else run_calibration(args.calib_pairs, args.seed, args.jobs)
     )
-    checks, text = report(p, c)
+    checks, text = report(p, c) if (p is not None or c is not None) else ([], "")
+    fr = run_families(args.family_pairs, args.seed, args.jobs) if args.family_pairs > 0 else None
+    if fr is not None:
+        fchecks, ftext = report_families(fr)
+        checks += fchecks
+        text += (
+            "\n"
+            + ftext
+            + "\n"
+            + "\n".join(f"  {'PASS' if ok else 'FAIL'}  {n}: {v}" for n, ok, v in fchecks)
+        )
     print(text)
     if args.json:
         args.json.write_text(
@@ -390,6 +636,7 @@ def main(argv: list[str] | None = None) -> int:
                 {
                     "pairs": p,
                     "calibration": c,
+                    "families": fr,
                     "targets": [{"target": n, "pass": ok, "value": v} for n, ok, v in checks],
                 },
                 indent=1,

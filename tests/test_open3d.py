@@ -211,7 +211,11 @@ def test_registration_is_repeatable() -> None:
     sc = scene(1)
     a = registrar().register(sc.points, PART)
     b = registrar().register(sc.points, PART)
-    assert np.array_equal(a.part2cloud, b.part2cloud)
+    # open3d's plane RANSAC runs on threads (its draws depend on scheduling), so the
+    # start of the ICP may differ; the result must not, to far below the 0.05 mm target
+    E = np.linalg.inv(a.part2cloud) @ b.part2cloud
+    assert np.linalg.norm(E[:3, 3]) < 1e-4
+    assert math.degrees(math.acos(min(1.0, (np.trace(E[:3, :3]) - 1) / 2))) < 1e-4
 
 
 def test_a_hole_off_its_nominal_place_is_measured_where_it_is() -> None:
@@ -249,7 +253,7 @@ def test_a_table_under_the_part_does_not_disturb_it() -> None:
     table += rng.normal(0, 0.04, table.shape)
     reg = registrar().register(np.vstack([sc.points, table]), PART)
     check_against_truth(reg, PART, sc.part2cloud, sc.visible_holes())
-    assert reg.fitness < 0.7  # the table is not the part
+    assert reg.fitness > 0.9  # measured around the part: the table beside it does not count
 
 
 def test_a_box_that_is_not_a_cube() -> None:
@@ -345,7 +349,7 @@ def test_bad_clouds_give_clear_errors(tmp_path: Path) -> None:
     with pytest.raises(CloudError, match="the file is empty"):
         reg.register(tmp_path / "empty.ply", PART)
     (tmp_path / "junk.ply").write_bytes(b"this is not a ply file\n" * 10)
-    with pytest.raises(CloudError, match="no points could be read"):
+    with pytest.raises(CloudError, match="not a PLY file"):
         reg.register(tmp_path / "junk.ply", PART)
     (tmp_path / "scan.stl").write_text("solid x\n")
     with pytest.raises(CloudError, match=r"unknown format '\.stl'"):
@@ -513,6 +517,23 @@ def test_sample_clouds_against_ground_truth(sample) -> None:
         }[reason] in exc.value.message
 
 
+def _assert_close(a, b, where: str, tol: float = 1e-6) -> None:
+    """Two JSON values equal, their numbers within ``tol`` (absolute, or relative for large ones)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), where
+        for k in a:
+            _assert_close(a[k], b[k], f"{where}.{k}", tol)
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_close(x, y, f"{where}[{i}]", tol)
+    elif isinstance(a, (int, float)) and not isinstance(a, bool):
+        assert isinstance(b, (int, float)) and not isinstance(b, bool), where
+        assert abs(a - b) <= tol * max(1.0, abs(b)), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
+
+
 def test_sample_generator_is_deterministic() -> None:
     import importlib.util
 
@@ -527,7 +548,8 @@ def test_sample_generator_is_deterministic() -> None:
     fresh = json.loads(
         json.dumps(ground_truth(scan, part, expect=first["expect"], part_file="parts/cube080.yaml"))
     )
-    assert fresh == committed
+    # the same record to 1 µm / 1e-6 (float kernels differ between CPUs: never bit for bit)
+    _assert_close(fresh, committed, "truth")
     from dpc_open3d.cloud import read_cloud
 
     pts, _ = read_cloud(CLOUDS / "cube080_a.ply")

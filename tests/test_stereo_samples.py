@@ -117,10 +117,16 @@ def test_sample_calibration_recovers_the_rig() -> None:
         and abs(cal.M2[0, 0] / true.M2[0, 0] - 1) < 1e-3
     )
     assert abs(cal.baseline_mm - true.baseline_mm) < 0.1
+    # the committed calibration comes out again, to what matters physically (OpenCV is
+    # not pinned and its solvers change in the last digits between versions): focal
+    # lengths to 0.01 %, principal points to 0.1 px, the baseline vector to 0.01 mm,
+    # the rotation to 0.001°
     committed = load_calibration(CONV / "calib.yml")
-    assert np.allclose(committed.M1, cal.M1, rtol=1e-6) and np.allclose(
-        committed.T, cal.T, atol=1e-4
-    )
+    for a, b in ((committed.M1, cal.M1), (committed.M2, cal.M2)):
+        assert np.allclose(np.diag(a)[:2], np.diag(b)[:2], rtol=1e-4)
+        assert np.allclose(a[:2, 2], b[:2, 2], atol=0.1)
+    assert np.allclose(committed.T, cal.T, atol=0.01)
+    assert rotation_angle_deg(committed.R.T @ cal.R) < 1e-3
 
 
 def test_generator_reproduces_the_samples(tmp_path) -> None:

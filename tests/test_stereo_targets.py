@@ -1,5 +1,6 @@
 """dpc_stereo target detection on rendered images: sub-pixel centres, and the
-rejection of blobs that touch the edge, are saturated, too small or not elliptical.
+rejection of blobs that touch the edge, are too small or not elliptical (saturated
+ones are kept and flagged: tests/test_stereo_real_looks.py).
 Also the renderer's tilted-disc centre against the closed form the pose refinement
 uses."""
 
@@ -95,13 +96,15 @@ def test_rejections_named() -> None:
         for s in spurious:
             if np.hypot(r["uv"][0] - s.uv[0], r["uv"][1] - s.uv[1]) < 12:
                 reasons[s.kind] = r["reason"]
-    assert reasons["saturated"] == "saturated"
+    assert "saturated" not in reasons  # a clipped disc with a blurred edge is measurable
+    assert blobs.saturated.max() > 0
     assert reasons["streak"].startswith("not elliptical")
     assert reasons["crescent"].startswith("not elliptical")
     assert reasons["irregular"].startswith("not elliptical")
     assert reasons["speck"] == "too small"
     assert reasons["blob"] == "touches the image edge"
-    assert len(blobs) == len(targets)
+    assert len(blobs) == len(targets) + 1  # the saturated disc, flagged
+    assert int(np.count_nonzero(blobs.saturated)) == 1
 
 
 def test_sixteen_bit_and_colour_images() -> None:

@@ -8,6 +8,11 @@ orthogonal ones is a candidate corner; each of the 24 ways to put the part's axe
 on their normals gives a pose (the centre from the face offsets, along an axis
 without a seen face from the extent of the points), and the pose whose box surface
 holds most scan points wins. Clutter planes (a table) lose that vote.
+
+Which side of a face is outside need not be known: without a scanner position
+(a cloud moved into a robot's or cell's frame, a merged multi-view scan) every sign
+of each face normal is tried, and the wrong ones lose the vote too — a box put on
+the wrong side of a seen face leaves the other faces' points off its surface.
 """
 
 from __future__ import annotations
@@ -23,39 +28,53 @@ from .model import box_symmetries
 
 @dataclass
 class Plane:
-    normal: np.ndarray  # unit, toward the scanner
+    normal: np.ndarray  # unit, toward the scanner (or away from the cloud's centre when unknown)
     offset: float  # normal · x = offset on the plane
     points: np.ndarray
 
 
 def find_planes(
     pcd: Any,
-    viewpoint: np.ndarray,
+    viewpoint: np.ndarray | None,
     threshold: float,
     min_points: int,
     max_planes: int = 6,
     seed: int = 0,
+    sample: int = 6000,
 ) -> list[Plane]:
-    """The largest planes of ``pcd`` (open3d point cloud), greedily."""
-    rest = pcd
+    """The largest planes of ``pcd`` (open3d point cloud), greedily; normals toward
+    ``viewpoint``, or away from the centre of the cloud when it is None."""
+    from .o3d import open3d
+
+    o3d = open3d()
+    rest = np.asarray(pcd.points)
+    centre = np.median(rest, axis=0) if len(rest) else np.zeros(3)
     planes: list[Plane] = []
     for _ in range(max_planes):
-        if len(rest.points) < max(min_points, 3):
+        if len(rest) < max(min_points, 3):
             break
-        model, inliers = rest.segment_plane(threshold, 3, 400, probability=0.9999)
-        if len(inliers) < min_points:
-            break
-        pts = np.asarray(rest.points)[inliers]
+        # RANSAC on at most ~sample points (its cost is iterations × points), the
+        # inliers then taken from every point
+        step = max(1, len(rest) // sample)
+        sub = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest[::step]))
+        model, _ = sub.segment_plane(threshold, 3, 400, probability=0.9999)
         n = np.asarray(model[:3], dtype=float)
-        n /= np.linalg.norm(n)
+        scale = np.linalg.norm(n)
+        on = np.abs(rest @ n + model[3]) / scale < threshold
+        if int(on.sum()) < min_points:
+            break
+        pts = rest[on]
+        n = n / scale
         # refine by least squares on the inliers
         c = pts.mean(axis=0)
         _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
         n = vt[2] if np.dot(vt[2], n) > 0 else -vt[2]
-        if np.dot(n, viewpoint - c) < 0:
+        if viewpoint is not None and np.dot(n, viewpoint - c) < 0:
+            n = -n
+        if viewpoint is None and np.dot(n, c - centre) < 0:
             n = -n
         planes.append(Plane(n, float(n @ c), pts))
-        rest = rest.select_by_index(inliers, invert=True)
+        rest = rest[~on]
     return planes
 
 
@@ -71,10 +90,15 @@ _ROTATIONS = box_symmetries((1.0, 1.0, 1.0))  # all 24 signed permutation rotati
 
 
 def candidate_poses(
-    planes: list[Plane], size: np.ndarray, all_points: np.ndarray, ortho_tol: float = 0.08
+    planes: list[Plane],
+    size: np.ndarray,
+    all_points: np.ndarray,
+    ortho_tol: float = 0.08,
+    either_side: bool = False,
 ) -> list[np.ndarray]:
     """Box poses (part2cloud) from every orthogonal pair or triple of planes and every
-    assignment of the part axes to their normals."""
+    assignment of the part axes to their normals; with ``either_side`` (outside of
+    the faces unknown) also with every sign of those normals."""
     half = np.asarray(size, dtype=float) / 2
     group = box_symmetries(size)
     # assignments that differ by a symmetry of the box give the same box: one of each
@@ -92,8 +116,16 @@ def candidate_poses(
         if all((a, b) in combos for a, b in ((i, j), (i, k), (j, k))):
             triples.append((i, j, k))
     combos = triples + combos
+    signed: list[tuple[tuple[int, ...], tuple[float, ...]]] = []
     for combo in combos:
-        ns = [planes[i].normal for i in combo]
+        for signs in itertools.product((1.0, -1.0), repeat=len(combo)):
+            if not either_side and any(x < 0 for x in signs):
+                continue
+            signed.append((combo, signs))
+    for combo, signs in signed:
+        normals = [sg * planes[i].normal for sg, i in zip(signs, combo, strict=True)]
+        offsets = [sg * planes[i].offset for sg, i in zip(signs, combo, strict=True)]
+        ns = list(normals)
         if len(ns) == 2:
             ns.append(np.cross(ns[0], ns[1]))
         M = np.column_stack(ns)
@@ -105,11 +137,10 @@ def candidate_poses(
             R = N @ P  # part axis j ↦ column j of N·P
             # centre: each seen face with outward normal n at offset d gives n·c = d − h
             A, b = [], []
-            for i in combo:
-                n = planes[i].normal
+            for n, d in zip(normals, offsets, strict=True):
                 j = int(np.argmax(np.abs(R.T @ n)))
                 A.append(n)
-                b.append(planes[i].offset - half[j])
+                b.append(d - half[j])
             A = np.asarray(A)
             b = np.asarray(b)
             if len(combo) == 3:
@@ -131,20 +162,36 @@ def candidate_poses(
 
 
 def best_box_pose(
-    planes: list[Plane], size: np.ndarray, points: np.ndarray, tol: float
-) -> tuple[np.ndarray | None, float, int]:
+    planes: list[Plane],
+    size: np.ndarray,
+    points: np.ndarray,
+    tol: float,
+    either_side: bool = False,
+    rival_fraction: float = 0.6,
+) -> tuple[np.ndarray | None, float, int, np.ndarray | None]:
     """The candidate pose whose box surface holds the most points within ``tol``:
-    (part2cloud, inlier fraction, number of candidates)."""
-    cands = candidate_poses(planes, size, points)
+    (part2cloud, inlier fraction, number of candidates, rival). ``rival`` is the best
+    candidate at least 0.9 × the smallest edge away from the winner that holds at
+    least ``rival_fraction`` of its points — a second object of the part's size (two
+    cubes in one cloud) — or None."""
+    cands = candidate_poses(planes, size, points, either_side=either_side)
     if not cands:
-        return None, 0.0, 0
+        return None, 0.0, 0, None
     half = np.asarray(size, dtype=float) / 2
     points = points[:: max(1, len(points) // 3000)]
-    best, best_score = None, -1.0
-    for T in cands:
+    scores = np.empty(len(cands))
+    hits = np.empty((len(cands), len(points)), dtype=bool)
+    for k, T in enumerate(cands):
         p = (points - T[:3, 3]) @ T[:3, :3]
         d = _box_distance(p, half)
-        score = float(np.mean(d < tol)) - 1e-4 * float(np.mean(np.minimum(d, tol)))
-        if score > best_score + 1e-9:
-            best, best_score = T, score
-    return best, best_score, len(cands)
+        hits[k] = d < tol
+        scores[k] = float(np.mean(hits[k])) - 1e-4 * float(np.mean(np.minimum(d, tol)))
+    best = int(np.argmax(scores))
+    n_best = int(hits[best].sum())
+    # a rival holds, apart from the winner's points, as many as a fraction of the
+    # winner: another object of the part's shape, not a shifted copy of the same
+    own = (hits & ~hits[best][None, :]).sum(axis=1)
+    far = np.array([np.linalg.norm(T[:3, 3] - cands[best][:3, 3]) for T in cands])
+    ok = (far > 0.9 * float(np.min(size))) & (own >= rival_fraction * max(n_best, 1))
+    rival = cands[int(np.argmax(np.where(ok, scores, -np.inf)))] if ok.any() else None
+    return cands[best], n_best / max(len(points), 1), len(cands), rival

@@ -1,6 +1,7 @@
 """``dpc register``: register a part description to a point cloud.
 
     dpc register --cloud SCAN.ply --part PART.yaml --json
+    dpc register --cloud A.ply B.ply C.ply --part PART.yaml --json   # one process, one JSON line each
 
 prints ``{"part2cloud": 4×4 (mm), "holes": [{"id", "center", "axis", "measured", ...}],
 "rmse_mm", "fitness", "ambiguity", ...}`` with every coordinate in the cloud's frame.
@@ -27,7 +28,21 @@ def add_register_command(subparsers: Any) -> None:
         "the registration fails or is ambiguous.",
     )
     p.add_argument(
-        "--cloud", type=Path, required=True, help="the point cloud (PLY, PCD, XYZ, ...), in mm"
+        "--cloud",
+        type=Path,
+        required=True,
+        nargs="+",
+        metavar="CLOUD",
+        help="the point cloud (PLY, PCD, XYZ, ...), in mm; several clouds are registered in one "
+        "process (open3d imported once): with --json one JSON object per line",
+    )
+    p.add_argument(
+        "--viewpoint",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="the scanner's position in the cloud frame (mm), when known; by default it is not needed",
     )
     p.add_argument("--part", type=Path, required=True, help="the part description (YAML)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -64,6 +79,8 @@ def _options(args: argparse.Namespace) -> Any:
         data[key.strip()] = yaml.safe_load(value)
     if args.scale is not None:
         data["scale"] = args.scale
+    if getattr(args, "viewpoint", None) is not None:
+        data["viewpoint"] = tuple(args.viewpoint)
     try:
         return RegistrarConfig.model_validate(data)
     except ValidationError as exc:
@@ -101,25 +118,39 @@ def _cmd_register(args: argparse.Namespace) -> int:
 
     config = _options(args)
     part = load_part(args.part)  # RecipeError (exit 2) with breadcrumbs for a bad description
-    try:
-        reg = Open3dRegistrar(config).register(args.cloud, part)
-    except DpcError as exc:
+    registrar = Open3dRegistrar(config)
+    clouds = list(args.cloud)
+    codes: list[int] = []
+    for cloud in clouds:
+        try:
+            reg = registrar.register(cloud, part)
+        except DpcError as exc:
+            if args.json:
+                payload: dict[str, Any] = {
+                    "cloud": str(cloud),
+                    "error": exc.message,
+                    "hint": exc.hint,
+                    "exit_code": exc.exit_code,
+                }
+                if isinstance(exc, RegistrationError):
+                    payload.update(exc.details)
+                print(json.dumps(payload, indent=2 if len(clouds) == 1 else None))
+            if len(clouds) == 1:
+                raise
+            print(f"dpc: error: {exc.message}", file=sys.stderr)
+            if exc.hint:
+                print(f"  hint: {exc.hint}", file=sys.stderr)
+            codes.append(exc.exit_code)
+            continue
+        result = result_json(reg, str(cloud), part)
         if args.json:
-            payload: dict[str, Any] = {
-                "error": exc.message,
-                "hint": exc.hint,
-                "exit_code": exc.exit_code,
-            }
-            if isinstance(exc, RegistrationError):
-                payload.update(exc.details)
-            print(json.dumps(payload, indent=2))
-        raise
-    result = result_json(reg, str(args.cloud), part)
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return 0
-    _print_human(result)
-    return 0
+            print(json.dumps(result, indent=2 if len(clouds) == 1 else None), flush=True)
+        else:
+            _print_human(result)
+        codes.append(0)
+    # several clouds: 0 when all registered, else 2 if any input was unusable, else 3
+    bad = [c for c in codes if c]
+    return 0 if not bad else (2 if 2 in bad else max(bad))
 
 
 def _print_human(r: dict[str, Any]) -> None:

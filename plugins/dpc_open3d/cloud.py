@@ -13,6 +13,118 @@ from .errors import CloudError
 
 READABLE = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
 
+MAX_POINTS = 30_000_000
+"""Most points a cloud file may declare (open3d holds 24 bytes per point, plus copies)."""
+
+_PLY_SIZES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1,
+    "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+    "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}  # fmt: skip
+
+
+def check_ply(path: Path, max_points: int = MAX_POINTS) -> int:
+    """Check a PLY file's header against its size before anything is allocated: the
+    format, a vertex element with x, y, z, a vertex count within ``max_points``, and
+    a body long enough for the vertices it declares (binary: bytes; ASCII: lines).
+    Returns the declared vertex count; CloudError naming the file and the problem."""
+    name = str(path)
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        raise CloudError(
+            f"cloud {name}: not a PLY file (no 'ply' magic or no end_header in the first 64 KiB)"
+        )
+    nl = head.find(b"\n", end)
+    body_start = nl + 1 if nl >= 0 else len(head)
+    lines = head[:end].decode("ascii", errors="replace").splitlines()
+    fmt = None
+    elements: list[tuple[str, int, list[tuple[str, ...]]]] = []
+    for ln in lines[1:]:
+        tok = ln.split()
+        if not tok or tok[0] in ("comment", "obj_info"):
+            continue
+        if tok[0] == "format" and len(tok) >= 2:
+            fmt = tok[1]
+        elif tok[0] == "element" and len(tok) == 3:
+            try:
+                count = int(tok[2])
+            except ValueError:
+                raise CloudError(
+                    f"cloud {name}: element {tok[1]!r} has a count {tok[2]!r}"
+                ) from None
+            if count < 0:
+                raise CloudError(f"cloud {name}: element {tok[1]!r} declares {count} items")
+            elements.append((tok[1], count, []))
+        elif tok[0] == "property" and elements:
+            elements[-1][2].append(tuple(tok[1:]))
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise CloudError(f"cloud {name}: PLY format {fmt!r} is not ascii or binary")
+    vertex = next((e for e in elements if e[0] == "vertex"), None)
+    if vertex is None or not {"x", "y", "z"} <= {p[-1] for p in vertex[2]}:
+        raise CloudError(f"cloud {name}: the PLY file has no vertex element with x, y, z")
+    n = vertex[1]
+    if n > max_points:
+        raise CloudError(
+            f"cloud {name}: the header declares {n:,} vertices, more than the {max_points:,} dpc reads",
+            hint="downsample the scan (a 1 mm grid is plenty for registration), or crop it to the part",
+        )
+    body = path.stat().st_size - body_start
+    if fmt == "ascii":
+        before = sum(c for e, c, _ in elements[: elements.index(vertex)])
+        need = before + n
+        have = 0
+        last = b""
+        with open(path, "rb") as f:
+            f.seek(body_start)
+            while have < need:
+                chunk = f.read(1 << 22)
+                if not chunk:
+                    break
+                have += chunk.count(b"\n")
+                last = chunk[-1:]
+        if have == need - 1 and last not in (b"\n", b""):
+            have += 1  # the last line without its newline
+        if have < need:
+            raise CloudError(
+                f"cloud {name}: truncated: the header declares {n:,} vertices but the file holds "
+                f"only {max(have - before, 0):,} lines of them",
+                hint="the file was cut short (an interrupted copy or export?)",
+            )
+        return n
+    stride = 0
+    offset = 0
+    for e, count, props in elements:
+        size = 0
+        for p in props:
+            if p[0] == "list":
+                if e == "vertex":
+                    raise CloudError(
+                        f"cloud {name}: list properties in the vertex element are not supported"
+                    )
+                size = -1
+                break
+            if p[0] not in _PLY_SIZES:
+                raise CloudError(f"cloud {name}: unknown PLY property type {p[0]!r}")
+            size += _PLY_SIZES[p[0]]
+        if e == "vertex":
+            stride = size
+            break
+        if size < 0:  # a list element before the vertices: its size is unknown
+            return n
+        offset += size * count
+    need = offset + stride * n
+    if body < need:
+        have = max(body - offset, 0) // max(stride, 1)
+        raise CloudError(
+            f"cloud {name}: truncated: the header declares {n:,} vertices ({need:,} bytes) but the "
+            f"file holds {body:,} bytes after the header ({have:,} vertices)",
+            hint="the file was cut short (an interrupted copy or export?)",
+        )
+    return n
+
 
 def read_cloud(cloud: Any) -> tuple[np.ndarray, str]:
     """Points (N×3 float64) of ``cloud`` — a file path, an N×3 array or an
@@ -32,7 +144,10 @@ def read_cloud(cloud: Any) -> tuple[np.ndarray, str]:
                 f"cloud {name}: unknown format {path.suffix or '(no extension)'!r}",
                 hint=f"open3d reads {', '.join(READABLE)}",
             )
-        import open3d as o3d
+        declared = check_ply(path) if path.suffix.lower() == ".ply" else None
+        from .o3d import open3d
+
+        o3d = open3d()
 
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         try:
@@ -40,6 +155,15 @@ def read_cloud(cloud: Any) -> tuple[np.ndarray, str]:
         except Exception as exc:  # open3d raises for some malformed files
             raise CloudError(f"cloud {name}: cannot read it: {exc}") from None
         pts = np.asarray(pcd.points, dtype=float)
+        if declared is not None and len(pts) != declared and len(pts):
+            raise CloudError(
+                f"cloud {name}: the header declares {declared:,} vertices but {len(pts):,} were read",
+                hint="the file is malformed or cut short",
+            )
+        if len(pts) > MAX_POINTS:
+            raise CloudError(
+                f"cloud {name}: {len(pts):,} points, more than the {MAX_POINTS:,} dpc reads"
+            )
         if len(pts) == 0:
             raise CloudError(
                 f"cloud {name}: no points could be read",

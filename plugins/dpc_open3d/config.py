@@ -19,10 +19,12 @@ class RegistrarConfig(BaseModel):
         gt=0,
         description="multiply the cloud coordinates by this first (1000 for a cloud in metres)",
     )
-    viewpoint: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0),
-        description="scanner position in the cloud frame (mm), used to orient normals; most scanners "
-        "write clouds in their own frame (the origin)",
+    viewpoint: tuple[float, float, float] | None = Field(
+        None,
+        description="scanner position in the cloud frame (mm), when known, to orient the face normals; "
+        "null (default): not needed — the outside of each face is found from the cloud itself (every "
+        "side is tried and the box that holds the points wins), so clouds moved into a robot's or a "
+        "cell's frame and merged multi-view scans register too",
     )
     voxel_mm: float | None = Field(
         None,

@@ -25,6 +25,7 @@ Everything is in mm; ``part2cloud`` maps part coordinates into the cloud's frame
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,7 +145,9 @@ class Open3dRegistrar:
         FPFH features), for the open3d-based methods; cached."""
         key = f"{spacing:.4f}|{wall}|{fpfh_radius}|{covariances}"
         if key not in model.sampled:
-            import open3d as o3d
+            from .o3d import open3d
+
+            o3d = open3d()
 
             s = sample_model(model.part, spacing, wall)
             pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s.points))
@@ -170,9 +173,28 @@ class Open3dRegistrar:
         if cfg.scale != 1.0:
             pts = pts * cfg.scale
         check_cloud(pts, name, part, cfg.min_points)
+        pts, far = _drop_far_points(pts, part)
+        check_cloud(pts, name, part, cfg.min_points)
         timing["read"] = time.perf_counter() - t0
+        try:
+            reg = self._register(pts, name, part, timing, t0)
+        except RuntimeError as exc:  # open3d reports its failures as RuntimeError
+            msg = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip().splitlines()
+            raise RegistrationError(
+                f"cloud {name}: open3d could not process it ({msg[-1] if msg else 'no message'})",
+                hint="check the cloud: units (mm), extent, and stray points far from the part",
+            ) from None
+        reg.details["far_points_dropped"] = far
+        return reg
 
-        import open3d as o3d
+    def _register(
+        self, pts: np.ndarray, name: str, part: PartSpec, timing: dict[str, float], t0: float
+    ) -> Registration:
+        cfg = self.config
+
+        from .o3d import open3d
+
+        o3d = open3d()
 
         o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
         o3d.utility.random.seed(cfg.seed)
@@ -189,34 +211,54 @@ class Open3dRegistrar:
                 f"cloud {name}: only {len(down.points)} points left after downsampling "
                 f"to {voxel:g} mm and removing outliers"
             )
-        viewpoint = np.asarray(cfg.viewpoint, dtype=float)
+        viewpoint = None if cfg.viewpoint is None else np.asarray(cfg.viewpoint, dtype=float)
         if cfg.global_method != "planes":  # FPFH needs normals, the planes do not
             down.estimate_normals(
                 o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30)
             )
-            down.orient_normals_towards_camera_location(viewpoint)
-        fine_cloud = pcd.voxel_down_sample(cfg.fine_voxel_mm)
-        fine_pts = np.asarray(fine_cloud.points)
+            if viewpoint is not None:
+                down.orient_normals_towards_camera_location(viewpoint)
+            else:  # outward from the cloud's centre (a convex part)
+                p, nrm = np.asarray(down.points), np.asarray(down.normals)
+                flip = np.sum(nrm * (p - np.median(p, axis=0)), axis=1) < 0
+                nrm[flip] *= -1
+                down.normals = o3d.utility.Vector3dVector(nrm)
         timing["preprocess"] = time.perf_counter() - t
         cloud2part = self._global(down, model, part, viewpoint, voxel, name, timing)
 
         t = time.perf_counter()
         down_pts = np.asarray(down.points)
+        half = np.asarray(part.size) / 2
+        around = np.all(np.abs(_transform(cloud2part, down_pts)) <= half + 4 * voxel, axis=1)
         coarse = icp(
             model.surface,
-            _thin(down_pts, 4000),
+            _thin(down_pts[around] if int(around.sum()) >= 50 else down_pts, 4000),
             cloud2part,
             ((3 * voxel, 1.5 * voxel), (1.5 * voxel, voxel)),
         )
         p_part = _transform(coarse.cloud2part, down_pts)
-        global_fitness = float(np.mean(model.surface.closest(p_part)[2] < voxel))
-        if global_fitness < 0.2:
+        # fitness where the part is: clutter elsewhere in the cloud (a table, a
+        # fixture, other objects) neither helps nor hurts
+        near_box = np.all(np.abs(p_part) <= half + 2 * voxel, axis=1)
+        on = near_box & (model.surface.closest(p_part)[2] < voxel)
+        global_fitness = float(on.sum() / max(int(near_box.sum()), 1))
+        faces = _faces_seen(p_part[on], half)
+        if global_fitness < 0.5 or faces < 2 or int(on.sum()) < 50:
             raise RegistrationError(
                 f"cloud {name}: the global alignment found no pose of part {part.name!r} that explains the "
-                f"cloud ({global_fitness:.0%} of it within {voxel:.2g} mm)",
+                f"cloud ({global_fitness:.0%} of the points at the best pose within {voxel:.2g} mm of its "
+                f"surface, {faces} face(s) covered)",
                 hint="check that the cloud shows this part, in mm, with at least two faces",
-                details={"global_fitness": round(global_fitness, 4)},
+                details={"global_fitness": round(global_fitness, 4), "faces": faces},
             )
+        # the fine stages use the points around the part only
+        crop = np.all(np.abs(_transform(coarse.cloud2part, pts)) <= half + 5.0, axis=1)
+        fine_cloud = (
+            pcd
+            if bool(crop.all())
+            else o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[crop]))
+        ).voxel_down_sample(cfg.fine_voxel_mm)
+        fine_pts = np.asarray(fine_cloud.points)
         cloud2part = self._fine(
             model, _thin(fine_pts, 8000), fine_cloud, coarse.cloud2part, ((1.0, 0.3),)
         )
@@ -404,26 +446,48 @@ class Open3dRegistrar:
         down: Any,
         model: _Model,
         part: PartSpec,
-        viewpoint: np.ndarray,
+        viewpoint: np.ndarray | None,
         voxel: float,
         name: str,
         timing: dict[str, float],
     ) -> np.ndarray:
         """A first ``cloud2part``, from the box's faces or from FPFH features."""
-        import open3d as o3d
+        from .o3d import open3d
+
+        o3d = open3d()
 
         reg = o3d.pipelines.registration
         cfg = self.config
         t = time.perf_counter()
         if cfg.global_method == "planes":
             n = len(down.points)
+            # a face seen at 70° holds ~10 % of the voxels of its area; clutter can make
+            # the part a small share of the cloud, so the floor follows the part
+            face = float(np.sort(np.asarray(part.size))[:2].prod()) / voxel**2
             planes = find_planes(
-                down, viewpoint, threshold=0.4 * voxel, min_points=max(30, int(0.03 * n))
+                down,
+                viewpoint,
+                threshold=0.4 * voxel,
+                min_points=max(30, int(min(0.03 * n, 0.1 * face))),
+                max_planes=10,
             )
-            T, _, _ = best_box_pose(
-                planes, np.asarray(part.size), np.asarray(down.points), 1.5 * voxel
+            T, _, _, rival = best_box_pose(
+                planes,
+                np.asarray(part.size),
+                np.asarray(down.points),
+                1.5 * voxel,
+                either_side=viewpoint is None,
             )
             timing["global"] = time.perf_counter() - t
+            if rival is not None:
+                a, b = T[:3, 3], rival[:3, 3]
+                raise RegistrationError(
+                    f"cloud {name}: two objects in the cloud fit part {part.name!r} about equally well "
+                    f"(centred near [{', '.join(f'{x:.0f}' for x in a)}] and [{', '.join(f'{x:.0f}' for x in b)}] mm); "
+                    "registering one of them would be a guess",
+                    hint="crop the cloud to the one part to register",
+                    details={"candidates": [a.round(3).tolist(), b.round(3).tolist()]},
+                )
             if T is None:
                 raise RegistrationError(
                     f"cloud {name}: fewer than two orthogonal faces of part {part.name!r} were found "
@@ -476,7 +540,9 @@ class Open3dRegistrar:
         method = self.config.fine_method
         if method == "analytic":
             return icp(model.surface, pts, init, stages, tolerance=tolerance).cloud2part
-        import open3d as o3d
+        from .o3d import open3d
+
+        o3d = open3d()
 
         reg = o3d.pipelines.registration
         ref, _ = self._sampled(model, 0.7, 0.35, covariances=method == "gicp")
@@ -559,6 +625,28 @@ class Open3dRegistrar:
             sign[pred] = 1.0
             scores[k] = float(np.sum(sign * value))
         return scores, locations, ev, predicted
+
+
+def _drop_far_points(pts: np.ndarray, part: PartSpec) -> tuple[np.ndarray, int]:
+    """The points without those far outside the bulk of the cloud (beyond its 1–99 %
+    box by more than that box's size or ten part diagonals): a handful of stray
+    points at 1e30 would otherwise blow the voxel grid up. Returns (points, dropped)."""
+    lo, hi = np.percentile(pts, [1, 99], axis=0)
+    reach = max(float(np.max(hi - lo)), 10.0 * float(np.linalg.norm(part.size)))
+    keep = np.all((pts >= lo - reach) & (pts <= hi + reach), axis=1)
+    return pts[keep], int(len(pts) - keep.sum())
+
+
+def _faces_seen(p_part: np.ndarray, half: np.ndarray, share: float = 0.05) -> int:
+    """How many faces of the box hold at least ``share`` of the surface points
+    (part frame) and 20 of them."""
+    if not len(p_part):
+        return 0
+    r = np.abs(p_part) / half
+    k = np.argmax(r, axis=1)
+    face = 2 * k + (p_part[np.arange(len(p_part)), k] > 0)
+    counts = np.bincount(face, minlength=6)
+    return int(np.sum(counts >= max(20, share * len(p_part))))
 
 
 def _thin(p: np.ndarray, n: int) -> np.ndarray:

@@ -415,3 +415,169 @@ def write_ply(path: Any, points: np.ndarray) -> None:
         f"element vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
     )
     Path(path).write_bytes(header.encode("ascii") + pts.tobytes())
+
+
+# --- scans as integrators store them ------------------------------------------------------
+
+WORLD_KINDS = ("moved", "merged", "clutter", "density")
+
+
+def _look_from(position: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """scanner2world of a scanner at ``position`` looking at ``target`` (its +Z)."""
+    z = target - position
+    x, y = _camera_basis(z)
+    return make_transform(np.column_stack([x, y, z / np.linalg.norm(z)]), position)
+
+
+def _box_surface_points(
+    center: np.ndarray,
+    size: np.ndarray,
+    R: np.ndarray,
+    viewers: list[np.ndarray],
+    spacing: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Points on the faces of a box (world frame) that face at least one viewer."""
+    half = np.asarray(size, float) / 2
+    out = []
+    for k in range(3):
+        for sgn in (-1.0, 1.0):
+            n = R[:, k] * sgn
+            c = center + n * half[k]
+            if not any(float(n @ (v - c)) > 0 for v in viewers):
+                continue
+            u, w = [j for j in range(3) if j != k]
+            m = max(int(4 * half[u] * half[w] / spacing**2), 10)
+            a = rng.uniform(-half[u], half[u], m)
+            b = rng.uniform(-half[w], half[w], m)
+            out.append(c + a[:, None] * R[:, u] + b[:, None] * R[:, w])
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def world_scene(
+    part: PartSpec,
+    rng: np.random.Generator,
+    kind: str,
+    n_points: int = 80000,
+    noise_mm: float = 0.04,
+) -> SyntheticScan:
+    """A scan as an integrator stores it, in a cell frame that is not the scanner's:
+
+    - ``moved``: one partial scan moved into the cell frame (the scanner ~0.5 m from
+      the part, the part anywhere within 2 m of the cell origin);
+    - ``merged``: three or four partial scans from around the part, merged (up to all
+      six faces seen, the density differing between faces and overlaps);
+    - ``clutter``: the part resting on a table (the table plane in the cloud around
+      it), a fixture block beside it, a second object (a sphere), 10 % outliers;
+    - ``density``: one scan thinned unevenly across the cloud (0.15–1× the density)
+      with a patch of holes hidden by an occluder.
+
+    The truth (``part2cloud``, hole visibility) is in the cell frame. Holes count as
+    visible when some scan of the set sees them."""
+    if kind not in WORLD_KINDS:
+        raise ValueError(f"unknown kind {kind!r}; one of {', '.join(WORLD_KINDS)}")
+    from scipy.spatial.transform import Rotation
+
+    half = np.asarray(part.size, float) / 2
+    if kind == "clutter":  # resting on a table: a face down, any yaw
+        S = box_symmetries((1.0, 1.0, 1.0))[int(rng.integers(0, 24))]
+        yaw = Rotation.from_euler("z", rng.uniform(0, 360), degrees=True).as_matrix()
+        R = yaw @ S
+        bottom = float(np.abs(R[2]) @ half)
+        part2world = make_transform(
+            R, np.array([rng.uniform(-800, 800), rng.uniform(-800, 800), bottom])
+        )
+    else:
+        R = Rotation.random(random_state=rng).as_matrix()
+        part2world = make_transform(R, rng.uniform(-2000, 2000, 3))
+    c = part2world[:3, 3]
+    n_views = {"merged": int(rng.integers(3, 5))}.get(kind, 1)
+    views = []
+    for _ in range(n_views):
+        for _try in range(200):
+            d = rng.normal(size=3)
+            if kind == "clutter":
+                d[2] = abs(d[2]) + 0.6  # from above the table
+            d /= np.linalg.norm(d)
+            if kind == "merged" and any(float(d @ v) > 0.3 for v in views):
+                continue
+            break
+        views.append(d)
+    pts_all, lab_all = [], []
+    holes_seen: dict[str, dict[str, Any]] = {}
+    occluders_world: list[Occluder] = []
+    viewers = []
+    for d in views:
+        scanner2world = _look_from(c + d * rng.uniform(380, 600), c)
+        viewers.append(scanner2world[:3, 3])
+        world2scanner = invert(scanner2world)
+        part2scanner = world2scanner @ part2world
+        occ = random_occluders(part, part2scanner, rng, 1 if kind in ("density", "moved") else 0)
+        scan = render(
+            part,
+            part2scanner,
+            rng,
+            n_points=n_points // n_views,
+            noise_mm=noise_mm,
+            outlier_fraction=0.02,
+            occluders=occ,
+        )
+        p = scan.points @ scanner2world[:3, :3].T + scanner2world[:3, 3]
+        pts_all.append(p)
+        lab_all.append(scan.label)
+        for h, v in scan.holes.items():
+            prev = holes_seen.get(h)
+            if (
+                prev is None
+                or (v["visible"] and not prev["visible"])
+                or (v["visible"] == prev["visible"] and v["face_cosine"] > prev["face_cosine"])
+            ):
+                holes_seen[h] = dict(v)
+        for o in occ:
+            oc = scanner2world[:3, :3] @ np.asarray(o.center) + scanner2world[:3, 3]
+            occluders_world.append(Occluder(tuple(oc.tolist()), o.radius))
+    pts = np.concatenate(pts_all)
+    label = np.concatenate(lab_all)
+    if kind == "density":
+        # thinned unevenly: keep probability from 1 down to 0.15 across the cloud
+        g = rng.normal(size=3)
+        g /= np.linalg.norm(g)
+        s = (pts - c) @ g
+        keep_p = 0.15 + 0.85 * (s - s.min()) / max(np.ptp(s), 1e-9)
+        keep = rng.uniform(size=len(pts)) < keep_p
+        pts, label = pts[keep], label[keep]
+    if kind == "clutter":
+        size = np.asarray(part.size, float)
+        extra = []
+        # the table: z = 0 around the part, minus its footprint
+        m = 60000
+        xy = rng.uniform(-250, 250, (m, 2)) + c[:2]
+        local = (np.column_stack([xy - c[:2], np.zeros(m)])) @ R
+        off = np.any(np.abs(local) > half + 0.5, axis=1)
+        extra.append(np.column_stack([xy[off], rng.normal(0, noise_mm, off.sum())]))
+        # a fixture block beside it, a sphere further away
+        yaw = Rotation.from_euler("z", rng.uniform(0, 360), degrees=True).as_matrix()
+        fdir = yaw[:, 0]
+        fsize = np.array([0.5, 0.4, 0.35]) * size.max()
+        fc = c + fdir * (np.linalg.norm(size) / 2 + fsize.max() / 2 + 15)
+        fc[2] = fsize[2] / 2
+        extra.append(_box_surface_points(fc, fsize, yaw, viewers, 1.2, rng))
+        r_s = 0.3 * size.max()
+        sc = c - fdir * (np.linalg.norm(size) / 2 + r_s + 25)
+        sc[2] = r_s
+        sd = rng.normal(size=(20000, 3))
+        sd /= np.linalg.norm(sd, axis=1, keepdims=True)
+        sd = sd[np.array([any(float(u @ (v - sc)) > 0 for v in viewers) for u in sd])]
+        extra.append(sc + r_s * sd)
+        clutter = np.concatenate(extra)
+        n_out = int(0.1 * (len(pts) + len(clutter)))
+        lo, hi = pts.min(axis=0) - 50, pts.max(axis=0) + 50
+        outl = rng.uniform(lo, hi, (n_out, 3))
+        pts = np.concatenate([pts, clutter, outl])
+        label = np.concatenate(
+            [label, np.full(len(clutter), LABEL_OUTLIER), np.full(n_out, LABEL_OUTLIER)]
+        )
+    order = rng.permutation(len(pts))
+    out = SyntheticScan(pts[order], label[order], part2world, noise_mm, occluders_world)
+    out.holes = holes_seen
+    return out

@@ -143,42 +143,62 @@ def load_calibration(path: Path | str) -> StereoCalibration:
     if not fs.isOpened():
         raise StereoInputError(f"{name}: cannot open as an OpenCV FileStorage file")
     try:
-        values: dict[str, Any] = {}
-        missing = []
-        for key in ("M1", "D1", "M2", "D2", "R", "T"):
-            node = fs.getNode(key)
-            if node.empty() or node.isNone():
-                missing.append(key)
-                continue
-            mat = node.mat()
-            if mat is None:
-                if node.isSeq():
-                    mat = np.array([node.at(i).real() for i in range(node.size())])
-                else:
-                    raise StereoInputError(
-                        f"{name}: {key} is not a matrix (!!opencv-matrix) or a list of numbers"
-                    )
-            values[key] = np.asarray(mat, dtype=float)
-        size = _read_size(fs)
-        if size is None:
-            missing.append("image_size")
-        if missing:
-            raise StereoInputError(
-                f"{name}: calibration lacks {', '.join(missing)}",
-                hint="a stereo calibration holds M1 D1 M2 D2 R T image_size (T in mm); "
-                "`dpc stereo calibrate` writes one",
-            )
-        extra: dict[str, Any] = {}
-        for key in ("units", "rms_left", "rms_right", "rms_stereo", "board", "pairs"):
-            node = fs.getNode(key)
-            if node.empty() or node.isNone():
-                continue
-            extra[key] = node.string() if node.isString() else node.real()
+        values, size, extra = _read_nodes(fs, name)
+    except cv2.error as exc:
+        # valid YAML/JSON whose values are not what FileStorage expects (a scalar
+        # where a mapping is read, a mapping where a matrix is): name the file
+        lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
+        detail = re.sub(
+            r"^OpenCV\([^)]*\) \S+ error: \(-?\d+:([^)]*)\)",
+            r"\1:",
+            lines[-1].strip() if lines else "",
+        )
+        raise StereoInputError(
+            f"{name}: not a stereo calibration: its entries are not OpenCV matrices ({detail})",
+            hint="a stereo calibration holds M1 D1 M2 D2 R T (!!opencv-matrix or lists of numbers) and "
+            "image_size; `dpc stereo calibrate` writes one",
+        ) from None
     finally:
         fs.release()
     cal = StereoCalibration(image_size=size, extra=extra, source=name, **values)
     _check(cal, name)
     return cal
+
+
+def _read_nodes(fs: Any, name: str) -> tuple[dict[str, Any], Any, dict[str, Any]]:
+    """The matrices, image size and extra entries of an open FileStorage."""
+    values: dict[str, Any] = {}
+    missing = []
+    for key in ("M1", "D1", "M2", "D2", "R", "T"):
+        node = fs.getNode(key)
+        if node.empty() or node.isNone():
+            missing.append(key)
+            continue
+        mat = node.mat()
+        if mat is None:
+            if node.isSeq():
+                mat = np.array([node.at(i).real() for i in range(node.size())])
+            else:
+                raise StereoInputError(
+                    f"{name}: {key} is not a matrix (!!opencv-matrix) or a list of numbers"
+                )
+        values[key] = np.asarray(mat, dtype=float)
+    size = _read_size(fs)
+    if size is None:
+        missing.append("image_size")
+    if missing:
+        raise StereoInputError(
+            f"{name}: calibration lacks {', '.join(missing)}",
+            hint="a stereo calibration holds M1 D1 M2 D2 R T image_size (T in mm); "
+            "`dpc stereo calibrate` writes one",
+        )
+    extra: dict[str, Any] = {}
+    for key in ("units", "rms_left", "rms_right", "rms_stereo", "board", "pairs"):
+        node = fs.getNode(key)
+        if node.empty() or node.isNone():
+            continue
+        extra[key] = node.string() if node.isString() else node.real()
+    return values, size, extra
 
 
 def _read_size(fs: Any) -> tuple[int, int] | None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -70,8 +71,14 @@ def add_commands(subparsers: Any) -> None:
     loc.add_argument(
         "--model", type=Path, required=True, help="target model file (YAML; positions in mm)"
     )
-    loc.add_argument("left", type=Path, help="left camera image")
-    loc.add_argument("right", type=Path, help="right camera image")
+    loc.add_argument(
+        "images",
+        type=Path,
+        nargs="+",
+        metavar="LEFT RIGHT",
+        help="an image pair; several pairs (LEFT RIGHT LEFT RIGHT ...) are located in one process "
+        "(imports and calibration paid once): with --json one JSON object per line",
+    )
     loc.add_argument("--json", action="store_true", help="print the result as JSON")
     loc.set_defaults(handler=_cmd_locate)
 
@@ -192,6 +199,19 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         raise StereoInputError(
             f"--squares {args.squares!r}: expected COLSxROWS, e.g. 12x9"
         ) from None
+    if cols < 3 or rows < 3:
+        raise StereoInputError(
+            f"--squares {args.squares!r}: a board needs at least 3×3 squares",
+            hint="count the squares of the printed board, not the inner corners, e.g. 12x9",
+        )
+    for opt, v in (("--square-mm", args.square_mm), ("--marker-mm", args.marker_mm)):
+        if not math.isfinite(v) or v <= 0:
+            raise StereoInputError(f"{opt} {v:g}: must be a positive size in mm")
+    if args.pattern == "charuco" and args.marker_mm >= args.square_mm:
+        raise StereoInputError(
+            f"--marker-mm {args.marker_mm:g}: the ArUco marker must be smaller than the square "
+            f"({args.square_mm:g} mm)"
+        )
     if args.pattern == "charuco":
         import cv2
 
@@ -234,34 +254,70 @@ def _locator(calib: Path, models: list[Path]):
 
 
 def _cmd_locate(args: argparse.Namespace) -> int:
-    from .errors import ModelNotFound
+    from dpc.errors import DpcError
+
+    from .errors import StereoInputError
     from .model import load_model
 
+    if len(args.images) % 2:
+        raise StereoInputError(
+            f"{len(args.images)} images given: locate takes pairs (LEFT RIGHT [LEFT RIGHT ...])"
+        )
     model = load_model(args.model)
     loc = _locator(args.calib, [])
     loc.models = [model]
-    result = loc.process_files(args.left, args.right)
+    pairs = list(zip(args.images[::2], args.images[1::2], strict=True))
+    if len(pairs) == 1:
+        return _locate_one(loc, model, *pairs[0], args.json, batch=False)
+    codes = []
+    for left, right in pairs:
+        try:
+            codes.append(_locate_one(loc, model, left, right, args.json, batch=True))
+        except DpcError as exc:
+            print(f"dpc: error: {exc.message}", file=sys.stderr)
+            if exc.hint:
+                print(f"  hint: {exc.hint}", file=sys.stderr)
+            codes.append(exc.exit_code)
+    # several pairs: 0 when every pair was located, else 2 if any input was unusable, else 3
+    bad = [c for c in codes if c]
+    return 0 if not bad else (2 if 2 in bad else max(bad))
+
+
+def _locate_one(loc, model, left: Path, right: Path, as_json: bool, batch: bool) -> int:
+    from .errors import ModelNotFound, StereoInputError
+
+    try:
+        result = loc.process_files(left, right)
+    except StereoInputError:
+        if as_json and batch:
+            _emit({"left": str(left), "right": str(right), "pose": None, "error": "bad input"})
+        raise
     if model.name not in result.poses:
         msg = result.failures.get(model.name, "not found")
-        if args.json:
-            _emit(
-                {
-                    "pose": None,
-                    "targets": [None] * len(model),
-                    "residual_mm": None,
-                    "used": 0,
-                    "model": model.name,
-                    "error": msg,
-                }
-            )
-        raise ModelNotFound(f"{args.left}, {args.right}: {msg}")
+        if as_json:
+            out = {
+                "pose": None,
+                "targets": [None] * len(model),
+                "residual_mm": None,
+                "used": 0,
+                "model": model.name,
+                "error": msg,
+            }
+            if batch:
+                out = {"left": str(left), "right": str(right), **out}
+            _emit(out)
+        raise ModelNotFound(f"{left}, {right}: {msg}")
     p = result.poses[model.name]
-    if args.json:
+    if as_json:
         out = p.as_json()
         out["points_seen"] = len(result.points)
         out["timings_ms"] = {k: round(v, 2) for k, v in result.timings_ms.items()}
+        if batch:
+            out = {"left": str(left), "right": str(right), **out}
         _emit(out)
     else:
+        if batch:
+            print(f"{left}, {right}:")
         print(f"{model.name}: {_fmt_pose(p.pose)}   (mm, deg; model → left camera)")
         print(
             f"  {len(p.used)} of {len(model)} targets, residual {p.residual_mm:.4f} mm, "
@@ -273,6 +329,11 @@ def _cmd_locate(args: argparse.Namespace) -> int:
         )
         for d in p.dropped:
             print(f"  dropped {d}")
+        if p.saturated:
+            print(
+                f"  {len(p.saturated)} target(s) with saturated cores (measured, flagged): "
+                + ", ".join(str(i) for i in p.saturated)
+            )
     return 0
 
 
@@ -334,9 +395,12 @@ def _cmd_detect(args: argparse.Namespace) -> int:
                         "uv": [round(float(u), 4), round(float(v), 4)],
                         "axes_px": [round(float(a), 2) for a in ax],
                         "area": int(ar),
+                        "saturated_px": int(ns),
                     }
-                    for (u, v), ax, ar in zip(b.uv, b.axes, b.area, strict=True)
+                    for (u, v), ax, ar, ns in zip(b.uv, b.axes, b.area, b.saturated, strict=True)
                 ],
+                "full_scale": b.full_scale,
+                "local_background": b.local_background,
                 "rejected": b.rejected,
                 "threshold": b.threshold,
                 "background": b.background,
@@ -347,8 +411,9 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         print(
             f"{len(b)} targets (threshold {b.threshold:.1f}, background {b.background:.1f} ± {b.noise:.2f})"
         )
-        for (u, v), ax in zip(b.uv, b.axes, strict=True):
-            print(f"  {u:9.3f} {v:9.3f}   {ax[0]:.1f} × {ax[1]:.1f} px")
+        for (u, v), ax, ns in zip(b.uv, b.axes, b.saturated, strict=True):
+            flag = f"   saturated core ({ns} px)" if ns else ""
+            print(f"  {u:9.3f} {v:9.3f}   {ax[0]:.1f} × {ax[1]:.1f} px{flag}")
         for r in b.rejected:
             print(f"  rejected at {r['uv'][0]:.0f},{r['uv'][1]:.0f}: {r['reason']}")
     return 0
@@ -374,6 +439,46 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    from .errors import StereoInputError
+
+    _check_render_args(args)
+    try:
+        return _render(args)
+    except OSError as exc:
+        raise StereoInputError(
+            f"--out {args.out}: cannot write the dataset there ({exc.strerror or exc})",
+            hint="choose a writable folder",
+        ) from None
+
+
+def _check_render_args(args: argparse.Namespace) -> None:
+    from .errors import StereoInputError
+
+    positive = {
+        "--width": args.width,
+        "--height": args.height,
+        "--focal-mm": args.focal_mm,
+        "--pixel-um": args.pixel_um,
+        "--baseline-mm": args.baseline_mm,
+        "--tool-mm": args.tool_mm,
+        "--cube-mm": args.cube_mm,
+    }
+    for opt, v in positive.items():
+        if not math.isfinite(v) or v <= 0:
+            raise StereoInputError(f"{opt} {v:g}: must be positive")
+    if args.width < 64 or args.height < 64 or args.width * args.height > 50_000_000:
+        raise StereoInputError(f"--width/--height {args.width}×{args.height}: 64 px to 50 MP")
+    if not 0 <= args.pairs <= 10000 or not 0 <= args.calib_pairs <= 1000:
+        raise StereoInputError("--pairs 0–10000 and --calib-pairs 0–1000")
+    lo, hi = args.distance_mm
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise StereoInputError(f"--distance-mm {lo:g} {hi:g}: expected 0 < MIN ≤ MAX")
+    for opt, v in (("--noise", args.noise), ("--blur", args.blur)):
+        if not math.isfinite(v) or v < 0:
+            raise StereoInputError(f"{opt} {v:g}: must be ≥ 0")
+
+
+def _render(args: argparse.Namespace) -> int:
     from .dataset import PairSpec, write_calibration_set, write_dataset
     from .render import BoardSpec, ImagingSpec, RigSpec
 

@@ -230,6 +230,9 @@ class ModelPose:
     covariance: np.ndarray
     """6×6 covariance of (rx, ry, rz [deg], x, y, z [mm]) of the reported frame, left-camera axes."""
     dropped: list[str] = field(default_factory=list)
+    saturated: list[int] = field(default_factory=list)
+    """Used targets whose image had a clipped (saturated) core in either camera:
+    measured (a clipped symmetric blob keeps its centre) and flagged."""
 
     @property
     def sigma_position_mm(self) -> np.ndarray:
@@ -255,6 +258,7 @@ class ModelPose:
             "sigma_rotation_deg": [float(c) for c in self.sigma_rotation_deg],
             "covariance": [[float(c) for c in row] for row in self.covariance],
             "dropped": list(self.dropped),
+            "saturated_targets": [int(i) for i in self.saturated],
         }
 
 
@@ -514,6 +518,13 @@ def _finish(
             pass
     targets = np.full((len(model), 3), np.nan)
     targets[used] = pts.X[pidx]
+    saturated: list[int] = []
+    if pts.blobs is not None and pts.blobs[0].saturated is not None:
+        sl = pts.blobs[0].saturated
+        sr = pts.blobs[1].saturated
+        if len(sl) and len(sr):
+            clipped = (sl[pts.left[pidx]] > 0) | (sr[pts.right[pidx]] > 0)
+            saturated = [int(i) for i in used[clipped]]
     return ModelPose(
         model.name,
         pose,
@@ -526,6 +537,7 @@ def _finish(
         rms_px,
         cov,
         dropped,
+        saturated,
     )
 
 
@@ -556,16 +568,20 @@ def _refine(model, used, pts, pidx, geom: StereoGeometry, R, t, iterations: int 
     fl = np.array([geom.left.fx, geom.left.fy])
     fr = np.array([geom.right.fx, geom.right.fy])
     n = len(used)
+    w = _centre_weights(pts, pidx)  # n×2: left, right
 
     def residuals(R, t):
         X, XL, YR = _predict(model, used, R, t, geom)
         r = np.empty((n, 2, 2))
-        r[:, 0] = (XL[:, :2] / XL[:, 2:3] - xl) * fl
-        r[:, 1] = (YR[:, :2] / YR[:, 2:3] - xr) * fr
+        r[:, 0] = (XL[:, :2] / XL[:, 2:3] - xl) * fl * w[:, :1]
+        r[:, 1] = (YR[:, :2] / YR[:, 2:3] - xr) * fr * w[:, 1:]
         return X, XL, YR, r.reshape(-1)
 
+    def jac(X, XL, YR):
+        return _jac(X, XL, YR, geom, fl, fr) * np.repeat(w, 2, axis=1).reshape(-1, 1)
+
     X, XL, YR, rv = residuals(R, t)
-    J = _jac(X, XL, YR, geom, fl, fr)
+    J = jac(X, XL, YR)
     for _ in range(iterations):
         JtJ = J.T @ J
         try:
@@ -576,10 +592,29 @@ def _refine(model, used, pts, pidx, geom: StereoGeometry, R, t, iterations: int 
         R = dR @ R
         t = dR @ t + delta[3:]
         X, XL, YR, rv = residuals(R, t)
-        J = _jac(X, XL, YR, geom, fl, fr)
+        J = jac(X, XL, YR)
         if np.abs(delta[:3]).max() < 1e-10 and np.abs(delta[3:]).max() < 1e-7:
             break
     return R, t, J, rv, float(np.sqrt(np.mean(rv**2) * 2))
+
+
+def _centre_weights(pts: StereoPoints, pidx: np.ndarray) -> np.ndarray:
+    """Weights (n×2: left, right image) of the used centres in the pose fit: the
+    inverse of each centre's noise σ from the detector, relative to their median (so
+    the residuals stay in pixels of a typical target), within 0.2–5; all 1 when the
+    detector gave no σ. The fit is then the maximum-likelihood pose for image noise
+    whose level differs between targets (faint, far or tilted ones are noisier)."""
+    w = np.ones((len(pidx), 2))
+    if pts.blobs is None:
+        return w
+    sl = pts.blobs[0].sigma_px
+    sr = pts.blobs[1].sigma_px
+    if sl is None or sr is None or not len(sl) or not len(sr):
+        return w
+    s = np.column_stack([sl[pts.left[pidx]], sr[pts.right[pidx]]])
+    if not np.all(np.isfinite(s)) or np.any(s <= 0):
+        return w
+    return np.clip(np.median(s) / s, 0.2, 5.0)
 
 
 def _jac(X, XL, YR, geom, fl, fr):

@@ -99,6 +99,19 @@ class StereoLocator:
         self, left: np.ndarray, right: np.ndarray, names: tuple[str, str] = ("left", "right")
     ) -> FrameResult:
         """Locate every model in one pair (images already loaded)."""
+        if left.shape[:2] != right.shape[:2]:
+            # name the image that is not the calibration's, and the other's size
+            bad = 1 if tuple(left.shape[1::-1]) == tuple(self.calibration.image_size) else 0
+            other = (left, right)[1 - bad]
+            try:
+                check_size((left, right)[bad], names[bad], self.calibration)
+            except StereoInputError as exc:
+                oh, ow = other.shape[:2]
+                exc.message = (
+                    f"{exc.message}; the two images differ in size (the other one is {ow}×{oh})"
+                )
+                exc.args = (exc.message,)
+                raise
         check_size(left, names[0], self.calibration)
         check_size(right, names[1], self.calibration)
         t0 = time.perf_counter()

@@ -147,6 +147,19 @@ class ImagingSpec:
     shot_gain: float = 0.04
     """Shot noise: variance = shot_gain · signal (DN²)."""
     supersample: int = 4
+    level_cap: float | None = 235.0
+    """Largest target level drawn (DN): 235 keeps every target below full scale;
+    None lets bright targets clip at 255 (saturated cores, as a ring light gives)."""
+    gain: tuple[float, float] = (1.0, 1.0)
+    """Exposure × gain of the (left, right) camera relative to nominal: scales the
+    whole signal (targets, blobs and background) before noise."""
+    vignetting: float = 0.0
+    """Ring-light fall-off of the target return toward the image corners:
+    level × (1 − vignetting · r²), r = distance from the image centre / half diagonal."""
+    background_bump: float = 0.0
+    """Peak (DN) of a broad bright patch (a lit surface behind the targets) on the background."""
+    bit_depth: int = 8
+    """8, or 16 for full-range 16-bit output (the 8-bit signal × 257)."""
 
 
 BOARD_IMAGING = ImagingSpec(psf_sigma_px=0.9, read_noise=0.8, shot_gain=0.03)
@@ -168,6 +181,13 @@ class SceneTarget:
     hidden: tuple[bool, bool] = (False, False)
     """Covered in the (left, right) image."""
     brightness: float = 1.0
+    motion: np.ndarray | None = None
+    """Displacement of the target during the exposure (left frame, mm): the disc is
+    drawn as the mean of its positions along the path; ``center`` is mid-exposure."""
+    cover: tuple[tuple[float, float] | None, tuple[float, float] | None] = (None, None)
+    """Per image, a straight edge covering part of the disc: (direction of the edge's
+    normal in the image, deg; distance of the edge from the disc's image centre as a
+    fraction of its half minor axis). Pixels beyond the edge are dark."""
 
 
 @dataclass
@@ -176,7 +196,9 @@ class Spurious:
 
     kind ``specular``: a small bright disc in 3-D (``center`` in the left frame)
     seen by both cameras (elliptical in both images: a ghost 3-D point);
-    ``saturated``, ``streak``, ``crescent``, ``speck``, ``blob``: drawn in one image
+    ``saturated``, ``streak``, ``crescent``, ``speck``, ``blob``, ``glint`` (a
+    small disc far above full scale: a specular highlight), ``edge`` (a bright line
+    ``size_px`` long, 2.5 px wide: a machined edge catching the flash): drawn in one image
     (``camera`` 0 left, 1 right) at pixel ``uv`` with size ``size_px``; ``blob`` is a
     clean ellipse that passes every shape test (only matching can reject it).
     """
@@ -292,7 +314,9 @@ def _shape_coverage(
     a = math.radians(angle_deg)
     xr = X * math.cos(a) + Y * math.sin(a)
     yr = -X * math.sin(a) + Y * math.cos(a)
-    if kind == "streak":  # a long thin highlight (aspect ≈ 6)
+    if kind == "edge":  # a machined edge catching the light: a line ~2.5 px wide
+        inside = (np.abs(xr) <= r) & (np.abs(yr) <= 1.25)
+    elif kind == "streak":  # a long thin highlight (aspect ≈ 6)
         inside = (xr / (3.0 * r)) ** 2 + (yr / (0.5 * r)) ** 2 <= 1
     elif kind == "crescent":  # a disc with a bite out of it
         inside = (X**2 + Y**2 <= r * r) & ((xr - 0.7 * r) ** 2 + yr**2 > (0.8 * r) ** 2)
@@ -312,20 +336,67 @@ def _background(size: tuple[int, int], spec: ImagingSpec, rng: np.random.Generat
     gy = rng.uniform(-1, 1)
     x = np.linspace(-0.5, 0.5, w, dtype=np.float32)
     y = np.linspace(-0.5, 0.5, h, dtype=np.float32)
-    return (
-        spec.background + spec.background_gradient * (gy * y[:, None] + gx * x[None, :])
-    ).astype(np.float32)
+    bg = (spec.background + spec.background_gradient * (gy * y[:, None] + gx * x[None, :])).astype(
+        np.float32
+    )
+    if spec.background_bump > 0:  # a lit surface: a broad Gaussian patch
+        bx, by = rng.uniform(-0.4, 0.4, 2)
+        sx, sy = rng.uniform(0.12, 0.3, 2)
+        bump = np.exp(-0.5 * ((x[None, :] - bx) / sx) ** 2) * np.exp(
+            -0.5 * ((y[:, None] - by) / sy) ** 2
+        )
+        bg += np.float32(spec.background_bump) * bump.astype(np.float32)
+    return bg
 
 
 def _finish(img: np.ndarray, spec: ImagingSpec, rng: np.random.Generator) -> np.ndarray:
-    """Blur, noise and 8-bit quantisation."""
+    """Blur, noise and quantisation to 8 bits (or full-range 16 bits): the sensor
+    clips at full scale, so bright cores come out flat."""
     import cv2
 
     if spec.psf_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), spec.psf_sigma_px, borderType=cv2.BORDER_REPLICATE)
     sigma = np.sqrt(spec.read_noise**2 + spec.shot_gain * np.maximum(img, 0.0))
     noisy = img + sigma * rng.standard_normal(img.shape, dtype=np.float32)
+    if spec.bit_depth == 16:
+        return np.clip(np.rint(noisy * 257.0), 0, 65535).astype(np.uint16)
     return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+
+
+def _cover_window(
+    window: np.ndarray, origin: tuple[int, int], uv: np.ndarray, minor_px: float, cover
+) -> np.ndarray:
+    """The coverage window with the part beyond a straight edge removed (see
+    ``SceneTarget.cover``), anti-aliased to the pixel."""
+    ang, frac = cover
+    a = math.radians(ang)
+    nx, ny = math.cos(a), math.sin(a)
+    ys, xs = np.mgrid[0 : window.shape[0], 0 : window.shape[1]]
+    d = (xs + origin[0] - uv[0]) * nx + (ys + origin[1] - uv[1]) * ny - frac * minor_px / 2
+    return window * np.clip(0.5 - d, 0.0, 1.0)
+
+
+def _smear(cam, p, n, tgt, to_cam, k, size, margin, imaging, steps: int = 9):
+    """Coverage of a disc moving during the exposure: the mean of its coverage at
+    ``steps`` positions along ``tgt.motion`` (centred on ``p``), on one window."""
+    motion = np.asarray(tgt.motion, dtype=float)
+    if k == 1:
+        motion = to_cam(1, np.zeros(3), motion)[1]
+    parts = []
+    for s in np.linspace(-0.5, 0.5, steps):
+        out = _disc_coverage(
+            cam, p + s * motion, n, tgt.diameter / 2, size, margin, imaging.supersample
+        )
+        if out is not None:
+            parts.append(out)
+    x0 = min(o[0][0] for o in parts)
+    y0 = min(o[0][1] for o in parts)
+    x1 = max(o[0][0] + o[1].shape[1] for o in parts)
+    y1 = max(o[0][1] + o[1].shape[0] for o in parts)
+    acc = np.zeros((y1 - y0, x1 - x0))
+    for (ox, oy), cov, _ in parts:
+        acc[oy - y0 : oy - y0 + cov.shape[0], ox - x0 : ox - x0 + cov.shape[1]] += cov
+    return acc / len(parts), (x0, y0)
 
 
 def render_pair(
@@ -361,6 +432,8 @@ def render_pair(
             "uv": [None, None],
             "blob_uv": [None, None],
             "axes_px": [None, None],
+            "level": [None, None],
+            "covered": [None, None],
         }
         for k in (0, 1):
             p, n = to_cam(k, np.asarray(tgt.center, float), np.asarray(tgt.normal, float))
@@ -381,11 +454,25 @@ def render_pair(
                 imaging.target_level * tgt.brightness * (imaging.reference_distance_mm / dist) ** 2
             )
             level *= 0.55 + 0.45 * float(np.dot(n, view))
-            level = min(level, 235.0)
+            if imaging.level_cap is not None:
+                level = min(level, imaging.level_cap)
+            if imaging.vignetting:
+                r2 = ((uv[0] - (w - 1) / 2) ** 2 + (uv[1] - (h - 1) / 2) ** 2) / (
+                    (w / 2) ** 2 + (h / 2) ** 2
+                )
+                level *= 1.0 - imaging.vignetting * r2
+            axes = _axes(cov)
+            if tgt.motion is not None and np.any(tgt.motion):
+                cov, origin = _smear(cams[k], p, n, tgt, to_cam, k, size, margin, imaging)
+            if tgt.cover[k] is not None:
+                cov = _cover_window(cov, origin, uv, axes[1], tgt.cover[k])
             _paste(images[k], origin, cov, level)
             entry["uv"][k] = uv.tolist()
             entry["blob_uv"][k] = centroid.tolist()
-            entry["axes_px"][k] = _axes(cov)
+            entry["axes_px"][k] = axes
+            entry["level"][k] = level * imaging.gain[k]
+            if tgt.cover[k] is not None:
+                entry["covered"][k] = list(tgt.cover[k])
         truth_targets.append(entry)
 
     truth_spurious: list[dict[str, Any]] = []
@@ -412,12 +499,15 @@ def render_pair(
             half = cov.shape[0] // 2
             x0 = round(sp.uv[0]) - half
             y0 = round(sp.uv[1]) - half
-            level = 600.0 if sp.kind == "saturated" else sp.level
+            level = 600.0 if sp.kind == "saturated" else sp.level  # glint, edge: their own level
             _paste(images[sp.camera], (x0, y0), cov, level)
             truth_spurious.append(
                 {"kind": sp.kind, "camera": sp.camera, "uv": list(sp.uv), "size_px": sp.size_px}
             )
 
+    for k in (0, 1):
+        if imaging.gain[k] != 1.0:
+            images[k] *= np.float32(imaging.gain[k])
     left = _finish(images[0], imaging, rng)
     right = _finish(images[1], imaging, rng)
     return RenderedPair(left, right, {"targets": truth_targets, "spurious": truth_spurious})

@@ -30,6 +30,7 @@ __all__ = [
     "cube_model",
     "random_scene",
     "render_scene",
+    "scene_truth",
     "seen_in_both",
     "tool_model",
 ]
@@ -262,6 +263,11 @@ def render_scene(
 ) -> RenderedPair:
     """Render a scene; the truth gains the model poses and the hidden targets."""
     pair = render_pair(rig, scene.scene_targets(), scene.spurious, imaging, seed=seed)
+    return scene_truth(pair, scene)
+
+
+def scene_truth(pair: RenderedPair, scene: Scene) -> RenderedPair:
+    """Add the scene's poses, hidden targets and diameters to a rendered pair's truth."""
     pair.truth["poses"] = {n: T.tolist() for n, T in scene.poses().items()}
     pair.truth["targets2left"] = {n: T.tolist() for n, T in scene.targets2left.items()}
     pair.truth["hidden"] = {
@@ -274,11 +280,13 @@ def render_scene(
 def seen_in_both(truth: dict[str, Any], model: str, min_minor_px: float = 3.5) -> list[int]:
     """Indices of a model's targets drawn measurably in both images of a rendered
     pair: a minor axis of at least ``min_minor_px`` in each (a target seen almost
-    edge-on is a sliver no detector should accept)."""
+    edge-on is a sliver no detector should accept), and not partly covered."""
     out = []
     for t in truth["targets"]:
         if t["model"] != model or t["uv"][0] is None or t["uv"][1] is None:
             continue
+        if any(c is not None for c in t.get("covered", (None, None))):
+            continue  # partly covered: not cleanly seen
         axes = t.get("axes_px", [None, None])
         if all(a is None or a[1] >= min_minor_px for a in axes):
             out.append(t["index"])
