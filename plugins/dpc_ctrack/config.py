@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+from dpc_sim.noise import TrackerDynamicsConfig
 from dpc_sim.part_motion import PartMotionConfig
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -164,7 +165,7 @@ class FaultsConfig(_Strict):
     )
 
 
-class EmulatorConfig(_Strict):
+class EmulatorConfig(_Strict, TrackerDynamicsConfig):
     """The C-Track emulator: the simulated cell seen at 29 Hz with the noise of thesis §3.4.
 
     In a recipe (``emulator:`` of the ``ctrack`` tracker) it runs in a thread of the
@@ -175,7 +176,6 @@ class EmulatorConfig(_Strict):
     rate_hz: Number = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at up to 29 Hz"
     )
-    latency_s: Number = Field(0.015, ge=0, le=1.0, description="delay from exposure to sending (s)")
     noise_mm: tuple[NonNegative, NonNegative, NonNegative] = Field(
         THESIS_SIGMA_MM,
         description="σ of the position noise along the sensor X, Y, Z (mm): §3.4 p-p 0.06/0.05/0.12 over 1000 frames",

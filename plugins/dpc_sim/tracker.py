@@ -11,30 +11,29 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 
 from dpc.clock import SimClock
 from dpc.devices import DeviceContext
 from dpc.errors import ConfigError, TrackingLost
 from dpc.quantities import Count, NonNegative, Number
 from dpc.records import Measurement
+from dpc.response import TrackerResponse
 from dpc.spatial import invert, pose_from_xyzwpr
 
+from .noise import CorrelatedNoise, TrackerDynamicsConfig
 from .part_motion import PartMotion, PartMotionConfig
 
 XYZWPR = tuple[Number, Number, Number, Number, Number, Number]
 
 
-class SimTrackerConfig(BaseModel):
+class SimTrackerConfig(TrackerDynamicsConfig):
     """Simulated tracker (defaults: a Creaform C-Track as measured in thesis §3.4)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     rate_hz: Number = Field(
         29.0, gt=0, le=1000, description="frame rate (Hz); the C-Track runs at 29 Hz"
-    )
-    latency_s: Number = Field(
-        0.015, ge=0, le=1.0, description="delay from exposure to delivery (s)"
     )
     noise_mm: tuple[NonNegative, NonNegative, NonNegative] = Field(
         (0.011, 0.009, 0.021),
@@ -98,8 +97,10 @@ class SimTracker:
         self.world = world
         self.clock = clock
         self.rate_hz = config.rate_hz
-        self.latency_s = config.latency_s
+        self.response: TrackerResponse = config.response
+        self.latency_s = self.response.latency_s
         self._rng = rng
+        self._noise = CorrelatedNoise(rng, self.response.noise_correlation)
         self._frames: deque[Measurement] = deque(maxlen=64)
         self._next_index = 0
         self._t0 = clock.now()
@@ -227,7 +228,7 @@ class SimTracker:
         poses: dict[str, np.ndarray] = {}
         for name, T in truth.items():
             if self._visible(name):
-                poses[name] = self._noisy(T)
+                poses[name] = self._noisy(name, T, self._next_index)
         c = self.config
         if c.nan_every and self._next_index % c.nan_every == 0 and c.tool_model in poses:
             poses[c.tool_model] = np.full((4, 4), np.nan)
@@ -255,13 +256,16 @@ class SimTracker:
             return False
         return True
 
-    def _noisy(self, T: np.ndarray) -> np.ndarray:
+    def _noisy(self, name: str, T: np.ndarray, frame: int) -> np.ndarray:
+        """The measured pose: AR(1) noise (white for the ideal preset) along the sensor
+        axes and a small rotation pre-multiplied (marginal σ of the config)."""
         if not np.any(self._sigma_mm) and not self._sigma_rad:
             return T.copy()
-        dR = self._Rotation.from_rotvec(self._rng.normal(0.0, self._sigma_rad, 3)).as_matrix()
+        rv = self._noise.draw(f"{name}:rot", self._sigma_rad, frame)
+        dR = self._Rotation.from_rotvec(rv).as_matrix()
         out = T.copy()
         out[:3, :3] = dR @ T[:3, :3]
-        out[:3, 3] = T[:3, 3] + self._rng.normal(0.0, 1.0, 3) * self._sigma_mm
+        out[:3, 3] = T[:3, 3] + self._noise.draw(f"{name}:pos", self._sigma_mm, frame)
         return out
 
 
