@@ -1,37 +1,52 @@
-"""The correction loop for one target (DESIGN §3):
+"""The correction loop for one target, as a small state machine:
 
-    tracker.read() → filter window → desired pose → uframe error → controller
-      → safety envelope → robot.apply() → wait (fixed | until consumed | none)
+    frame gate  → estimator → decide → actuator
+    (valid frame)  (error)    (in tolerance, settled? insert)
+                                      (else: controller → safety envelope → apply → wait)
 
-until the filtered error is within the tolerance on every controlled axis. The
-loop never corrects on a bad frame: a stale frame, an invisible tool or part, or
-non-finite / non-rigid poses hold the corrections, and tracking lost for longer
-than the safety timeout aborts the target with a reason. Every estimate is
+read top to bottom in :meth:`CorrectionLoop.run`:
+
+- the **frame gate** (:class:`FrameGate`, shared with ``Job.measure``) hands on only
+  valid frames: a stale frame, an invisible tool or part, non-finite or non-rigid
+  poses are held, and tracking lost for longer than the safety timeout aborts the
+  target with a reason;
+- the **estimator** (:mod:`dpc.estimator`: ``window``, the thesis's loop, or ``kalman``,
+  which knows the offsets it commanded and the cell's response) turns frames into the
+  current error and the error the arm will settle at;
+- the **decision**: in tolerance (with the estimator's confidence) and trimmed to the
+  goal → converged;
+- the **actuator** (:class:`Actuator`): the controller sees the estimate, the safety
+  envelope checks the correction, which is applied (whole, or with ``kalman`` streamed
+  one ITP at a time through an input shaper) and waited for (``wait.strategy`` with
+  the window estimator; not at all with ``kalman``: its frames stay useful).
+
+Tracking (DPM stationary tracking) is started and stopped in one place, the
+:func:`tracking` context manager the job wraps around a run. Every estimate is
 reported as a :class:`dpc.report.CycleRecord` (measured and, in simulation, true
-error), and the job's ``dpc_on_cycle`` hook sees it.
+error), and the job's ``dpc_on_cycle`` hook sees it. Nothing of a run is kept on the
+loop object: its state lives in the run's estimator, actuator and :class:`_Run`.
 """
 
 from __future__ import annotations
 
-import functools
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from dpc.clock import Clock
 from dpc.devices import Controller, GroundTruth, Robot, Tracker
-from dpc.errors import TrackingLost
-from dpc.filters import make_window
-from dpc.recipe.schema import FilterSpec, Safety, Tolerance, WaitSpec
+from dpc.errors import AbortError, TrackingLost
+from dpc.estimator import ROTATION_ZERO, Estimate, KalmanEstimator, WindowEstimator
+from dpc.recipe.schema import EstimatorSpec, FilterSpec, Safety, Tolerance, WaitSpec
 from dpc.records import Correction, Measurement, PoseError
 from dpc.report.records import CycleRecord
+from dpc.response import ROBOT_PRESETS, TRACKER_PRESETS, RobotResponse, TrackerResponse
+from dpc.response_model import shaped_increments
 from dpc.spatial import uframe_error
-
-_ROTATION_ZERO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-
 
 # --- targets -------------------------------------------------------------------------
 
@@ -90,7 +105,7 @@ class FixedTarget(Target):
 
 @dataclass(frozen=True)
 class LoopSettings:
-    """What the loop needs from the recipe."""
+    """What the loop needs from the recipe (and the cell's response model)."""
 
     tool_model: str
     part_model: str | None
@@ -99,6 +114,9 @@ class LoopSettings:
     tolerance: Tolerance
     safety: Safety
     position_only: bool = False
+    estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
+    robot_response: RobotResponse = ROBOT_PRESETS["nominal"]
+    tracker_response: TrackerResponse = TRACKER_PRESETS["nominal"]
 
 
 @dataclass
@@ -136,27 +154,267 @@ class _Abort(Exception):
         self.reason = reason
 
 
-@functools.cache
-def _t_quantile(confidence: float, dof: int) -> float:
-    """One-sided Student-t quantile (scipy, cached: the loop asks for a few values)."""
-    from scipy.stats import t
-
-    return float(t.ppf(confidence, max(dof, 1)))
+# --- tracking: started and stopped in one place ---------------------------------------------
 
 
-def _grown(window, kind: str, length: int):
-    """A longer window holding the frames of ``window`` (oldest first)."""
-    out = make_window(kind, length)
-    for pose, t in zip(window.poses, window.times, strict=True):
-        out.add(pose, float(t))
-    return out
+class TrackingSession:
+    """Stationary tracking in progress (see :func:`tracking`)."""
+
+    def __init__(self) -> None:
+        self.keep_offsets = True
+
+    def discard(self) -> None:
+        """End tracking with ``force``: offsets still pending are dropped (after an
+        abort, a rejected start, a servo run)."""
+        self.keep_offsets = False
 
 
-# --- the loop --------------------------------------------------------------------------
+@contextmanager
+def tracking(robot: Robot, clock: Clock, consume_timeout_s: float) -> Iterator[TrackingSession]:
+    """DPM stationary tracking around a block: ``start_tracking()`` on entry; on exit
+    the sync signal, after waiting (bounded by ``consume_timeout_s``; AbortError when
+    exceeded) for the offsets still pending — or at once, discarding them, when the
+    block raised or called :meth:`TrackingSession.discard`."""
+    robot.start_tracking()
+    session = TrackingSession()
+    try:
+        yield session
+    except BaseException:
+        robot.stop_tracking(force=True)
+        raise
+    if not session.keep_offsets:
+        robot.stop_tracking(force=True)
+        return
+    deadline = clock.now() + consume_timeout_s
+    while not _consumed(robot.pending()):
+        if clock.now() > deadline:
+            robot.stop_tracking(force=True)
+            raise AbortError("offsets still pending at the end of tracking")
+        clock.sleep(robot.itp_s)
+    robot.stop_tracking()
+
+
+def _consumed(pending: Correction) -> bool:
+    return pending.position_mm < 1e-6 and pending.orientation_deg < 1e-6
+
+
+# --- the frame gate ---------------------------------------------------------------------------
+
+
+class GateTimeout(Exception):
+    """No valid frame for longer than the tracking timeout (``reason`` says why)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+def frame_problem(frame: Measurement, models: list[str]) -> str | None:
+    """Why a frame cannot be used for ``models`` (None: it can): stale, a model not
+    visible, NaN in a pose, or a pose that is not a rigid transform."""
+    if frame.stale:
+        return "stale frame"
+    for model in models:
+        if not frame.visible(model):
+            return f"model {model!r} not visible"
+        pose = frame.pose(model)
+        if not np.all(np.isfinite(pose)):
+            return f"NaN in the pose of model {model!r}"
+        if abs(np.linalg.det(pose[:3, :3]) - 1.0) > 1e-3:
+            return f"pose of model {model!r} is not a rigid transform"
+    return None
+
+
+class FrameGate:
+    """Valid frames from a tracker: holds bad ones, times out after ``timeout_s``
+    without a valid frame (:class:`GateTimeout`). ``on_hold`` is called once per run
+    of bad frames with the problem."""
+
+    def __init__(
+        self,
+        tracker: Tracker,
+        clock: Clock,
+        models: list[str],
+        timeout_s: float,
+        on_hold: Callable[[str], None] | None = None,
+        not_before_s: float | None = None,
+    ) -> None:
+        self.tracker = tracker
+        self.clock = clock
+        self.models = models
+        self.timeout_s = timeout_s
+        self.on_hold = on_hold
+        self.not_before_s = not_before_s
+        self.last_good = clock.now()
+        self.held = False
+
+    def next(self, until_s: float | None = None) -> Measurement | None:
+        """The next valid frame; None if ``until_s`` (clock time) came first."""
+        while True:
+            now = self.clock.now()
+            wait = self.timeout_s
+            if until_s is not None:
+                if now >= until_s:
+                    return None
+                wait = min(wait, until_s - now)
+            try:
+                frame = self.tracker.read(timeout_s=wait)
+            except TrackingLost as exc:
+                if (
+                    until_s is not None
+                    and self.clock.now() >= until_s - 1e-9
+                    and (self.clock.now() - self.last_good <= self.timeout_s)
+                ):
+                    return None  # nothing yet, and something else is due
+                raise GateTimeout(f"tracking lost: {exc}") from None
+            if self.not_before_s is not None and frame.timestamp < self.not_before_s:
+                continue  # exposed before the caller's reference time (e.g. during a move)
+            problem = frame_problem(frame, self.models)
+            if problem is None:
+                self.held = False
+                self.last_good = self.clock.now()
+                return frame
+            if self.clock.now() - self.last_good > self.timeout_s:
+                raise GateTimeout(f"tracking lost for more than {self.timeout_s:g} s: {problem}")
+            if not self.held and self.on_hold is not None:
+                self.on_hold(problem)
+            self.held = True
+
+
+# --- the actuator ---------------------------------------------------------------------------
+
+
+class Actuator:
+    """Controller → safety envelope → apply → wait, for one run."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        controller: Controller,
+        clock: Clock,
+        settings: LoopSettings,
+        estimator: WindowEstimator | KalmanEstimator,
+    ) -> None:
+        self.robot = robot
+        self.controller = controller
+        self.clock = clock
+        self.s = settings
+        self.estimator = estimator
+        self.streamed = isinstance(estimator, KalmanEstimator)
+        self.acc = np.zeros(6)
+        self.last_update: float | None = None
+        self.queue: list[np.ndarray] = []
+        self.next_due: float | None = None
+
+    @property
+    def busy(self) -> bool:
+        """Still streaming the pieces of the last correction."""
+        return bool(self.queue)
+
+    def correction(self, est: Estimate, now: float) -> np.ndarray:
+        """The controller's correction for the estimate, checked against the envelope."""
+        s = self.s
+        dt = 0.0 if self.last_update is None else now - self.last_update
+        corr = np.asarray(
+            self.controller.update(PoseError.from_array(est.settled), dt), dtype=float
+        )
+        if s.position_only:
+            corr = corr * ROTATION_ZERO
+        self._check_envelope(corr)
+        self.last_update = now
+        return corr
+
+    def send(self, corr: np.ndarray) -> None:
+        """Apply a correction: whole (window estimator), or shaped and streamed one ITP
+        at a time (kalman: the first piece now, the others by :meth:`service`)."""
+        self.acc = self.acc + corr
+        now = self.clock.now()
+        if not self.streamed:
+            self.robot.apply(Correction.from_array(corr))
+            self.estimator.commanded(now, corr)
+            return
+        es = self.s.estimator
+        pieces = shaped_increments(
+            self.s.robot_response,
+            self.robot.itp_s,
+            es.shaping,
+            corr,
+            es.max_mm_per_itp,
+            es.max_deg_per_itp,
+        )
+        self.queue = list(pieces)
+        self.next_due = now
+        self.service()
+
+    def service(self) -> None:
+        """Send the pieces that are due."""
+        while self.queue and self.next_due is not None and self.clock.now() >= self.next_due - 1e-9:
+            piece = self.queue.pop(0)
+            self.robot.apply(Correction.from_array(piece))
+            self.estimator.commanded(self.clock.now(), piece)
+            self.next_due += self.robot.itp_s
+        if not self.queue:
+            self.next_due = None
+
+    def wait(self) -> None:
+        """After a correction (window estimator): wait as ``wait.strategy`` says."""
+        if self.streamed or self.s.wait.strategy != "until_consumed":
+            return
+        timeout_s = self.s.wait.consume_timeout_s
+        deadline = self.clock.now() + timeout_s
+        while True:
+            pending = self.robot.pending()
+            if _consumed(pending):
+                break
+            if self.clock.now() > deadline:
+                raise _Abort(
+                    f"offset not consumed within {timeout_s:g} s ({pending.position_mm:.3f} mm still pending)"
+                )
+            self.clock.sleep(self.robot.itp_s)
+        self.estimator.restart(self.clock.now())
+
+    def _check_envelope(self, corr: np.ndarray) -> None:
+        sf = self.s.safety
+        if not np.all(np.isfinite(corr)):
+            raise _Abort("controller returned a non-finite correction")
+        step_mm = float(np.linalg.norm(corr[:3]))
+        step_deg = float(np.max(np.abs(corr[3:])))
+        if step_mm > sf.max_step_mm:
+            raise _Abort(
+                f"correction of {step_mm:.3f} mm exceeds max_step_mm {sf.max_step_mm:g} mm"
+            )
+        if step_deg > sf.max_step_deg:
+            raise _Abort(f"correction of {step_deg:.3f}° exceeds max_step_deg {sf.max_step_deg:g}°")
+        total = self.acc + corr
+        total_mm = float(np.linalg.norm(total[:3]))
+        total_deg = float(np.max(np.abs(total[3:])))
+        if total_mm > sf.max_total_mm:
+            raise _Abort(
+                f"accumulated correction of {total_mm:.3f} mm would exceed max_total_mm {sf.max_total_mm:g} mm"
+            )
+        if total_deg > sf.max_total_deg:
+            raise _Abort(
+                f"accumulated correction of {total_deg:.3f}° would exceed max_total_deg {sf.max_total_deg:g}°"
+            )
+
+
+# --- the loop ---------------------------------------------------------------------------
+
+
+@dataclass
+class _Run:
+    """The state of one run of the loop (one target)."""
+
+    round: int
+    hole: str
+    t0: float
+    cycle: int = 0
+    goal_cycles: int = 0
 
 
 class CorrectionLoop:
-    """Corrects the tool onto targets; one instance per job, :meth:`run` per target."""
+    """Corrects the tool onto targets; one instance per job, :meth:`run` per target.
+    The robot must be tracking (:func:`tracking`) during :meth:`run`."""
 
     def __init__(
         self,
@@ -177,7 +435,34 @@ class CorrectionLoop:
         self.on_cycle = on_cycle
         self.truth: GroundTruth | None = tracker if isinstance(tracker, GroundTruth) else None
 
-    # -- public -------------------------------------------------------------------
+    def _estimator(self, target: Target, t0: float) -> WindowEstimator | KalmanEstimator:
+        s = self.settings
+        if s.estimator.kind == "kalman":
+            return KalmanEstimator(
+                s.estimator,
+                s.filter,
+                s.tolerance,
+                s.robot_response,
+                s.tracker_response,
+                self.uframe2sensor,
+                target,
+                s.tool_model,
+                s.part_model,
+                self.robot.itp_s,
+                t0,
+                s.position_only,
+            )
+        return WindowEstimator(
+            s.filter,
+            s.wait,
+            s.tolerance,
+            self.uframe2sensor,
+            target,
+            s.tool_model,
+            s.part_model,
+            t0,
+            s.position_only,
+        )
 
     def run(
         self,
@@ -187,190 +472,107 @@ class CorrectionLoop:
         duration_s: float | None = None,
         first_check: Callable[[np.ndarray], str | None] | None = None,
     ) -> LoopResult:
-        """Correct until on target or aborted. The robot must be at the FINE point;
-        stationary tracking is started here and stopped by the caller. With
-        ``duration_s`` the loop servos for that long instead of stopping on target
-        (status 'completed'), for response studies like thesis §4.3.
-        ``first_check(tool2sensor)`` sees the first filtered tool pose before anything
-        is sent: a reason it returns ends the run with status 'rejected' (no
+        """Correct until on target or aborted; the robot is at the FINE point and
+        tracking. With ``duration_s`` the loop servos for that long instead of
+        stopping on target (status 'completed'), for response studies like thesis
+        §4.3. ``first_check(tool2sensor)`` sees the first filtered tool pose before
+        anything is sent: a reason it returns ends the run with status 'rejected' (no
         correction sent); the job uses it to verify a learned start."""
         s = self.settings
-        tol = s.tolerance
         self.controller.reset()
-        self.robot.start_tracking()
-        self._t0 = self.clock.now()
-        self._round, self._hole = round_, hole
-        self._cycle = 0
-        self._held = False
+        run = _Run(round_, hole, self.clock.now())
         result = LoopResult("aborted", None, 0, None, None, None, None, None, None)
-        result.started_s = self._t0
-        window_n = s.filter.window
-        tool_w = make_window(s.filter.kind, window_n)
-        part_w = (
-            make_window(s.filter.kind, s.filter.part_window or window_n)
-            if target.needs_part
-            else None
+        result.started_s = run.t0
+        models = [s.tool_model] + ([s.part_model] if target.needs_part and s.part_model else [])
+        gate = FrameGate(
+            self.tracker,
+            self.clock,
+            models,
+            s.safety.tracking_timeout_s,
+            on_hold=lambda _problem: self._emit(run, "hold", None, None, None, 0),
         )
-        acc = np.zeros(6)
-        last_update: float | None = None
-        last_good = self._t0
-        frames_since = 0
-        # frames exposed before tracking started may be buffered from the gross move
-        discard_before = self._t0
-        skip = 0
-        goal_cycles = 0
-        fine = False
+        estimator = self._estimator(target, run.t0)
+        act = Actuator(self.robot, self.controller, self.clock, s, estimator)
         try:
             while True:
-                elapsed = self.clock.now() - self._t0
-                if duration_s is not None:
-                    if elapsed >= duration_s:
-                        result.status = "completed"
-                        break
-                elif elapsed > s.safety.hole_timeout_s:
+                # -- time limits --
+                elapsed = self.clock.now() - run.t0
+                if duration_s is not None and elapsed >= duration_s:
+                    result.status = "completed"
+                    break
+                if duration_s is None and elapsed > s.safety.hole_timeout_s:
                     raise _Abort(
                         f"not on target after {s.safety.hole_timeout_s:g} s (hole_timeout_s)"
                     )
+                # -- frame gate (and the pieces of a streamed correction as they fall due) --
                 try:
-                    frame = self.tracker.read(timeout_s=s.safety.tracking_timeout_s)
-                except TrackingLost as exc:
-                    raise _Abort(f"tracking lost: {exc}") from None
-                problem = self._frame_problem(frame, target.needs_part)
-                if problem:
-                    if self.clock.now() - last_good > s.safety.tracking_timeout_s:
-                        raise _Abort(
-                            f"tracking lost for more than {s.safety.tracking_timeout_s:g} s: {problem}"
-                        )
-                    if not self._held:
-                        self._emit("hold", None, None, None, 0)
-                        self._held = True
+                    frame = gate.next(until_s=act.next_due)
+                except GateTimeout as exc:
+                    raise _Abort(exc.reason) from None
+                act.service()
+                if frame is None:
                     continue
-                self._held = False
-                last_good = self.clock.now()
-                if frame.timestamp < discard_before:
-                    continue
-                if skip > 0:
-                    skip -= 1
-                    continue
-                tool_w.add(frame.pose(s.tool_model), frame.timestamp)
-                if part_w is not None:
-                    self._add_part(part_w, frame.pose(s.part_model), frame.timestamp)
-                frames_since += 1
-                early = fine and s.filter.early_decision > 0
-                if not tool_w.full and not (early and tool_w.count >= window_n):
-                    continue
-                if (
-                    s.wait.strategy == "fixed"
-                    and last_update is not None
-                    and frames_since < s.wait.fixed_frames
-                ):
-                    continue
-
-                # -- one estimate: the compute the engine owns (timed) --
+                # -- estimator: the compute the engine owns (timed) --
                 c0 = time.perf_counter()
-                tool_est = tool_w.value()
-                part_est = part_w.value() if part_w is not None else None
-                desired = target.desired2sensor(part_est)
-                err_vec = uframe_error(tool_est, desired, self.uframe2sensor).as_array()
-                if s.position_only:
-                    err_vec = err_vec * _ROTATION_ZERO
-                if not np.all(np.isfinite(err_vec)):
-                    raise _Abort("non-finite pose error (NaN in the filtered measurement)")
-                margin = self._noise_margin(tool_w, part_w)
-                goal = (
-                    tol.goal_position_mm or tol.position_mm,
-                    tol.goal_orientation_deg or tol.orientation_deg,
-                )
-                near = self._within(err_vec, 2 * tol.position_mm, 2 * tol.orientation_deg, 0.0)
-                if near and s.filter.fine_window and tool_w.length < s.filter.fine_window:
-                    # near the target one short window is not trusted: grow the window
-                    # (keeping its frames) and decide on the longer average
-                    fine = True
-                    tool_w = _grown(tool_w, s.filter.kind, s.filter.fine_window)
-                    if s.filter.early_decision <= 0 or tool_w.full:
-                        continue
-                if fine and s.filter.early_decision > 0 and not tool_w.full:
-                    # sequential decision: clearly inside or clearly outside the band
-                    se = self._margins(tool_w, part_w, s.filter.early_decision)
-                    in_tol = self._within_se(err_vec, tol.position_mm, tol.orientation_deg, se)
-                    outside = self._outside_se(err_vec, tol.position_mm, tol.orientation_deg, se)
-                    if not in_tol and not outside:
-                        continue  # undecided: one more frame
-                    in_goal = self._within_se(err_vec, *goal, se)
-                else:
-                    in_tol = self._within(err_vec, tol.position_mm, tol.orientation_deg, margin)
-                    in_goal = self._within(err_vec, *goal, margin)
+                est = estimator.add(frame, self.clock.now())
                 compute = time.perf_counter() - c0
-
+                if est is None:
+                    continue
+                if not np.all(np.isfinite(est.error)):
+                    raise _Abort("non-finite pose error (NaN in the filtered measurement)")
                 now = self.clock.now()
-                t_rel = now - self._t0
-                err = PoseError.from_array(err_vec)
+                t_rel = now - run.t0
+                err = PoseError.from_array(est.error)
                 true_err = self._true_error(target)
-                self._cycle += 1
+                run.cycle += 1
                 result.times_s.append(t_rel)
-                result.errors_measured.append(err_vec)
+                result.errors_measured.append(est.error)
                 if true_err is not None:
                     result.errors_true.append(true_err.as_array())
                 if result.initial_error_measured is None:
                     result.initial_error_measured, result.initial_error_true = err, true_err
                 result.final_error_measured, result.final_error_true = err, true_err
-                result.final_desired2sensor = desired
-                if first_check is not None and self._cycle == 1:
-                    rejected = first_check(tool_est)
+                result.final_desired2sensor = est.desired2sensor
+                if first_check is not None and run.cycle == 1:
+                    rejected = first_check(est.tool2sensor)
                     if rejected:
                         result.status, result.reason = "rejected", rejected
-                        self._emit("measure", err, true_err, None, tool_w.count)
+                        self._emit(run, "measure", err, true_err, None, est.samples)
                         break
-                if in_tol and result.time_to_tolerance_s is None:
+                # -- decide --
+                inside = self._point_in_tol(est.error) if act.streamed else est.in_tol
+                if result.time_to_tolerance_s is None and inside:
                     result.time_to_tolerance_s = t_rel
                 if (
                     duration_s is None
-                    and in_tol
-                    and (in_goal or goal_cycles >= tol.max_goal_cycles)
+                    and est.in_tol
+                    and (est.in_goal or run.goal_cycles >= s.tolerance.max_goal_cycles)
                 ):
                     result.time_to_goal_s = t_rel
                     result.status = "converged"
                     result.compute_s.append(compute)
-                    self._emit("converged", err, true_err, None, tool_w.count)
+                    self._emit(run, "converged", err, true_err, None, est.samples)
                     break
-                if in_tol:
-                    goal_cycles += 1
-
+                if act.busy or (act.streamed and not est.worth_correcting):
+                    result.compute_s.append(compute)
+                    self._emit(run, "measure", err, true_err, None, est.samples)
+                    continue
+                # -- act: controller, envelope, apply, wait --
                 c1 = time.perf_counter()
-                dt = 0.0 if last_update is None else now - last_update
-                corr_vec = np.asarray(self.controller.update(err, dt), dtype=float)
-                if s.position_only:
-                    corr_vec = corr_vec * _ROTATION_ZERO
-                self._check_envelope(corr_vec, acc)
-                correction = Correction.from_array(corr_vec)
+                corr = act.correction(est, now)
                 result.compute_s.append(compute + time.perf_counter() - c1)
-
-                self.robot.apply(correction)
+                if est.in_tol:
+                    run.goal_cycles += 1
+                act.send(corr)
                 result.cycles += 1  # corrections sent
-                acc += corr_vec
-                last_update = now
-                frames_since = 0
-                self._emit("correct", err, true_err, correction, tool_w.count)
-
-                # -- wait --
-                if near and s.filter.fine_window and not fine:
-                    fine = True
-                    tool_w = make_window(s.filter.kind, s.filter.fine_window)
-                if s.wait.strategy == "until_consumed":
-                    self._wait_consumed(s.wait.consume_timeout_s)
-                    discard_before = self.clock.now()
-                    skip = s.wait.settle_frames
-                    tool_w.clear()
+                self._emit(run, "correct", err, true_err, Correction.from_array(corr), est.samples)
+                act.wait()
         except _Abort as exc:
             result.status, result.reason = "aborted", exc.reason
             self._emit(
-                "aborted",
-                result.final_error_measured,
-                result.final_error_true,
-                None,
-                0,
+                run, "aborted", result.final_error_measured, result.final_error_true, None, 0
             )
-        result.accumulated = Correction.from_array(acc)
+        result.accumulated = Correction.from_array(act.acc)
         if self.truth is not None:
             result.final_truth = self.truth.true_poses()
             result.final_desired_true = target.true_desired2sensor(result.final_truth)
@@ -378,107 +580,12 @@ class CorrectionLoop:
 
     # -- helpers ----------------------------------------------------------------------
 
-    def _frame_problem(self, frame: Measurement, needs_part: bool) -> str | None:
-        s = self.settings
-        if frame.stale:
-            return "stale frame"
-        models = [s.tool_model] + ([s.part_model] if needs_part and s.part_model else [])
-        for model in models:
-            if not frame.visible(model):
-                return f"model {model!r} not visible"
-            pose = frame.pose(model)
-            if not np.all(np.isfinite(pose)):
-                return f"NaN in the pose of model {model!r}"
-            R = pose[:3, :3]
-            if abs(np.linalg.det(R) - 1.0) > 1e-3:
-                return f"pose of model {model!r} is not a rigid transform"
-        return None
-
-    def _add_part(self, window, pose: np.ndarray, t: float) -> None:
-        if (
-            window.count
-            and np.linalg.norm(pose[:3, 3] - window.value()[:3, 3])
-            > self.settings.filter.part_jump_mm
-        ):
-            window.clear()
-        window.add(pose, t)
-
-    def _noise_margin(self, tool_w, part_w) -> float:
-        k = self.settings.tolerance.noise_margin_sigma
-        if k <= 0 or tool_w.count < 2:
-            return 0.0
-        var = np.square(tool_w.spread_mm()) / tool_w.count
-        if part_w is not None and part_w.count >= 2:
-            var = var + np.square(part_w.spread_mm()) / part_w.count
-        return k * float(np.sqrt(np.max(var)))
-
-    @staticmethod
-    def _margins(tool_w, part_w, confidence: float) -> np.ndarray:
-        """Per-axis margins (mm ×3, deg ×3) of a one-sided Student-t test on the window
-        means: t(confidence, n − 1) · standard error, tool and part noise combined."""
-        n = tool_w.count
-        var = np.concatenate([np.square(tool_w.spread_mm()), np.square(tool_w.spread_deg())]) / n
-        if part_w is not None and part_w.count >= 2:
-            var = (
-                var
-                + np.concatenate([np.square(part_w.spread_mm()), np.square(part_w.spread_deg())])
-                / part_w.count
-            )
-        return _t_quantile(confidence, n - 1) * np.sqrt(var)
-
-    def _within_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
-        a = np.abs(err) + m
-        if self.settings.position_only:
-            return bool(np.all(a[:3] <= tol_mm))
-        return bool(np.all(a[:3] <= tol_mm) and np.all(a[3:] <= tol_deg))
-
-    def _outside_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
-        a = np.abs(err) - m
-        if self.settings.position_only:
-            return bool(np.any(a[:3] > tol_mm))
-        return bool(np.any(a[:3] > tol_mm) or np.any(a[3:] > tol_deg))
-
-    def _within(self, err: np.ndarray, tol_mm: float, tol_deg: float, margin_mm: float) -> bool:
-        pos_ok = bool(np.all(np.abs(err[:3]) + margin_mm <= tol_mm))
-        if self.settings.position_only:
-            return pos_ok
-        return pos_ok and bool(np.all(np.abs(err[3:]) <= tol_deg))
-
-    def _check_envelope(self, corr: np.ndarray, acc: np.ndarray) -> None:
-        sf = self.settings.safety
-        if not np.all(np.isfinite(corr)):
-            raise _Abort("controller returned a non-finite correction")
-        step_mm = float(np.linalg.norm(corr[:3]))
-        step_deg = float(np.max(np.abs(corr[3:])))
-        if step_mm > sf.max_step_mm:
-            raise _Abort(
-                f"correction of {step_mm:.3f} mm exceeds max_step_mm {sf.max_step_mm:g} mm"
-            )
-        if step_deg > sf.max_step_deg:
-            raise _Abort(f"correction of {step_deg:.3f}° exceeds max_step_deg {sf.max_step_deg:g}°")
-        total = acc + corr
-        total_mm = float(np.linalg.norm(total[:3]))
-        total_deg = float(np.max(np.abs(total[3:])))
-        if total_mm > sf.max_total_mm:
-            raise _Abort(
-                f"accumulated correction of {total_mm:.3f} mm would exceed max_total_mm {sf.max_total_mm:g} mm"
-            )
-        if total_deg > sf.max_total_deg:
-            raise _Abort(
-                f"accumulated correction of {total_deg:.3f}° would exceed max_total_deg {sf.max_total_deg:g}°"
-            )
-
-    def _wait_consumed(self, timeout_s: float) -> None:
-        deadline = self.clock.now() + timeout_s
-        while True:
-            pending = self.robot.pending()
-            if pending.position_mm < 1e-6 and pending.orientation_deg < 1e-6:
-                return
-            if self.clock.now() > deadline:
-                raise _Abort(
-                    f"offset not consumed within {timeout_s:g} s ({pending.position_mm:.3f} mm still pending)"
-                )
-            self.clock.sleep(self.robot.itp_s)
+    def _point_in_tol(self, err: np.ndarray) -> bool:
+        """The filtered estimate inside the tolerance (the thesis's response time)."""
+        tol = self.settings.tolerance
+        if not np.all(np.abs(err[:3]) <= tol.position_mm):
+            return False
+        return self.settings.position_only or bool(np.all(np.abs(err[3:]) <= tol.orientation_deg))
 
     def _true_error(self, target: Target) -> PoseError | None:
         if self.truth is None:
@@ -489,11 +596,12 @@ class CorrectionLoop:
             return None
         e = uframe_error(truth[self.settings.tool_model], desired, self.uframe2sensor).as_array()
         if self.settings.position_only:
-            e = e * _ROTATION_ZERO
+            e = e * ROTATION_ZERO
         return PoseError.from_array(e)
 
     def _emit(
         self,
+        run: _Run,
         state: str,
         err: PoseError | None,
         true_err: PoseError | None,
@@ -506,10 +614,10 @@ class CorrectionLoop:
         pending = self.robot.pending().position_mm if state == "correct" else None
         self.on_cycle(
             CycleRecord(
-                round=self._round,
-                hole=self._hole,
-                cycle=self._cycle,
-                t_s=now - self._t0,
+                round=run.round,
+                hole=run.hole,
+                cycle=run.cycle,
+                t_s=now - run.t0,
                 clock_s=now,
                 state=state,
                 error_measured=err,

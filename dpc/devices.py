@@ -37,6 +37,10 @@ class DeviceContext:
     base_dir: Path | None = None
     """The recipe's folder: resolve relative file names of a plugin config against it."""
     log: logging.Logger = field(default_factory=lambda: logging.getLogger("dpc"))
+    response: Any = None
+    """Set by the job: the cell's response model ``(RobotResponse, TrackerResponse)``
+    (:mod:`dpc.response`) from the recipe's ``estimator.response``, for controllers that
+    tune themselves from it; None outside a job (use the nominal preset)."""
     builder: Callable[[str, Any], Any] | None = None
     """Set by the job: ``builder(kind, ref)`` makes another device from a
     :class:`dpc.recipe.schema.PluginRef` (a wrapping controller builds its inner one)."""

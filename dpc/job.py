@@ -21,10 +21,13 @@ from dpc.clock import RealClock, SimClock
 from dpc.correction import (
     CorrectionLoop,
     FixedTarget,
+    FrameGate,
+    GateTimeout,
     LoopResult,
     LoopSettings,
     PartRelativeTarget,
     Target,
+    tracking,
 )
 from dpc.devices import (
     Controller,
@@ -38,7 +41,7 @@ from dpc.devices import (
     Robot,
     Tracker,
 )
-from dpc.errors import AbortError, DeviceError, DpcError, RecipeError, TrackingLost
+from dpc.errors import AbortError, DeviceError, DpcError, RecipeError
 from dpc.manager import PluginManager, get_manager
 from dpc.part import PartSpec, frame_from_z
 from dpc.recipe.loader import LoadedRecipe
@@ -56,7 +59,14 @@ from dpc.recipe.schema import (
 )
 from dpc.records import AXES, Correction, PoseError
 from dpc.report import HoleResult, Progress, RunReport
-from dpc.report.metrics import ise, overshoot_pct
+from dpc.report.metrics import ise, overshoot_pct, overshoot_true
+from dpc.response import (
+    ROBOT_PRESETS,
+    TRACKER_PRESETS,
+    RobotResponse,
+    TrackerResponse,
+    load_response_file,
+)
 from dpc.spatial import (
     apply_correction,
     invert,
@@ -123,6 +133,11 @@ class Job:
         """The TCP set on the robot (taught or from the recipe), mm."""
         self.report: RunReport | None = None
         self.round = 1
+        self.response: tuple[RobotResponse, TrackerResponse] = (
+            ROBOT_PRESETS["nominal"],
+            TRACKER_PRESETS["nominal"],
+        )
+        """The cell's response model (robot, tracker) the estimator and controllers use."""
 
     # -- building -----------------------------------------------------------------
 
@@ -149,6 +164,8 @@ class Job:
         cfg = self.loaded.configs
         self.robot = self._build("robot", self.recipe.devices.robot, cfg["robot"])
         self.tracker = self._build("tracker", self.recipe.devices.tracker, cfg["tracker"])
+        self.response = self._load_response()
+        self.context.response = self.response
         self.controller = self._build("controller", self.recipe.controller, cfg["controller"])
         for kind, obj, proto in (
             ("robot", self.robot, Robot),
@@ -164,6 +181,21 @@ class Job:
         if self.recipe.tcp is not None:
             self.tool2flange = pose_from_xyzwpr(self.recipe.tcp)
             self.robot.set_tcp(self.tool2flange)
+
+    def _load_response(self) -> tuple[RobotResponse, TrackerResponse]:
+        """The cell's response model from ``estimator.response``: a preset name, a
+        response file (relative to the recipe; ConfigError when missing, malformed or
+        of another cell), or nominal when not given."""
+        ref = self.recipe.estimator.response
+        if ref is None:
+            return ROBOT_PRESETS["nominal"], TRACKER_PRESETS["nominal"]
+        if ref in ROBOT_PRESETS:
+            return ROBOT_PRESETS[ref], TRACKER_PRESETS[ref]
+        identity = getattr(self.robot, "identity", None)
+        file = load_response_file(
+            self.context.path(ref), cell=None if identity is None else str(identity)
+        )
+        return file.robot, file.tracker or TRACKER_PRESETS["nominal"]
 
     # -- running --------------------------------------------------------------------
 
@@ -270,28 +302,15 @@ class Job:
         assert self.tracker is not None
         timeout = self.recipe.safety.tracking_timeout_s
         got: list[dict[str, np.ndarray]] = []
-        started = last_good = self.clock.now()
+        # frames exposed while the robot was still moving are not used
+        gate = FrameGate(self.tracker, self.clock, models, timeout, not_before_s=self.clock.now())
         while len(got) < samples:
             try:
-                frame = self.tracker.read(timeout_s=timeout)
-            except TrackingLost as exc:
-                raise AbortError(
-                    f"tracking lost while measuring {', '.join(models)}: {exc}"
-                ) from None
-            if frame.timestamp < started:  # exposed while the robot was still moving
-                continue
-            ok = not frame.stale and all(
-                frame.visible(m) and np.all(np.isfinite(frame.pose(m))) for m in models
-            )
-            if ok:
-                got.append({m: frame.pose(m) for m in models})
-                last_good = self.clock.now()
-            elif self.clock.now() - last_good > timeout:
-                missing = [m for m in models if not frame.visible(m)]
-                what = f"model(s) {', '.join(missing)} not visible" if missing else "invalid frames"
-                raise AbortError(
-                    f"tracking lost while measuring: {what} for more than {timeout:g} s"
-                )
+                frame = gate.next()
+            except GateTimeout as exc:
+                raise AbortError(f"while measuring {', '.join(models)}: {exc.reason}") from None
+            assert frame is not None
+            got.append({m: frame.pose(m) for m in models})
         return {m: mean_pose([g[m] for g in got]) for m in models}
 
     def _truth(self) -> dict[str, np.ndarray] | None:
@@ -592,9 +611,39 @@ class Job:
 
     def _settings(self, position_only: bool) -> LoopSettings:
         r = self.recipe
+        robot_response, tracker_response = self.response
         return LoopSettings(
-            r.models.tool, r.models.part, r.filter, r.wait, r.tolerance, r.safety, position_only
+            r.models.tool,
+            r.models.part,
+            r.filter,
+            r.wait,
+            r.tolerance,
+            r.safety,
+            position_only,
+            r.estimator,
+            robot_response,
+            tracker_response,
         )
+
+    def _tracked_run(
+        self,
+        loop: CorrectionLoop,
+        target: Target,
+        label: str,
+        after: Any = None,
+        **kwargs: Any,
+    ) -> LoopResult:
+        """One run of the loop inside DPM stationary tracking (:func:`dpc.correction.tracking`):
+        offsets still pending are waited for when it converged (``after(outcome)`` runs
+        first, still tracking), discarded otherwise."""
+        assert self.robot is not None
+        with tracking(self.robot, self.clock, self.recipe.wait.consume_timeout_s) as session:
+            outcome = loop.run(target, label, self.round, **kwargs)
+            if outcome.status != "converged":
+                session.discard()
+            elif after is not None:
+                after(outcome)
+        return outcome
 
     def _step_insert(self, p: InsertParams, index: int) -> list[HoleResult]:
         assert self.robot is not None and self.tracker is not None and self.controller is not None
@@ -632,7 +681,6 @@ class Job:
             results.append(result)
             self._record(result)
             if result.status == "aborted":
-                self._stop_tracking(force=True)
                 raise AbortError(f"round {self.round} hole {hole_id}: {result.reason}")
         return results
 
@@ -677,9 +725,10 @@ class Job:
         aimed2sensor = self.uframe2sensor @ start
         position_only = loop.settings.position_only
         info: dict[str, Any] = {"start": "nominal"}
+        learn = None if learner is None else (lambda o: self._learn(learner, key, o))
         if recall is None:
             self.robot.move_to(start)
-            outcome = loop.run(target, hole_id, self.round)
+            outcome = self._tracked_run(loop, target, hole_id, after=learn)
         else:
             assert learner is not None and key is not None
             info.update(recall.info)
@@ -700,7 +749,7 @@ class Job:
                     )
                 return None
 
-            outcome = loop.run(target, hole_id, self.round, first_check=check)
+            outcome = self._tracked_run(loop, target, hole_id, after=learn, first_check=check)
             if outcome.status == "rejected":
                 reason = outcome.reason or "learned start rejected"
                 learner.reject(key, reason)
@@ -714,55 +763,46 @@ class Job:
                         f"round {self.round} hole {hole_id}: {reason}; discarded, corrected "
                         "from the nominal start"
                     )
-                self._stop_tracking(force=True)  # nothing was sent: nothing to discard
                 self.robot.move_to(start)
-                outcome = loop.run(target, hole_id, self.round)
+                outcome = self._tracked_run(loop, target, hole_id, after=learn)
                 # the time spent on the discarded start counts
                 lost = outcome.started_s - attempt0
                 if outcome.time_to_tolerance_s is not None:
                     outcome.time_to_tolerance_s += lost
+                if outcome.time_to_goal_s is not None:
+                    outcome.time_to_goal_s += lost
                 info["time_lost_s"] = round(lost, 4)
             else:
                 info["start"] = "learned"
         if learner is None or key is None:
             return outcome, None
-        if outcome.status == "converged" and outcome.final_desired2sensor is not None:
-            nominal = invert(self.uframe2sensor) @ outcome.final_desired2sensor
-            assert outcome.final_error_measured is not None
-            pending = self.robot.pending()
-            commanded = apply_correction(self.robot.pose(), pending)
-            if pending.position_mm < 1e-6 and pending.orientation_deg < 1e-6:
-                # the last estimate saw the robot at rest here: its residual is real
-                commanded = apply_correction(
-                    commanded, Correction(*outcome.final_error_measured.as_array())
-                )
-            learner.learn(key, nominal, commanded)
         notes = self._learner_notes(learner)
         if notes:
             info["notes"] = notes
         return outcome, info
 
-    def _stop_tracking(self, force: bool = False) -> None:
-        """Send the sync signal. Normally waits (bounded) for the offsets still
-        pending; ``force`` discards them (after an abort)."""
-        assert self.robot is not None
-        if not force:
-            deadline = self.clock.now() + self.recipe.wait.consume_timeout_s
-            while (
-                self.robot.pending().position_mm > 1e-6
-                or self.robot.pending().orientation_deg > 1e-6
-            ):
-                if self.clock.now() > deadline:
-                    raise AbortError("offsets still pending at the end of tracking")
-                self.clock.sleep(self.robot.itp_s)
-        self.robot.stop_tracking(force=force)
+    def _learn(self, learner: PoseLearner, key: LearnKey | None, outcome: LoopResult) -> None:
+        """Hand a converged correction to the learner (still tracking): the nominal
+        pose and the commanded pose that put the tool on target."""
+        assert self.robot is not None and self.uframe2sensor is not None and key is not None
+        if outcome.final_desired2sensor is None:
+            return
+        nominal = invert(self.uframe2sensor) @ outcome.final_desired2sensor
+        assert outcome.final_error_measured is not None
+        pending = self.robot.pending()
+        commanded = apply_correction(self.robot.pose(), pending)
+        if pending.position_mm < 1e-6 and pending.orientation_deg < 1e-6:
+            # the last estimate saw the robot at rest here: its residual is real
+            commanded = apply_correction(
+                commanded, Correction(*outcome.final_error_measured.as_array())
+            )
+        learner.learn(key, nominal, commanded)
 
     def _hole_result(self, hole_id: str, outcome: LoopResult, p: InsertParams) -> HoleResult:
         assert self.robot is not None
         status, reason, insertion = "aborted", outcome.reason, None
         if outcome.status == "converged":
             insertion = self._judge_insertion(hole_id, outcome, p)
-            self._stop_tracking()
             travel = self._standoff(hole_id) + p.depth_mm
             self.robot.move_tool(make_transform(translation_mm=(0.0, 0.0, travel)))
             if p.retract:
@@ -785,12 +825,16 @@ class Job:
         """The report entry of one correction (a hole or a servo run)."""
         tol = (self.recipe.tolerance.position_mm, self.recipe.tolerance.orientation_deg)
         errors = outcome.error_array()
+        true_os = overshoot_true(outcome.errors_true) if outcome.errors_true else (None, None)
         return HoleResult(
             round=self.round,
             id=label,
             status=status,
             reason=reason,
             time_to_tolerance_s=outcome.time_to_tolerance_s,
+            time_to_insert_s=outcome.time_to_goal_s,
+            overshoot_true_mm=true_os[0],
+            overshoot_true_deg=true_os[1],
             cycles=outcome.cycles,
             overshoot_pct=overshoot_pct(errors, tol) if len(errors) else dict.fromkeys(AXES, 0.0),
             final_error_measured=_as_dict(outcome.final_error_measured),
@@ -866,8 +910,7 @@ class Job:
             self.clock,
             self._on_cycle,
         )
-        outcome = loop.run(target, p.label, self.round, duration_s=p.duration_s)
-        self._stop_tracking(force=True)
+        outcome = self._tracked_run(loop, target, p.label, duration_s=p.duration_s)
         errors = outcome.error_array()
         result_ise = ise(outcome.times_s, errors) if len(errors) > 1 else dict.fromkeys(AXES, 0.0)
         reached = outcome.time_to_tolerance_s is not None

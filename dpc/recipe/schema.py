@@ -129,6 +129,87 @@ class WaitSpec(Strict):
     )
 
 
+class EstimatorSpec(Strict):
+    """How the loop turns frames into the error it decides and corrects on
+    (see :mod:`dpc.estimator`)."""
+
+    kind: Literal["window", "kalman"] = Field(
+        "window",
+        description="'window': a window filter over frames seen after the robot consumed the last offset "
+        "(`filter`, `wait`; the thesis's loop); 'kalman': a Kalman filter on the error driven by the "
+        "commanded offsets through the cell's response model, using every frame (also while the arm moves)",
+    )
+    response: str | None = Field(
+        None,
+        description="the cell's response model: a preset (ideal | nominal | pessimistic) or a response file "
+        "of `dpc identify` (relative to the recipe); null: nominal",
+    )
+    shaping: Literal["none", "zv", "zvd"] = Field(
+        "zv",
+        description="input shaping of each correction against the structural mode (kalman): 'zv' two "
+        "impulses half a period apart, 'zvd' three (robust to a mode frequency 20 % off), 'none'",
+    )
+    confidence: float = Field(
+        0.95, gt=0.5, lt=1, description="one-sided confidence of the in-tolerance decision"
+    )
+    min_frames: int = Field(1, ge=1, description="frames before the first estimate")
+    noise_mm: float = Field(
+        0.021,
+        gt=0,
+        description="1σ tracker noise of one frame's position error per uframe axis (mm)",
+    )
+    noise_deg: float = Field(
+        0.004, gt=0, description="1σ tracker noise of one frame's orientation error per axis (deg)"
+    )
+    noise_correlation: float | None = Field(
+        None,
+        ge=0,
+        lt=1,
+        description="frame-to-frame correlation of the tracker noise (AR(1)); null: from the response "
+        "(nominal 0.43)",
+    )
+    gain_sigma: float = Field(
+        0.02,
+        ge=0,
+        description="1σ relative error of the predicted motion once settled (response gain, axis coupling)",
+    )
+    model_error: float = Field(
+        0.3,
+        ge=0,
+        description="1σ error of the predicted motion still in transit, as a fraction of it",
+    )
+    drift_mm_s: float = Field(
+        0.005,
+        ge=0,
+        description="how fast the target may creep unseen (mm/s; a slowly drifting part)",
+    )
+    arrived_fraction: float = Field(
+        0.2,
+        gt=0,
+        description="the arm counts as arrived when the predicted motion in transit is below this "
+        "fraction of the tolerance on every axis",
+    )
+    settle_sigma_mm: float = Field(
+        0.008,
+        gt=0,
+        description="insert only once the settled error is known to this 1σ (mm): the final accuracy",
+    )
+    settle_sigma_deg: float = Field(
+        0.008, gt=0, description="as settle_sigma_mm, for w, p, r (deg)"
+    )
+    step_sigmas: float = Field(
+        2.0,
+        ge=0,
+        description="correct an axis only when its settled error exceeds the goal and this many σ",
+    )
+    max_mm_per_itp: float = Field(
+        0.2, gt=0, description="the robot's largest linear offset per ITP (mm; Fanuc DPM 0.2)"
+    )
+    max_deg_per_itp: float = Field(
+        0.05, gt=0, description="the robot's largest rotation per ITP (deg)"
+    )
+
+
 class Tolerance(Strict):
     """When the tool is on target (per axis, in uframe)."""
 
@@ -411,6 +492,7 @@ class Recipe(Strict):
     )
     filter: FilterSpec = Field(default_factory=FilterSpec)
     wait: WaitSpec = Field(default_factory=WaitSpec)
+    estimator: EstimatorSpec = Field(default_factory=EstimatorSpec)
     tolerance: Tolerance = Field(default_factory=Tolerance)
     safety: Safety = Field(default_factory=Safety)
     rounds: int = Field(

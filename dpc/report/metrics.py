@@ -57,6 +57,24 @@ def overshoot_pct(errors: np.ndarray, tolerance: tuple[float, float]) -> dict[st
     return out
 
 
+def overshoot_true(errors: Any) -> tuple[float | None, float | None]:
+    """Largest excursion of the error beyond zero against the sign of its initial
+    value: ``max over t and axes of −e(t)·sign(e0)``, at least 0, over x, y, z (mm) and
+    over w, p, r (deg). ``e0`` is the first finite value of each axis (an axis starting
+    at exactly 0 has none); NaN samples are ignored; (None, None) without samples."""
+    arr = _as_errors(errors) if len(errors) else np.zeros((0, len(AXES)))
+    if arr.shape[0] == 0:
+        return None, None
+    worst = np.zeros(len(AXES))
+    for i in range(len(AXES)):
+        col = arr[:, i]
+        col = col[np.isfinite(col)]
+        if col.size == 0 or col[0] == 0.0:
+            continue
+        worst[i] = max(0.0, float(np.max(-col * np.sign(col[0]))))
+    return float(worst[:3].max()), float(worst[3:].max())
+
+
 def within_tolerance(errors: np.ndarray, tolerance: tuple[float, float]) -> np.ndarray:
     """Boolean ``(N,)``: every axis of the sample is within ±tolerance (NaN is not)."""
     arr = _as_errors(errors)

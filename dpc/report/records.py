@@ -80,6 +80,13 @@ class HoleResult:
     initial_error_true: dict[str, float] | None = None
     insertion: dict | None = None
     warnings: list[str] = field(default_factory=list)
+    time_to_insert_s: float | None = None
+    """From the start of the correction to the insertion decision (s); None if not decided."""
+    overshoot_true_mm: float | None = None
+    """Largest excursion of the true x, y, z error beyond zero against the sign of its
+    initial value (mm); None without ground truth."""
+    overshoot_true_deg: float | None = None
+    """The same for w, p, r (deg)."""
     learned: dict | None = None
     """With a learned-pose controller: ``start`` is "learned", "nominal" or
     "discarded" (with the reason and the true error of the discarded start)."""
@@ -99,6 +106,9 @@ class HoleResult:
             "status": self.status,
             "reason": self.reason,
             "time_to_tolerance_s": json_safe(self.time_to_tolerance_s),
+            "time_to_insert_s": json_safe(self.time_to_insert_s),
+            "overshoot_true_mm": json_safe(self.overshoot_true_mm),
+            "overshoot_true_deg": json_safe(self.overshoot_true_deg),
             "cycles": int(self.cycles),
             "overshoot_pct": axes_dict(self.overshoot_pct),
             "final_error_measured": axes_dict(self.final_error_measured),
@@ -119,6 +129,9 @@ class HoleResult:
             status=data["status"],
             reason=data.get("reason"),
             time_to_tolerance_s=data.get("time_to_tolerance_s"),
+            time_to_insert_s=data.get("time_to_insert_s"),
+            overshoot_true_mm=data.get("overshoot_true_mm"),
+            overshoot_true_deg=data.get("overshoot_true_deg"),
             cycles=int(data.get("cycles", 0)),
             overshoot_pct=dict(data.get("overshoot_pct") or {}),
             final_error_measured=dict(data.get("final_error_measured") or {}),
