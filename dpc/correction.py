@@ -45,7 +45,7 @@ from dpc.recipe.schema import EstimatorSpec, FilterSpec, Safety, Tolerance, Wait
 from dpc.records import Correction, Measurement, PoseError
 from dpc.report.records import CycleRecord
 from dpc.response import ROBOT_PRESETS, TRACKER_PRESETS, RobotResponse, TrackerResponse
-from dpc.response_model import shaped_increments
+from dpc.response_model import cancelling_increments, shaped_increments
 from dpc.spatial import uframe_error
 
 # --- targets -------------------------------------------------------------------------
@@ -334,14 +334,32 @@ class Actuator:
             self.estimator.commanded(now, corr)
             return
         es = self.s.estimator
-        pieces = shaped_increments(
-            self.s.robot_response,
-            self.robot.itp_s,
-            es.shaping,
-            corr,
-            es.max_mm_per_itp,
-            es.max_deg_per_itp,
-        )
+        est = self.estimator
+        assert isinstance(est, KalmanEstimator)
+        if es.shaping == "cancel":
+            ring = est.ringing(now)
+            sig = est.ringing_sigma()
+            # cancel only the ringing seen clearly: shrink a phasor near its noise
+            amp = np.maximum(np.abs(ring), 1e-12)
+            ring = ring * np.clip(1.0 - (2.0 * sig / amp) ** 2, 0.0, 1.0)
+            pieces = cancelling_increments(
+                self.s.robot_response,
+                self.robot.itp_s,
+                now,
+                corr,
+                -ring * est.mask,  # the error rings opposite to the arm
+                es.max_mm_per_itp,
+                es.max_deg_per_itp,
+            )
+        else:
+            pieces = shaped_increments(
+                self.s.robot_response,
+                self.robot.itp_s,
+                es.shaping,
+                corr,
+                es.max_mm_per_itp,
+                es.max_deg_per_itp,
+            )
         self.queue = list(pieces)
         self.next_due = now
         self.service()

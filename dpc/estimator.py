@@ -35,9 +35,11 @@ long-lived loop. Units: mm and degrees, uframe; times in seconds on the job cloc
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 
 from dpc.filters import make_window
 from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance, WaitSpec
@@ -102,12 +104,20 @@ class _PartWindow:
     def __init__(self, kind: str, length: int, jump_mm: float) -> None:
         self.window = make_window(kind, length)
         self.jump_mm = jump_mm
+        self._value: np.ndarray | None = None
 
     def add(self, pose: np.ndarray, t: float) -> None:
         w = self.window
-        if w.count and np.linalg.norm(pose[:3, 3] - w.value()[:3, 3]) > self.jump_mm:
+        if w.count and np.linalg.norm(pose[:3, 3] - self.value()[:3, 3]) > self.jump_mm:
             w.clear()
         w.add(pose, t)
+        self._value = None
+
+    def value(self) -> np.ndarray:
+        """The window's filtered pose (cached until the next sample)."""
+        if self._value is None:
+            self._value = self.window.value()
+        return self._value
 
 
 # --- the Kalman estimator -----------------------------------------------------------------
@@ -159,11 +169,21 @@ class KalmanEstimator:
             else None
         )
         self.z = _z_quantile(spec.confidence)
-        # state per axis: [b, n]; covariance (6, 2, 2)
-        self.x = np.zeros((6, 2))
-        self.P = np.zeros((6, 2, 2))
+        resp = robot_response
+        self.mode_w = 2.0 * math.pi * resp.mode_hz
+        self.mode_z = resp.mode_damping
+        # state per axis: [b, n, q, q̇] (q: the free ringing of the structural mode)
+        self.x = np.zeros((6, 4))
+        self.P = np.zeros((6, 4, 4))
         self.P[:, 0, 0] = 1e6
         self.P[:, 1, 1] = self.sigma**2
+        if self.mode_w > 0:
+            ring = np.array([spec.ringing_mm] * 3 + [spec.ringing_deg] * 3)
+            self.P[:, 2, 2] = ring**2
+            self.P[:, 3, 3] = (self.mode_w * ring) ** 2
+        self.backlash_mm = resp.backlash_mm
+        self.backlash_var = np.zeros(6)
+        self.last_sign = np.zeros(3)
         self.count = 0
         self.desired_ref: np.ndarray | None = None
         self.last_t: float | None = None
@@ -172,11 +192,37 @@ class KalmanEstimator:
         self.tool_sum = np.zeros((4, 4))
         self.tool_n = 0
 
+    def _mode_step(self, dt: float) -> np.ndarray:
+        """Transition (2×2) of the free ringing over ``dt`` seconds (cached per µs)."""
+        if self.mode_w <= 0:
+            return np.zeros((2, 2))
+        return _free_mode(self.mode_w, self.mode_z, round(dt, 6))
+
+    def ringing(self, t_s: float) -> np.ndarray:
+        """The estimated free ringing as complex phasors (6) at ``t_s``: q(t) =
+        Re(c·e^{p(t−t_s)}), p = −ζω + iω_d (zeros without a mode)."""
+        if self.mode_w <= 0 or self.last_t is None:
+            return np.zeros(6, dtype=complex)
+        qs = self.x[:, 2:] @ self._mode_step(max(t_s - self.last_t, 0.0)).T
+        w, z = self.mode_w, self.mode_z
+        wd = w * math.sqrt(1 - z * z)
+        return qs[:, 0] - 1j * (qs[:, 1] + z * w * qs[:, 0]) / wd
+
+    def ringing_sigma(self) -> np.ndarray:
+        """1σ of the ringing's displacement state (6)."""
+        return np.sqrt(np.maximum(self.P[:, 2, 2], 0.0))
+
     # -- inputs ---------------------------------------------------------------------
 
     def commanded(self, t_s: float, offset: np.ndarray) -> None:
-        """An offset (6: mm, deg) was sent to the robot at ``t_s``."""
-        self.predictor.command(t_s, np.asarray(offset, dtype=float) * self.mask)
+        """An offset (6: mm, deg) was sent to the robot at ``t_s``; a reversal on a linear
+        axis may be lost to backlash (its variance is added to the estimate of b)."""
+        off = np.asarray(offset, dtype=float) * self.mask
+        sign = np.sign(off[:3])
+        reversed_ = (sign != 0) & (self.last_sign != 0) & (sign != self.last_sign)
+        self.backlash_var[:3] += np.where(reversed_, self.backlash_mm**2, 0.0)
+        self.last_sign = np.where(sign != 0, sign, self.last_sign)
+        self.predictor.command(t_s, off)
 
     def restart(self, t_s: float) -> None:
         """Nothing to do: every frame stays useful after a correction."""
@@ -188,7 +234,7 @@ class KalmanEstimator:
         if self.part is not None:
             assert self.part_model is not None
             self.part.add(frame.pose(self.part_model), t)
-            desired = self.target.desired2sensor(self.part.window.value())
+            desired = self.target.desired2sensor(self.part.value())
         else:
             desired = self.target.desired2sensor(None)
         if self.desired_ref is None:
@@ -216,26 +262,31 @@ class KalmanEstimator:
             if self.period_s is None or dt < self.period_s:
                 self.period_s = max(dt, 1e-3)
             a = self.rho ** (dt / self.period_s) if self.rho > 0 else 0.0
-            F = np.array([[1.0, 0.0], [0.0, a]])
+            F = np.zeros((4, 4))
+            F[0, 0], F[1, 1] = 1.0, a
+            F[2:, 2:] = self._mode_step(dt)
             moved = m - self.last_motion
-            q_b = np.concatenate(
-                [
-                    np.full(3, (sp.gain_sigma * np.linalg.norm(moved[:3])) ** 2),
-                    np.full(3, (sp.gain_sigma * np.linalg.norm(moved[3:])) ** 2),
-                ]
-            ) + (sp.drift_mm_s * dt) ** 2 * np.array([1.0, 1, 1, 0, 0, 0])
-            Q = np.zeros((6, 2, 2))
-            Q[:, 0, 0] = q_b
+            size = np.concatenate(
+                [np.full(3, np.linalg.norm(moved[:3])), np.full(3, np.linalg.norm(moved[3:]))]
+            )
+            Q = np.zeros((6, 4, 4))
+            Q[:, 0, 0] = (sp.gain_sigma * size) ** 2 + (sp.drift_mm_s * dt) ** 2 * np.array(
+                [1.0, 1, 1, 0, 0, 0]
+            )
+            Q[:, 0, 0] += self.backlash_var
+            self.backlash_var = np.zeros(6)
             Q[:, 1, 1] = self.sigma**2 * (1.0 - a * a)
+            if self.mode_w > 0:
+                Q[:, 2, 2] = (sp.model_error * 0.2 * size) ** 2
             self.x = self.x @ F.T
             self.P = F @ self.P @ F.T + Q
         self.last_t = t
         self.last_motion = m
-        # measurement y = b − m + n + v
+        # measurement y + m = b + n + q + v
         R = (sp.model_error * transit) ** 2 + (0.05 * self.sigma) ** 2
-        innov = y + m - (self.x[:, 0] + self.x[:, 1])
-        PH = self.P[:, :, 0] + self.P[:, :, 1]  # P·Hᵀ, H = [1, 1]
-        S = PH[:, 0] + PH[:, 1] + R
+        innov = y + m - (self.x[:, 0] + self.x[:, 1] + self.x[:, 2])
+        PH = self.P[:, :, 0] + self.P[:, :, 1] + self.P[:, :, 2]  # P·Hᵀ, H = [1, 1, 1, 0]
+        S = PH[:, 0] + PH[:, 1] + PH[:, 2] + R
         K = PH / S[:, None]
         self.x = self.x + K * innov[:, None]
         self.P = self.P - K[:, :, None] * PH[:, None, :]
@@ -251,10 +302,9 @@ class KalmanEstimator:
             part_var = self.sigma**2 / max(neff, 1.0)
         pred = self.predictor
         m_now = pred.motion_at(now_s)
+        executed = pred.executed_at(now_s)
         remaining = pred.sent - m_now
-        transit_now = np.abs(pred.executed_at(now_s) - m_now) + np.abs(
-            pred.sent - pred.executed_at(now_s)
-        )
+        transit_now = np.abs(executed - m_now) + np.abs(pred.sent - executed)
         b = self.x[:, 0]
         var_b = self.P[:, 0, 0]
         gain_var = np.concatenate(
@@ -265,11 +315,13 @@ class KalmanEstimator:
         )
         settled = (b - pred.sent + delta) * self.mask
         sig_s = np.sqrt(var_b + gain_var + part_var) * self.mask
-        current = (b - m_now + delta) * self.mask
+        ring = self.ringing(now_s)
+        ring_amp = np.abs(ring)
+        current = (b - m_now + ring.real + delta) * self.mask
         sig_e = np.sqrt(var_b + (sp.model_error * np.abs(remaining)) ** 2 + part_var) * self.mask
         tol, goal = self.tol, self.goal
         z = self.z
-        arrived = bool(np.all(transit_now * self.mask <= sp.arrived_fraction * tol))
+        arrived = bool(np.all((transit_now + ring_amp) * self.mask <= sp.arrived_fraction * tol))
         in_tol = (
             _within(current, tol, z * sig_e)
             and _within(settled, tol, z * sig_s)
@@ -280,8 +332,11 @@ class KalmanEstimator:
         )
         significant = (np.abs(settled) > goal) & (np.abs(settled) > sp.step_sigmas * sig_s)
         in_goal = not bool(np.any(significant))
-        worth = bool(np.any(significant)) and not (
-            pred.queue_ticks() > 0 or float(np.max(np.abs(pred.sent - pred.executed_at(now_s)))) > 0
+        ringing = (ring_amp * self.mask > sp.arrived_fraction * tol) & (
+            ring_amp > 2.0 * self.ringing_sigma()
+        )
+        worth = bool(np.any(significant) or np.any(ringing)) and not (
+            pred.queue_ticks() > 0 or float(np.max(np.abs(pred.sent - executed))) > 0
         )
         tool_est = tool if self.tool_n == 0 else _mean_pose(self.tool_sum / self.tool_n)
         return Estimate(
@@ -297,6 +352,11 @@ class KalmanEstimator:
             in_transit=transit_now,
             worth_correcting=worth,
         )
+
+
+@functools.lru_cache(maxsize=256)
+def _free_mode(w: float, z: float, dt: float) -> np.ndarray:
+    return expm(np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]]) * dt)
 
 
 def _mean_pose(summed: np.ndarray) -> np.ndarray:

@@ -144,15 +144,25 @@ class EstimatorSpec(Strict):
         description="the cell's response model: a preset (ideal | nominal | pessimistic) or a response file "
         "of `dpc identify` (relative to the recipe); null: nominal",
     )
-    shaping: Literal["none", "zv", "zvd"] = Field(
+    shaping: Literal["none", "zv", "zvd", "cancel"] = Field(
         "zv",
-        description="input shaping of each correction against the structural mode (kalman): 'zv' two "
-        "impulses half a period apart, 'zvd' three (robust to a mode frequency 20 % off), 'none'",
+        description="input shaping of each correction against the structural mode (kalman): 'cancel' "
+        "three pieces half a period apart sized to leave no ringing and to cancel the ringing the "
+        "estimator sees (e.g. of the gross move); 'zv' two impulses half a period apart; 'zvd' three "
+        "(robust to a mode frequency 20 % off); 'none'",
     )
+    ringing_mm: float = Field(
+        0.3, ge=0, description="prior 1σ of the ringing the arm may have when tracking starts (mm)"
+    )
+    ringing_deg: float = Field(0.05, ge=0, description="as ringing_mm, for w, p, r (deg)")
     confidence: float = Field(
         0.95, gt=0.5, lt=1, description="one-sided confidence of the in-tolerance decision"
     )
-    min_frames: int = Field(1, ge=1, description="frames before the first estimate")
+    min_frames: int = Field(
+        4,
+        ge=1,
+        description="frames before the first estimate (enough to see the ringing left by the gross move)",
+    )
     noise_mm: float = Field(
         0.021,
         gt=0,
@@ -169,12 +179,12 @@ class EstimatorSpec(Strict):
         "(nominal 0.43)",
     )
     gain_sigma: float = Field(
-        0.02,
+        0.01,
         ge=0,
         description="1σ relative error of the predicted motion once settled (response gain, axis coupling)",
     )
     model_error: float = Field(
-        0.3,
+        0.15,
         ge=0,
         description="1σ error of the predicted motion still in transit, as a fraction of it",
     )
@@ -190,12 +200,12 @@ class EstimatorSpec(Strict):
         "fraction of the tolerance on every axis",
     )
     settle_sigma_mm: float = Field(
-        0.008,
+        0.01,
         gt=0,
         description="insert only once the settled error is known to this 1σ (mm): the final accuracy",
     )
     settle_sigma_deg: float = Field(
-        0.008, gt=0, description="as settle_sigma_mm, for w, p, r (deg)"
+        0.01, gt=0, description="as settle_sigma_mm, for w, p, r (deg)"
     )
     step_sigmas: float = Field(
         2.0,

@@ -69,7 +69,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dpc.records import AXES, Correction, PoseError
+from dpc.response import RobotResponse, TrackerResponse
 from dpc_controllers import POSITION, ROTATION, check_output, error_array, saturate
+from dpc_controllers.response_ref import resolve_response
 
 THESIS_INTERVAL_S = 10.0 / 29.0
 """10 tracker samples at 29 Hz: the thesis's wait 10·Ts = 344.8 ms (§6.2)."""
@@ -137,6 +139,30 @@ class PidConfig(BaseModel):
     """Config of the ``pid`` controller."""
 
     model_config = ConfigDict(extra="forbid")
+
+    tuning: Literal["table", "simc"] = Field(
+        "table",
+        description="'table': the gains given (default Table 4.2); 'simc': gains tuned from the "
+        "cell's response by the SIMC rule for an integrating process with delay (rate mode; see "
+        "the plugin README), replacing `gains`",
+    )
+    response: str | None = Field(
+        None,
+        description="for tuning 'simc': a response preset (ideal | nominal | pessimistic) or a "
+        "response file of `dpc identify`; null: the job's (estimator.response), else nominal",
+    )
+    measurement_delay_s: float = Field(
+        5.0 / 29.0,
+        ge=0,
+        description="for 'simc': the delay the loop's estimate adds (s; default half a 10-frame "
+        "window at 29 Hz; 0 for the kalman estimator, which predicts the motion in transit)",
+    )
+    tau_c_s: float | None = Field(
+        None,
+        gt=0,
+        description="for 'simc': the desired closed-loop time constant (s); null: the effective "
+        "delay θ (SIMC's tight setting)",
+    )
 
     mode: Literal["rate", "position"] = Field(
         "rate",
@@ -221,15 +247,53 @@ def _per_axis(mm: float | None, deg: float | None) -> np.ndarray:
     )
 
 
+def simc_gains(
+    robot: RobotResponse,
+    tracker: TrackerResponse,
+    interval_s: float,
+    measurement_delay_s: float,
+    tau_c_s: float | None = None,
+) -> tuple[float, float, float]:
+    """(Kp, Ki, Kd) in rate mode by SIMC (Skogestad 2003) for the integrating process
+    ``G(s) = e^{−θs} / (s·(τ₂s + 1))`` an offset rate sees: the DPM offset integrates
+    the rate (gain 1), τ₂ = the servo lag, and the effective delay θ = dead time +
+    tracker latency + ``measurement_delay_s`` + half the control interval (the
+    sample-and-hold) + half the mode period (its phase lag, half rule). With τc = θ:
+    Kc = 1/(τc + θ), τI = 4(τc + θ), τD = τ₂; parallel form Kp = Kc(1 + τD/τI),
+    Ki = Kc/τI, Kd = Kc·τD."""
+    theta = (
+        robot.dead_time_s
+        + tracker.latency_s
+        + measurement_delay_s
+        + interval_s / 2.0
+        + (0.25 / robot.mode_hz if robot.mode_hz > 0 else 0.0)
+    )
+    tau_c = theta if tau_c_s is None else tau_c_s
+    kc = 1.0 / (tau_c + theta)
+    ti = 4.0 * (tau_c + theta)
+    td = robot.servo_lag_s
+    return kc * (1.0 + td / ti), kc / ti, kc * td
+
+
 class PidController:
     """Six independent PID loops; see the module docstring for the design."""
 
-    def __init__(self, config: PidConfig | None = None) -> None:
+    def __init__(self, config: PidConfig | None = None, context: Any = None) -> None:
         self.config = config or PidConfig()
         gains = self.config.gains
         self._kp = gains.array("kp")
         self._ki = gains.array("ki")
         self._kd = gains.array("kd")
+        if self.config.tuning == "simc":
+            robot, tracker = resolve_response(self.config.response, context)
+            kp, ki, kd = simc_gains(
+                robot,
+                tracker,
+                self.config.nominal_interval_s,
+                self.config.measurement_delay_s,
+                self.config.tau_c_s,
+            )
+            self._kp, self._ki, self._kd = np.full(6, kp), np.full(6, ki), np.full(6, kd)
         self._band = _per_axis(self.config.integral_band_mm, self.config.integral_band_deg)
         self._ilimit = _per_axis(self.config.integral_limit_mm, self.config.integral_limit_deg)
         self.reset()
@@ -300,4 +364,4 @@ class PidController:
 
 def make_pid(config: PidConfig, context: object = None) -> PidController:
     """Factory registered as ``pid``."""
-    return PidController(config)
+    return PidController(config, context)

@@ -1,4 +1,4 @@
-"""Registers dpc's built-in controllers: ``pid``, ``direct``, ``deadbeat`` and
+"""Registers dpc's built-in controllers: ``pid``, ``direct``, ``deadbeat``, ``predictive`` and
 ``learned`` (learned-pose reuse around any of them), and the ``dpc learned``
 command that shows and clears learned-poses files.
 
@@ -15,6 +15,7 @@ from dpc_controllers.deadbeat import DeadbeatConfig, make_deadbeat
 from dpc_controllers.direct import DirectConfig, make_direct
 from dpc_controllers.learned import LearnedConfig, make_learned
 from dpc_controllers.pid import PidConfig, make_pid
+from dpc_controllers.predictive import PredictiveConfig, make_predictive
 
 
 @hookimpl
@@ -39,6 +40,13 @@ def dpc_controllers() -> list[ControllerType]:
             config=DeadbeatConfig,
             description="adaptive deadbeat: one-step correction by an online Kalman estimate "
             "of the robot's response gain, guarded against overshoot, noise dead zone",
+        ),
+        ControllerType(
+            name="predictive",
+            factory=make_predictive,
+            config=PredictiveConfig,
+            description="delay-aware deadbeat (Smith predictor): steps only what is not yet on "
+            "its way to the arm, by the cell's response model; noise dead zone, saturation",
         ),
         ControllerType(
             name="learned",
