@@ -13,15 +13,18 @@ simulated cell, and prints:
 3. the simulated-time speed factor of the whole job (``report.json``);
 4. a "targets" block: PASS/FAIL against the issue's targets.
 
-Besides the recipe as shipped (dpc's loop: short/long mean window, wait until the
-offset is consumed, trim to 0.02 inside the band), ``direct`` and ``pid`` also run in
-a thesis-faithful variant: RMS filter over 10 frames, a fixed wait of 10 frames
-(Tc = 10·Ts), stop at the tolerance.
+Every loop runs on every dynamics preset of the simulated cell (robot and tracker:
+``ideal``, ``nominal``, ``pessimistic``) side by side: dpc's loop (``kalman+predictive``:
+the Kalman estimator on the commanded offsets with the cell's response model, the
+delay-aware deadbeat), ``kalman+direct``, the first dpc loop (``window+deadbeat``:
+short/long mean window, wait until consumed) and the thesis-faithful anchors
+(``thesis+pid``, ``thesis+direct``: RMS over 10 frames, a fixed wait of 10 frames,
+Tc = 10·Ts, stop at the tolerance).
 
-    .venv/bin/python benchmarks/bench_correction.py                 # full default (5 variants × 20 seeds)
-    .venv/bin/python benchmarks/bench_correction.py --quick         # smoke check: 3 seeds, deadbeat only
-    .venv/bin/python benchmarks/bench_correction.py --controllers pid --seeds 50 --json pid.json
-    .venv/bin/python benchmarks/bench_correction.py --set controller.config.gain=0.9 --keep runs/bench
+    .venv/bin/python benchmarks/bench_correction.py                 # full default (16 variants × 20 seeds)
+    .venv/bin/python benchmarks/bench_correction.py --quick         # smoke check: 3 seeds, dpc's loop on nominal
+    .venv/bin/python benchmarks/bench_correction.py --loops thesis+pid --dynamics nominal --seeds 50
+    .venv/bin/python benchmarks/bench_correction.py --set estimator.shaping=zvd --keep runs/bench
 
 See benchmarks/README.md for what every figure means.
 """
@@ -37,7 +40,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import re
 import sys
 import tempfile
 import time
@@ -50,9 +52,10 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_RECIPE = REPO / "recipes" / "moving_cube_pose.yaml"
-DEFAULT_CONTROLLERS = ("direct", "pid", "deadbeat")
-THESIS_CONTROLLERS = ("direct", "pid")
+DYNAMICS = ("ideal", "nominal", "pessimistic")
+WINDOW_LOOP = ("estimator.kind=window",)
 THESIS_OVERRIDES = (
+    "estimator.kind=window",
     "filter.kind=rms",
     "filter.window=10",
     "filter.fine_window=null",
@@ -61,18 +64,46 @@ THESIS_OVERRIDES = (
     "tolerance.goal_position_mm=null",
     "tolerance.goal_orientation_deg=null",
 )
-THESIS_SUFFIX = "/thesis"
+LOOPS: dict[str, tuple[str, tuple[str, ...]]] = {
+    # name: (controller, overrides); the kalman loops get estimator.response=<dynamics>
+    "kalman+predictive": ("predictive", ("estimator.kind=kalman",)),
+    "kalman+direct": ("direct", ("estimator.kind=kalman",)),
+    "kalman+pid(simc)": (
+        "pid",
+        (
+            "estimator.kind=kalman",
+            "controller.config.tuning=simc",
+            "controller.config.measurement_delay_s=0",
+            "controller.config.nominal_interval_s=0.1",
+        ),
+    ),
+    "window+deadbeat": ("deadbeat", WINDOW_LOOP),
+    "thesis+pid": ("pid", THESIS_OVERRIDES),
+    "thesis+direct": ("direct", THESIS_OVERRIDES),
+}
+DEFAULT_LOOPS = (
+    "kalman+predictive",
+    "kalman+direct",
+    "window+deadbeat",
+    "thesis+pid",
+    "thesis+direct",
+)
+BEST = "kalman+predictive"
 POS, ORI = slice(0, 3), slice(3, 6)
 AXES = ("x", "y", "z", "w", "p", "r")
 
 # the issue's targets
-TARGET_TTT_MEDIAN_S = 1.0
-TARGET_TTT_P95_S = 1.5
+TARGET_TTI_MEDIAN_S = 1.2
+TARGET_TTI_P95_S = 1.6
+TARGET_PESSIMISTIC_TTI_S = 2.0
+TARGET_IDEAL_TTI_S = 0.96
 TARGET_FINAL_MM = 0.02
 TARGET_FINAL_DEG = 0.02
 TARGET_COMPUTE_MS = 0.5
 TARGET_SPEED = 50.0
-DIRECT_OVERSHOOT_MIN_PCT = 5.0  # "direct overshoots": a clear overshoot, not noise
+THESIS_PID_S = (3.0, 4.2)
+THESIS_PID_OVERSHOOT_PCT = 5.0
+THESIS_DIRECT_OVERSHOOT_PCT = (20.0, 80.0)
 
 
 # --- what runs -------------------------------------------------------------------------
@@ -105,14 +136,32 @@ class Task:
         ]
 
 
-def make_variants(controllers: list[str], thesis: bool) -> list[Variant]:
-    out = [Variant(c, c, ()) for c in controllers]
-    if thesis:
-        out += [
-            Variant(c + THESIS_SUFFIX, c, THESIS_OVERRIDES, True)
-            for c in controllers
-            if c in THESIS_CONTROLLERS
-        ]
+def make_variants(loops: list[str], dynamics: list[str], mismatch: bool) -> list[Variant]:
+    """Every loop on every dynamics preset (robot and tracker); a kalman loop's model is
+    the preset it runs on (as `dpc identify` would give). With ``mismatch`` the best
+    loop also runs on the pessimistic cell believing the nominal model."""
+    out = []
+    for dyn in dynamics:
+        cell = (f"devices.robot.config.dynamics={dyn}", f"devices.tracker.config.dynamics={dyn}")
+        for name in loops:
+            controller, overrides = LOOPS[name]
+            model = (f"estimator.response={dyn}",) if "kalman" in name else ()
+            out.append(
+                Variant(f"{dyn}:{name}", controller, (*cell, *overrides, *model), "thesis" in name)
+            )
+    if mismatch and "pessimistic" in dynamics and BEST in loops:
+        controller, overrides = LOOPS[BEST]
+        cell = (
+            "devices.robot.config.dynamics=pessimistic",
+            "devices.tracker.config.dynamics=pessimistic",
+        )
+        out.append(
+            Variant(
+                f"pessimistic:{BEST}@nominal-model",
+                controller,
+                (*cell, *overrides, "estimator.response=nominal"),
+            )
+        )
     return out
 
 
@@ -492,11 +541,15 @@ def report_text(
     legend = [
         f"variants: plain name = the recipe as shipped ({Path(meta['recipe']).name}) with controller.plugin=<name>;"
     ]
-    if any(v.thesis for v in variants):
-        legend.append(
-            f"  '<name>{THESIS_SUFFIX}' = thesis-faithful loop, Tc = 10·Ts: "
-            + " ".join(THESIS_OVERRIDES)
-        )
+    legend.append(
+        "  '<dynamics>:' = robot and tracker dynamics preset of the sim; kalman loops use that preset as "
+        "their response model (estimator.response), '@nominal-model' believes nominal instead"
+    )
+    for name in dict.fromkeys(v.label.split(":", 1)[1].split("@")[0] for v in variants):
+        if name in LOOPS:
+            legend.append(
+                f"  {name}: controller.plugin={LOOPS[name][0]} " + " ".join(LOOPS[name][1])
+            )
     if meta["user_overrides"]:
         legend.append("  every variant also: --set " + " ".join(meta["user_overrides"]))
     legend.append(f"  code: {meta['git']}")
@@ -717,7 +770,7 @@ def report_text(
 # --- targets ---------------------------------------------------------------------------
 
 
-def check_targets(aggs: dict[str, dict[str, Any]], best: str) -> list[dict[str, Any]]:
+def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
 
     def add(name: str, ok: bool | None, figure: str) -> None:
@@ -729,91 +782,104 @@ def check_targets(aggs: dict[str, dict[str, Any]], best: str) -> list[dict[str, 
             }
         )
 
-    d, p = aggs.get("direct" + THESIS_SUFFIX), aggs.get("pid" + THESIS_SUFFIX)
-    if d and p:
-        dos, pos_ = d["overshoot_pct_max"]["median"], p["overshoot_pct_max"]["median"]
-        add(
-            f"thesis shape: direct overshoots (median max-axis overshoot ≥ {DIRECT_OVERSHOOT_MIN_PCT:g} % and > pid's)",
-            dos is not None and pos_ is not None and dos >= DIRECT_OVERSHOOT_MIN_PCT and dos > pos_,
-            f"direct/thesis {fmt(dos, 1)} % (p95 {fmt(d['overshoot_pct_max']['p95'], 1)} %, "
-            f"abs p95 {fmt(d['overshoot_mm']['p95'], 3)} mm) vs pid/thesis {fmt(pos_, 1)} %",
+    def inserted(a: dict[str, Any]) -> tuple[bool, str]:
+        return (
+            a["holes_inserted"] == a["holes_total"],
+            f"{a['holes_inserted']}/{a['holes_total']}",
         )
-        dt, pt = d["time_to_tolerance_s"]["median"], p["time_to_tolerance_s"]["median"]
-        add(
-            "thesis shape: direct slower than pid (median time to tolerance)",
-            dt is not None and pt is not None and dt > pt,
-            f"direct/thesis {fmt(dt, 2)} s vs pid/thesis {fmt(pt, 2)} s",
-        )
-    else:
-        add("thesis shape: direct vs pid", None, "needs direct and pid with the thesis variants")
 
-    b = aggs.get(best)
+    def true_os(a: dict[str, Any]) -> tuple[bool, str]:
+        tol = a["tolerance"]
+        ok = _le(a["true_overshoot_mm"]["max"], tol["position_mm"]) and _le(
+            a["true_overshoot_deg"]["max"], tol["orientation_deg"]
+        )
+        return ok, (
+            f"max {fmt(a['true_overshoot_mm']['max'], 4)} mm / {fmt(a['true_overshoot_deg']['max'], 4)}° "
+            f"(p95 {fmt(a['true_overshoot_mm']['p95'], 4)} mm / {fmt(a['true_overshoot_deg']['p95'], 4)}°)"
+        )
+
+    b = aggs.get(f"nominal:{BEST}")
     if b:
-        tm, tp = b["time_to_tolerance_s"]["median"], b["time_to_tolerance_s"]["p95"]
+        tm, tp = b["time_to_insertion_s"]["median"], b["time_to_insertion_s"]["p95"]
         add(
-            f"{best}: median time to tolerance ≤ {TARGET_TTT_MEDIAN_S:g} s",
-            _le(tm, TARGET_TTT_MEDIAN_S),
+            f"nominal {BEST}: time_to_insert median ≤ {TARGET_TTI_MEDIAN_S:g} s",
+            _le(tm, TARGET_TTI_MEDIAN_S),
             f"{fmt(tm, 3)} s",
         )
         add(
-            f"{best}: p95 time to tolerance ≤ {TARGET_TTT_P95_S:g} s",
-            _le(tp, TARGET_TTT_P95_S),
+            f"nominal {BEST}: time_to_insert p95 ≤ {TARGET_TTI_P95_S:g} s",
+            _le(tp, TARGET_TTI_P95_S),
             f"{fmt(tp, 3)} s",
         )
-        tol = b["tolerance"]
-        add(
-            f"{best}: no overshoot beyond the band (every hole, measured error)",
-            b["overshoot_within_band"]["max"],
-            f"max {fmt(b['overshoot_mm']['max'], 4)} mm / {fmt(b['overshoot_deg']['max'], 4)}° "
-            f"(p95 {fmt(b['overshoot_mm']['p95'], 4)} mm / {fmt(b['overshoot_deg']['p95'], 4)}°; "
-            f"true max {fmt(b['true_overshoot_mm']['max'], 4)} mm / {fmt(b['true_overshoot_deg']['max'], 4)}°) "
-            f"vs ±{tol['position_mm']:g} mm / ±{tol['orientation_deg']:g}°",
-        )
-        why = ""
-        if b["job_problems"]:
-            causes = sorted(
-                {
-                    m.group(0) if (m := re.search(r"steps\[\d+\] \w+", w)) else w[:60]
-                    for w in b["job_problems"].values()
-                }
-            )
-            why = (
-                f"; {len(b['job_problems'])} job(s) stopped early (seeds "
-                f"{', '.join(b['job_problems'])}: {', '.join(causes)})"
-            )
-        add(
-            f"{best}: every hole inserted",
-            b["holes_inserted"] == b["holes_total"],
-            f"{b['holes_inserted']}/{b['holes_total']} planned, {b['holes_inserted']}/{b['holes_run']} of those run{why}",
-        )
+        add(f"nominal {BEST}: true overshoot inside the band on every hole", *true_os(b))
         fm, fd = b["final_true_mm"]["p95"], b["final_true_deg"]["p95"]
         add(
-            f"{best}: true final error p95 ≤ {TARGET_FINAL_MM:g} mm and ≤ {TARGET_FINAL_DEG:g}°",
+            f"nominal {BEST}: true final error p95 ≤ {TARGET_FINAL_MM:g} mm / {TARGET_FINAL_DEG:g}°",
             _le(fm, TARGET_FINAL_MM) and _le(fd, TARGET_FINAL_DEG),
             f"{fmt(fm, 4)} mm / {fmt(fd, 4)}°",
         )
+        add(f"nominal {BEST}: every hole inserted", *inserted(b))
         sp = b["speed_factor"]["median"]
         add(
-            f"{best}: speed ≥ {TARGET_SPEED:g}× real time (median sim/wall of the whole job)",
+            f"nominal {BEST}: job ≥ {TARGET_SPEED:g}× real time (median)",
             sp is not None and sp >= TARGET_SPEED,
-            f"{fmt(sp, 1)}× (min {fmt(b['speed_factor']['min'], 1)}×, wall {fmt(b['wall_time_s']['median'], 2)} s "
-            f"for {fmt(b['sim_time_s']['median'], 1)} s simulated)",
+            f"{fmt(sp, 1)}× (wall {fmt(b['wall_time_s']['median'], 2)} s for {fmt(b['sim_time_s']['median'], 1)} s simulated)",
         )
-    else:
-        add(f"{best} targets", None, f"{best} was not run")
-
-    worst = max(aggs.items(), key=lambda kv: kv[1]["compute_ms"]["median"] or 0.0)
-    pooled = [m for a in aggs.values() for m in [a["compute_ms"]["median"]] if m is not None]
-    add(
-        f"engine compute ≤ {TARGET_COMPUTE_MS:g} ms median (every variant)",
-        bool(pooled) and all(m <= TARGET_COMPUTE_MS for m in pooled),
-        f"worst median {fmt(worst[1]['compute_ms']['median'], 3)} ms ({worst[0]}), "
-        + (
-            f"{best} {fmt(b['compute_ms']['median'], 3)} ms (p95 {fmt(b['compute_ms']['p95'], 3)} ms)"
-            if b
-            else ""
-        ),
-    )
+    b = aggs.get(f"pessimistic:{BEST}")
+    if b:
+        ok, fig = inserted(b)
+        add(f"pessimistic {BEST}: every hole inserted", ok, fig)
+        tm = b["time_to_insertion_s"]["median"]
+        add(
+            f"pessimistic {BEST}: time_to_insert median ≤ {TARGET_PESSIMISTIC_TTI_S:g} s",
+            _le(tm, TARGET_PESSIMISTIC_TTI_S),
+            f"{fmt(tm, 3)} s",
+        )
+        add(f"pessimistic {BEST}: true overshoot inside the band", *true_os(b))
+    b = aggs.get(f"ideal:{BEST}")
+    if b:
+        tm = b["time_to_insertion_s"]["median"]
+        add(
+            f"ideal {BEST}: time_to_insert median ≤ {TARGET_IDEAL_TTI_S:g} s (today's)",
+            _le(tm, TARGET_IDEAL_TTI_S),
+            f"{fmt(tm, 3)} s",
+        )
+    p = aggs.get("nominal:thesis+pid")
+    if p:
+        tm = p["time_to_tolerance_s"]["median"]
+        lo, hi = THESIS_PID_S
+        add(
+            f"nominal thesis+pid: time to tolerance {lo:g}–{hi:g} s (3.6 ± 0.6)",
+            tm is not None and lo <= tm <= hi,
+            f"{fmt(tm, 2)} s",
+        )
+        om = p["overshoot_pct_max"]["median"]
+        add(
+            f"nominal thesis+pid: overshoot ≤ {THESIS_PID_OVERSHOOT_PCT:g} % (median max-axis)",
+            _le(om, THESIS_PID_OVERSHOOT_PCT),
+            f"{fmt(om, 1)} % (p95 {fmt(p['overshoot_pct_max']['p95'], 1)} %)",
+        )
+    d = aggs.get("nominal:thesis+direct")
+    if d:
+        om = d["overshoot_pct_max"]["median"]
+        lo, hi = THESIS_DIRECT_OVERSHOOT_PCT
+        add(
+            f"nominal thesis+direct: overshoot {lo:g}–{hi:g} % (median max-axis)",
+            om is not None and lo <= om <= hi,
+            f"{fmt(om, 1)} % (p95 {fmt(d['overshoot_pct_max']['p95'], 1)} %)",
+        )
+    pooled = {
+        k: a["compute_ms"]["median"]
+        for k, a in aggs.items()
+        if a["compute_ms"]["median"] is not None
+    }
+    if pooled:
+        worst = max(pooled, key=pooled.get)
+        add(
+            f"engine compute ≤ {TARGET_COMPUTE_MS:g} ms per cycle median (every variant)",
+            all(m <= TARGET_COMPUTE_MS for m in pooled.values()),
+            f"worst median {fmt(pooled[worst], 3)} ms ({worst})",
+        )
     return out
 
 
@@ -836,19 +902,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--seeds", type=int, default=20, help="seeds per variant (default 20)")
     ap.add_argument("--seed-start", type=int, default=1, help="first seed (default 1: seeds 1..N)")
     ap.add_argument(
-        "--controllers",
-        default=",".join(DEFAULT_CONTROLLERS),
-        help="comma-separated controller plugins (default direct,pid,deadbeat)",
+        "--loops",
+        default=",".join(DEFAULT_LOOPS),
+        help=f"comma-separated loops of {', '.join(LOOPS)} (default {','.join(DEFAULT_LOOPS)})",
     )
     ap.add_argument(
-        "--no-thesis",
+        "--dynamics",
+        default=",".join(DYNAMICS),
+        help="comma-separated sim dynamics presets (default ideal,nominal,pessimistic)",
+    )
+    ap.add_argument(
+        "--no-mismatch",
         action="store_true",
-        help="skip the thesis-faithful variants of direct and pid",
-    )
-    ap.add_argument(
-        "--best",
-        default="deadbeat",
-        help="the controller the targets are checked on (default deadbeat)",
+        help=f"skip {BEST} on the pessimistic cell with the nominal model",
     )
     ap.add_argument(
         "--recipe",
@@ -884,11 +950,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument(
         "--quick",
         action="store_true",
-        help="smoke check: 3 seeds, one controller (--best), no thesis variants",
+        help=f"smoke check: 3 seeds, {BEST} on nominal only",
     )
     args = ap.parse_args(argv)
     if args.quick:
-        args.seeds, args.controllers, args.no_thesis = 3, args.best, True
+        args.seeds, args.loops, args.dynamics, args.no_mismatch = 3, BEST, "nominal", True
     if args.seeds < 1 or args.jobs < 1:
         ap.error("--seeds and --jobs must be at least 1")
     return args
@@ -896,8 +962,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    variants = make_variants(controllers, not args.no_thesis)
+    loops = [c.strip() for c in args.loops.split(",") if c.strip()]
+    unknown = [c for c in loops if c not in LOOPS]
+    if unknown:
+        print(
+            f"bench: unknown loop(s) {', '.join(unknown)}; known: {', '.join(LOOPS)}",
+            file=sys.stderr,
+        )
+        return 2
+    dynamics = [c.strip() for c in args.dynamics.split(",") if c.strip()]
+    variants = make_variants(loops, dynamics, not args.no_mismatch)
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
     recipe = str(args.recipe.resolve())
 
@@ -977,7 +1051,7 @@ def main(argv: list[str] | None = None) -> int:
         "python": sys.version.split()[0],
         "git": _git_state(),
     }
-    checks = check_targets(aggs, args.best)
+    checks = check_targets(aggs)
     print(report_text(aggs, variants, meta))
     print()
     print(targets_text(checks))

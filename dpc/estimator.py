@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 from scipy.linalg import expm
@@ -89,9 +90,8 @@ def _t_quantile(confidence: float, dof: int) -> float:
 
 @functools.cache
 def _z_quantile(confidence: float) -> float:
-    from scipy.stats import norm
-
-    return float(norm.ppf(confidence))
+    """One-sided standard normal quantile (stdlib: no scipy.stats import on the hot path)."""
+    return NormalDist().inv_cdf(confidence)
 
 
 def _within(err: np.ndarray, tol: np.ndarray, margin: np.ndarray | float) -> bool:

@@ -11,8 +11,8 @@ seed: 1
 clock: simulated
 
 devices:
-  tracker: {plugin: sim}
-  robot: {plugin: sim}
+  tracker: {plugin: sim, config: {dynamics: nominal}}
+  robot: {plugin: sim, config: {dynamics: nominal}}
 
 controller:
   plugin: learned

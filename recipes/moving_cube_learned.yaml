@@ -26,13 +26,15 @@ devices:
         # learning cannot remove that part — see benchmarks/bench_learned.py.)
         drift_mm_s: [0.002, -0.002, 0.0]
         drift_deg_s: 0.001
+      dynamics: nominal
   robot:
     plugin: sim
+    config: {dynamics: nominal}
 
 controller:
   plugin: learned
   config:
-    inner: {plugin: deadbeat}
+    inner: {plugin: predictive}
     file: learned/moving_cube_learned.json   # relative to this recipe's folder
     max_start_error_mm: 0.5     # a learned start further off than this is discarded
     max_start_error_deg: 0.25
@@ -40,6 +42,7 @@ controller:
 models: {tool: tool, part: cube}
 part: parts/thesis_cube.yaml
 
+estimator: {kind: kalman, response: nominal}
 filter:
   kind: mean
   window: 4          # short window while far from the target

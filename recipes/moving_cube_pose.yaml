@@ -6,6 +6,8 @@
 #
 #   dpc run recipes/moving_cube_pose.yaml --seed 3
 #   dpc run recipes/moving_cube_pose.yaml --set controller.plugin=pid   # the thesis's PID
+#   dpc run recipes/moving_cube_pose.yaml --set devices.robot.config.dynamics=ideal \
+#       --set devices.tracker.config.dynamics=ideal --set estimator.response=ideal   # the ideal cell
 schema_version: 1
 name: moving_cube_pose
 description: Experiment 2 of the thesis in the simulated cell, with dpc's best controller.
@@ -20,16 +22,22 @@ devices:
         step_between_holes_mm: 3.0     # the operator nudges the cube between holes
         step_between_holes_deg: 0.4
         drift_mm_s: [0.002, -0.002, 0.0]  # and it creeps (10 mm/h)
+      dynamics: nominal                 # 50 ms pipeline latency, AR(1) noise (ideal: --set)
   robot:
     plugin: sim
+    config:
+      dynamics: nominal   # 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
 
 controller:
-  plugin: deadbeat
+  plugin: predictive    # delay-aware deadbeat on the estimator's settled error
 
 models: {tool: tool, part: cube}
 part: parts/thesis_cube.yaml
 
-filter:
+estimator:
+  kind: kalman        # every frame, also while the arm moves; the cell's response model:
+  response: nominal   # a preset or the file `dpc identify` writes
+filter:               # (the window estimator's: --set estimator.kind=window)
   kind: mean
   window: 4          # short window while far from the target
   fine_window: 16    # near the target decide on a long window: the tracker noise averages down

@@ -26,15 +26,18 @@ devices:
       part_motion:
         step_between_holes_mm: 1.0     # nudged a little between holes: the targets follow
         step_between_holes_deg: 0.2
+      dynamics: nominal
   robot:
     plugin: sim
+    config: {dynamics: nominal}
 
 controller:
-  plugin: deadbeat
+  plugin: predictive
 
 models: {tool: tool, part: cube}
 part: ../samples/clouds/parts/scan_cube.yaml
 
+estimator: {kind: kalman, response: nominal}
 filter:
   kind: mean
   window: 4

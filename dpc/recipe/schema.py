@@ -204,9 +204,7 @@ class EstimatorSpec(Strict):
         gt=0,
         description="insert only once the settled error is known to this 1σ (mm): the final accuracy",
     )
-    settle_sigma_deg: float = Field(
-        0.01, gt=0, description="as settle_sigma_mm, for w, p, r (deg)"
-    )
+    settle_sigma_deg: float = Field(0.01, gt=0, description="as settle_sigma_mm, for w, p, r (deg)")
     step_sigmas: float = Field(
         2.0,
         ge=0,
