@@ -295,12 +295,14 @@ def run_task(task: Task) -> dict[str, Any]:
         **kwargs,
     )
     w0 = time.perf_counter()
+    cpu0 = time.process_time()
     try:
         outcome = job.run()
         status, error = outcome.status, outcome.error
     except Exception as exc:  # an internal error is a figure too, not the end of the benchmark
         status, error = "internal_error", f"{type(exc).__name__}: {exc}"
     outer_wall = time.perf_counter() - w0
+    cpu = time.process_time() - cpu0
     rep = json.loads((out / "report.json").read_text(encoding="utf-8"))
     logs = _read_log(out / "log.csv") if (out / "log.csv").exists() else {}
     holes = []
@@ -361,6 +363,7 @@ def run_task(task: Task) -> dict[str, Any]:
         "wall_time_s": rep.get("wall_time_s"),
         "sim_time_s": rep.get("sim_time_s"),
         "outer_wall_s": outer_wall,
+        "cpu_s": cpu,
         "plots": len(rep.get("plots") or []),
         "compute_s": list(job.compute_s),
         "tolerance": [tol_mm, tol_deg],
@@ -403,6 +406,7 @@ def aggregate(jobs: list[dict[str, Any]]) -> dict[str, Any]:
     speed = [
         j["sim_time_s"] / j["wall_time_s"] for j in done if j["sim_time_s"] and j["wall_time_s"]
     ]
+    speed_cpu = [j["sim_time_s"] / j["cpu_s"] for j in done if j["sim_time_s"] and j.get("cpu_s")]
     a: dict[str, Any] = {
         "jobs": len(jobs),
         "jobs_completed": sum(1 for j in jobs if j["status"] == "completed"),
@@ -462,6 +466,10 @@ def aggregate(jobs: list[dict[str, Any]]) -> dict[str, Any]:
         "median": stat(speed, "median"),
         "min": stat(speed, "min"),
         "max": stat(speed, "max"),
+    }
+    a["speed_factor_cpu"] = {
+        "median": stat(speed_cpu, "median"),
+        "min": stat(speed_cpu, "min"),
     }
     a["sim_time_s"] = {"median": stat([j["sim_time_s"] for j in done], "median")}
     a["wall_time_s"] = {
@@ -687,7 +695,7 @@ def report_text(
         )
     parts.append(
         table(
-            "2. engine compute per correction cycle (filter + error + controller + limits; ms wall, Job.compute_s)",
+            "2. engine compute per correction cycle (estimator + decision + controller + limits; ms CPU of the thread, Job.compute_s)",
             ["variant", "cycles", "median ms", "p95 ms", "max ms"],
             rows,
         )
@@ -706,6 +714,7 @@ def report_text(
                 fmt(a["outer_wall_s"]["median"], 2),
                 fmt(a["speed_factor"]["median"], 1),
                 fmt(a["speed_factor"]["min"], 1),
+                fmt(a["speed_factor_cpu"]["median"], 1),
             ]
         )
     parts.append(
@@ -721,6 +730,7 @@ def report_text(
                 "Job.run wall s med",
                 "speed × med",
                 "speed × min",
+                "speed × CPU med",
             ],
             rows,
         )
@@ -820,10 +830,12 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         )
         add(f"nominal {BEST}: every hole inserted", *inserted(b))
         sp = b["speed_factor"]["median"]
+        sc = b["speed_factor_cpu"]["median"]
         add(
-            f"nominal {BEST}: job ≥ {TARGET_SPEED:g}× real time (median)",
+            f"nominal {BEST}: job ≥ {TARGET_SPEED:g}× real time (median; wall, and CPU time of the job)",
             sp is not None and sp >= TARGET_SPEED,
-            f"{fmt(sp, 1)}× (wall {fmt(b['wall_time_s']['median'], 2)} s for {fmt(b['sim_time_s']['median'], 1)} s simulated)",
+            f"{fmt(sp, 1)}× wall ({fmt(b['wall_time_s']['median'], 2)} s for {fmt(b['sim_time_s']['median'], 1)} s simulated), "
+            f"{fmt(sc, 1)}× CPU",
         )
     b = aggs.get(f"pessimistic:{BEST}")
     if b:

@@ -136,6 +136,8 @@ class LoopResult:
     errors_measured: list[np.ndarray] = field(default_factory=list)
     errors_true: list[np.ndarray] = field(default_factory=list)
     compute_s: list[float] = field(default_factory=list)
+    """CPU time (s, this thread) of the engine's work per cycle: estimator, decision,
+    controller, envelope — not the devices' (a loaded machine does not inflate it)."""
     final_truth: dict[str, np.ndarray] | None = None
     final_desired_true: np.ndarray | None = None
     accumulated: Correction = field(default_factory=Correction)
@@ -531,9 +533,9 @@ class CorrectionLoop:
                 if frame is None:
                     continue
                 # -- estimator: the compute the engine owns (timed) --
-                c0 = time.perf_counter()
+                c0 = time.thread_time()
                 est = estimator.add(frame, self.clock.now())
-                compute = time.perf_counter() - c0
+                compute = time.thread_time() - c0
                 if est is None:
                     continue
                 if not np.all(np.isfinite(est.error)):
@@ -576,9 +578,9 @@ class CorrectionLoop:
                     self._emit(run, "measure", err, true_err, None, est.samples)
                     continue
                 # -- act: controller, envelope, apply, wait --
-                c1 = time.perf_counter()
+                c1 = time.thread_time()
                 corr = act.correction(est, now)
-                result.compute_s.append(compute + time.perf_counter() - c1)
+                result.compute_s.append(compute + time.thread_time() - c1)
                 if est.in_tol:
                     run.goal_cycles += 1
                 act.send(corr)

@@ -99,24 +99,38 @@ def _within(err: np.ndarray, tol: np.ndarray, margin: np.ndarray | float) -> boo
 
 
 class _PartWindow:
-    """The part pose as a window mean that restarts when the part jumps."""
+    """The part pose as the mean of the last ``length`` frames (a running sum: the
+    chordal rotation mean by one 3×3 SVD per frame) that restarts when the part jumps
+    by more than ``jump_mm``. ``window`` (:class:`dpc.filters.PoseWindow` of ``kind``)
+    holds the same frames for the window estimator's spread and rms filter."""
 
     def __init__(self, kind: str, length: int, jump_mm: float) -> None:
         self.window = make_window(kind, length)
+        self.kind = kind
         self.jump_mm = jump_mm
         self._value: np.ndarray | None = None
+        self._ring: list[np.ndarray] = []
+        self._sum = np.zeros((4, 4))
 
     def add(self, pose: np.ndarray, t: float) -> None:
         w = self.window
         if w.count and np.linalg.norm(pose[:3, 3] - self.value()[:3, 3]) > self.jump_mm:
             w.clear()
+            self._ring, self._sum = [], np.zeros((4, 4))
         w.add(pose, t)
+        self._ring.append(pose)
+        self._sum = self._sum + pose
+        if len(self._ring) > w.length:
+            self._sum = self._sum - self._ring.pop(0)
         self._value = None
 
     def value(self) -> np.ndarray:
         """The window's filtered pose (cached until the next sample)."""
         if self._value is None:
-            self._value = self.window.value()
+            if self.kind == "mean":
+                self._value = _mean_pose(self._sum / len(self._ring))
+            else:
+                self._value = self.window.value()
         return self._value
 
 
@@ -191,6 +205,7 @@ class KalmanEstimator:
         self.period_s: float | None = None
         self.tool_sum = np.zeros((4, 4))
         self.tool_n = 0
+        self.tool_mean: np.ndarray | None = None
 
     def _mode_step(self, dt: float) -> np.ndarray:
         """Transition (2×2) of the free ringing over ``dt`` seconds (cached per µs)."""
@@ -249,6 +264,7 @@ class KalmanEstimator:
         if not self.predictor.sent.any():  # the tool at rest at the start
             self.tool_sum += tool
             self.tool_n += 1
+            self.tool_mean = None
         if self.count < self.spec.min_frames:
             return None
         return self._estimate(desired, tool, now_s)
@@ -338,7 +354,9 @@ class KalmanEstimator:
         worth = bool(np.any(significant) or np.any(ringing)) and not (
             pred.queue_ticks() > 0 or float(np.max(np.abs(pred.sent - executed))) > 0
         )
-        tool_est = tool if self.tool_n == 0 else _mean_pose(self.tool_sum / self.tool_n)
+        if self.tool_mean is None and self.tool_n:
+            self.tool_mean = _mean_pose(self.tool_sum / self.tool_n)
+        tool_est = tool if self.tool_mean is None else self.tool_mean
         return Estimate(
             error=current,
             settled=settled,

@@ -194,7 +194,7 @@ class EstimatorSpec(Strict):
         description="how fast the target may creep unseen (mm/s; a slowly drifting part)",
     )
     arrived_fraction: float = Field(
-        0.2,
+        0.1,
         gt=0,
         description="the arm counts as arrived when the predicted motion in transit is below this "
         "fraction of the tolerance on every axis",

@@ -19,8 +19,11 @@ the error it was given already shows:
   ``tracker latency + measurement_delay_s`` before the update, on the controller's
   own clock (the sum of ``dt_s``).
 
-Axes whose |e| is within the noise get no step (no chasing noise); the step is
-saturated keeping direction. The response comes from ``response:`` (a preset or a
+A remainder larger than twice ``standoff`` is stepped short by it: the arm lands on
+the near side of the target, where the ringing it may still have (of the gross move
+that brought it, or of a response gain above one) does not carry it past zero, and
+the rest is trimmed once seen. Axes whose |e| is within the noise get no step (no
+chasing noise); the step is saturated keeping direction. The response comes from ``response:`` (a preset or a
 response file), else the job's, else ``nominal``. Deterministic; :meth:`reset`
 forgets every step.
 """
@@ -62,6 +65,14 @@ class PredictiveConfig(BaseModel):
         "exposed on average, besides the tracker latency (s; half the filter window)",
     )
     gain: float = Field(1.0, gt=0, le=1, description="fraction of the remainder stepped")
+    standoff_mm: float = Field(
+        0.05,
+        ge=0,
+        description="an x, y, z remainder larger than twice this is stepped short by it (mm): the "
+        "arm lands on the near side of the target, where the ringing it still has (the gross move's, "
+        "the gain error) does not carry it past zero; the rest is trimmed once it is seen",
+    )
+    standoff_deg: float = Field(0.02, ge=0, description="as standoff_mm, for w, p, r (deg)")
     noise_mm: float = Field(0.005, ge=0, description="x, y, z errors within this (mm) get no step")
     noise_deg: float = Field(
         0.003, ge=0, description="w, p, r errors within this (deg) get no step"
@@ -81,6 +92,7 @@ class PredictiveController:
         self.config = cfg = config or PredictiveConfig()
         self._robot, self._tracker = resolve_response(cfg.response, context)
         self._noise = np.array([cfg.noise_mm] * 3 + [cfg.noise_deg] * 3)
+        self._standoff = np.array([cfg.standoff_mm] * 3 + [cfg.standoff_deg] * 3)
         self.reset()
 
     def reset(self) -> None:
@@ -98,6 +110,8 @@ class PredictiveController:
             remainder = e - (self._pred.sent - seen)
         else:
             remainder = e
+        far = np.abs(remainder) > 2.0 * self._standoff
+        remainder = np.where(far, remainder - np.sign(remainder) * self._standoff, remainder)
         step = np.where(np.abs(e) <= self._noise, 0.0, cfg.gain * remainder)
         step, _, _ = saturate(step, cfg.max_step_mm, cfg.max_step_deg)
         step = check_output(step)
