@@ -924,6 +924,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="comma-separated sim dynamics presets (default ideal,nominal,pessimistic)",
     )
     ap.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated variant labels to keep (e.g. nominal:thesis+pid), after --loops/--dynamics",
+    )
+    ap.add_argument(
         "--no-mismatch",
         action="store_true",
         help=f"skip {BEST} on the pessimistic cell with the nominal model",
@@ -984,6 +989,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     dynamics = [c.strip() for c in args.dynamics.split(",") if c.strip()]
     variants = make_variants(loops, dynamics, not args.no_mismatch)
+    if args.only:
+        keep = {c.strip() for c in args.only.split(",") if c.strip()}
+        variants = [v for v in variants if v.label in keep]
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
     recipe = str(args.recipe.resolve())
 

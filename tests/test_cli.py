@@ -339,7 +339,7 @@ def test_disabled_plugins_in_a_subprocess(tmp_path: Path) -> None:
     res = dpc_subprocess("run", MOVING, "--out", tmp_path / "out", env=env)
     assert res.code == 2
     assert_no_traceback(res.err)
-    assert "unknown controller plugin 'deadbeat'" in res.err
+    assert "unknown controller plugin 'predictive'" in res.err
     assert not (tmp_path / "out").exists()
 
 

@@ -78,7 +78,7 @@ def test_moving_cube_pose_inserts_every_hole(job_cache) -> None:
         None,
     )
     assert rep["tolerance"] == {"position_mm": TOL_MM, "orientation_deg": TOL_DEG}
-    assert rep["meta"]["controller"] == "deadbeat"
+    assert rep["meta"]["controller"] == "predictive"
     assert [h["id"] for h in run.holes] == HOLES
     assert all(h["status"] == "inserted" and h["reason"] is None for h in run.holes)
     assert rep["summary"]["holes"] == rep["summary"]["inserted"] == 4
@@ -94,7 +94,7 @@ def test_moving_cube_pose_inserts_every_hole(job_cache) -> None:
         assert h["cycles"] >= 1
         # every estimate has a measured and a true error; every correction is finite
         for r in rows:
-            assert r["state"] in {"correct", "hold", "converged"}
+            assert r["state"] in {"measure", "correct", "hold", "converged"}
             if r["state"] != "hold":
                 assert _finite(r, "err_") and _finite(r, "true_")
             if r["state"] == "correct":

@@ -119,15 +119,18 @@ _HEADER = [
     "hole",
     "status",
     "t_tol s",
+    "t_ins s",
     "cycles",
     "overshoot %",
+    "true os mm",
+    "true os deg",
     "meas mm",
     "meas deg",
     "true mm",
     "true deg",
     "reason",
 ]
-_RIGHT = {2, 3, 4, 5, 6, 7, 8}
+_RIGHT = {2, 3, 4, 5, 6, 7, 8, 9, 10}
 
 
 def _hole_row(h: Mapping[str, Any]) -> list[str]:
@@ -139,8 +142,11 @@ def _hole_row(h: Mapping[str, Any]) -> list[str]:
         str(h.get("id", "?")),
         str(h.get("status", "?")),
         _fmt(h.get("time_to_tolerance_s"), ".2f"),
+        _fmt(h.get("time_to_insert_s"), ".2f"),
         _fmt(h.get("cycles"), ".0f"),
         _fmt(over_max, ".1f"),
+        _fmt(h.get("overshoot_true_mm"), ".3f"),
+        _fmt(h.get("overshoot_true_deg"), ".3f"),
         _fmt(_max_abs(meas, POSITION_AXES), ".3f"),
         _fmt(_max_abs(meas, ORIENTATION_AXES), ".3f"),
         _fmt(_max_abs(true, POSITION_AXES), ".3f"),

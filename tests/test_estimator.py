@@ -1,0 +1,272 @@
+"""Unit tests of the correction loop's model-based parts: the arm predictor and the
+input shaper (dpc.response_model), the Kalman estimator (dpc.estimator), the frame
+gate and the tracking context manager (dpc.correction), the true-overshoot metric,
+and the response-tuned controllers (pid simc, predictive)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dpc.clock import SimClock
+from dpc.correction import FixedTarget, FrameGate, GateTimeout, tracking
+from dpc.errors import AbortError, TrackingLost
+from dpc.estimator import KalmanEstimator
+from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance
+from dpc.records import Correction, Measurement, PoseError
+from dpc.report.metrics import overshoot_true
+from dpc.response import ROBOT_PRESETS, TRACKER_PRESETS, RobotResponse
+from dpc.response_model import ArmPredictor, cancelling_increments, shaped_increments
+from dpc.spatial import make_transform
+
+ITP = 0.008
+
+
+def _response_of(pred_response: RobotResponse, plant: RobotResponse, inc: np.ndarray, t0: float):
+    pred = ArmPredictor(plant, ITP, t0)
+    for k, d in enumerate(inc):
+        pred.command(t0 + k * ITP, d)
+    ts = np.arange(t0, t0 + 2.0, 0.002)
+    return ts, np.array([pred.motion_at(t) for t in ts])
+
+
+def test_ideal_arm_follows_the_rate_limited_queue() -> None:
+    pred = ArmPredictor(ROBOT_PRESETS["ideal"], ITP, 0.0)
+    pred.command(0.0, np.array([1.0, 0, 0, 0, 0, 0]))
+    # 0.2 mm per ITP: 5 ITPs, then in place and still
+    assert pred.motion_at(3 * ITP)[0] == pytest.approx(0.6, abs=0.21)
+    assert pred.motion_at(0.1)[0] == pytest.approx(1.0, abs=1e-9)
+    assert pred.queue_ticks() == 0
+
+
+def test_nominal_arm_lags_by_the_dead_time_and_settles_on_the_command() -> None:
+    resp = ROBOT_PRESETS["nominal"]
+    pred = ArmPredictor(resp, ITP, 0.0)
+    pred.command(0.0, np.array([0.1, 0, 0, 0, 0, 0]))
+    assert abs(pred.motion_at(resp.dead_time_s)[0]) < 1e-9  # nothing before the dead time
+    assert 0.0 < pred.motion_at(0.06)[0] < 0.1
+    assert pred.motion_at(3.0)[0] == pytest.approx(0.1, abs=1e-4)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    mag=st.floats(0.02, 4.0),
+    rot=st.floats(0.0, 0.5),
+    kind=st.sampled_from(["zv", "zvd"]),
+    preset=st.sampled_from(["nominal", "pessimistic"]),
+)
+def test_shaped_move_sums_to_the_correction_within_limits_and_leaves_no_ringing(
+    mag, rot, kind, preset
+) -> None:
+    resp = ROBOT_PRESETS[preset]
+    u = np.array([mag, -0.3 * mag, 0.0, rot, 0.0, 0.0])
+    inc = shaped_increments(resp, ITP, kind, u)
+    np.testing.assert_allclose(inc.sum(axis=0), u, atol=1e-12)
+    assert np.all(np.linalg.norm(inc[:, :3], axis=1) <= 0.2 + 1e-12)
+    assert np.all(np.linalg.norm(inc[:, 3:], axis=1) <= 0.05 + 1e-12)
+    ts, m = _response_of(resp, resp, inc, 0.0013)
+    _, m0 = _response_of(resp, resp, shaped_increments(resp, ITP, "none", u), 0.0013)
+    late = ts > len(inc) * ITP + 0.25
+    shaped = np.abs(m[late, 0] - u[0]).max()
+    plain = np.abs(m0[late, 0] - u[0]).max()
+    assert shaped <= 0.12 * plain + 1e-4
+
+
+def test_cancelling_move_removes_ringing_already_there() -> None:
+    resp = ROBOT_PRESETS["nominal"]
+    w = 2 * math.pi * resp.mode_hz
+    z = resp.mode_damping
+    p = complex(-z * w, w * math.sqrt(1 - z * z))
+    ring = np.array([0.1 + 0.05j, 0, 0, 0, 0, 0])  # the arm rings 0.1 mm now
+    t0 = 0.0013
+    inc = cancelling_increments(resp, ITP, t0, np.zeros(6), ring)
+    ts, m = _response_of(resp, resp, inc, t0)
+    tail = np.real(ring[0] * np.exp(p * (ts - t0)))
+    late = ts > t0 + 0.4
+    assert np.abs(m[late, 0] + tail[late]).max() < 0.1 * np.abs(tail[late]).max()
+
+
+def _frame(t: float, tool2sensor: np.ndarray) -> Measurement:
+    return Measurement(timestamp=t, poses={"tool": tool2sensor}, received=t)
+
+
+def _estimator(rho: float, spec: EstimatorSpec | None = None) -> KalmanEstimator:
+    target = FixedTarget(np.eye(4))
+    return KalmanEstimator(
+        spec or EstimatorSpec(kind="kalman", min_frames=1),
+        FilterSpec(),
+        Tolerance(),
+        ROBOT_PRESETS["ideal"],
+        TRACKER_PRESETS["nominal"].model_copy(update={"noise_correlation": rho}),
+        np.eye(4),
+        target,
+        "tool",
+        None,
+        ITP,
+        0.0,
+        False,
+    )
+
+
+def _ar1(rng: np.random.Generator, n: int, rho: float, sigma: float) -> np.ndarray:
+    out = np.zeros(n)
+    out[0] = rng.normal(0, sigma)
+    for i in range(1, n):
+        out[i] = rho * out[i - 1] + rng.normal(0, sigma * math.sqrt(1 - rho * rho))
+    return out
+
+
+def test_kalman_settled_error_and_its_sigma_account_for_correlated_noise() -> None:
+    rng = np.random.default_rng(3)
+    sig = {}
+    for rho in (0.0, 0.6):
+        est = _estimator(rho)
+        noise = _ar1(rng, 40, rho, 0.021)
+        last = None
+        for i in range(40):
+            t = (i + 1) / 29.0
+            tool = make_transform(translation_mm=(-0.3 - noise[i], 0.0, 0.0))
+            last = est.add(_frame(t, tool), t)
+        assert last is not None
+        assert last.settled[0] == pytest.approx(0.3, abs=5 * last.sigma_settled[0])
+        sig[rho] = last.sigma_settled[0]
+    # correlated frames count as fewer samples: (1 + ρ)/(1 − ρ) = 4 → about twice the σ
+    assert sig[0.6] > 1.6 * sig[0.0]
+
+
+def test_kalman_uses_frames_while_the_commanded_offset_is_executed() -> None:
+    est = _estimator(0.0)
+    t = 1 / 29.0
+    est.add(_frame(t, make_transform(translation_mm=(-1.0, 0, 0))), t)
+    est.commanded(t, np.array([1.0, 0, 0, 0, 0, 0]))  # the whole error, sent
+    t2 = t + 0.02  # mid-move: the ideal arm has moved 0.4–0.6 mm
+    moved = est.predictor.motion_at(t2)[0]
+    e = est.add(_frame(t2, make_transform(translation_mm=(-1.0 + moved, 0, 0))), t2)
+    assert e is not None
+    assert abs(e.settled[0]) < 0.05  # the settled error knows what is on its way
+    assert e.error[0] == pytest.approx(1.0 - est.predictor.motion_at(t2)[0], abs=0.05)
+
+
+# --- frame gate and tracking ------------------------------------------------------------
+
+
+class _Tracker:
+    def __init__(self, clock: SimClock, frames: list[Measurement | None]) -> None:
+        self.clock, self.frames = clock, list(frames)
+
+    def read(self, timeout_s: float) -> Measurement:
+        self.clock.sleep(0.03)
+        f = self.frames.pop(0) if self.frames else None
+        if f is None:
+            raise TrackingLost("no frame")
+        return f
+
+
+def test_gate_holds_bad_frames_and_times_out() -> None:
+    clock = SimClock()
+    nan = Measurement(timestamp=0.0, poses={"tool": np.full((4, 4), np.nan)}, received=0.0)
+    good = _frame(0.1, np.eye(4))
+    holds: list[str] = []
+    gate = FrameGate(_Tracker(clock, [nan, nan, good]), clock, ["tool"], 1.0, holds.append)
+    assert gate.next() is good
+    assert holds == ["NaN in the pose of model 'tool'"]  # once per run of bad frames
+    gate = FrameGate(_Tracker(clock, [nan] * 100), clock, ["tool"], 0.2)
+    with pytest.raises(GateTimeout, match="tracking lost for more than 0.2 s"):
+        gate.next()
+
+
+class _Robot:
+    itp_s = ITP
+
+    def __init__(self, clock: SimClock, pending_s: float = 0.0) -> None:
+        self.clock, self.calls, self.until = clock, [], clock.now() + pending_s
+
+    def start_tracking(self) -> None:
+        self.calls.append("start")
+
+    def pending(self) -> Correction:
+        return Correction(0.1 if self.clock.now() < self.until else 0.0, 0, 0, 0, 0, 0)
+
+    def stop_tracking(self, *, force: bool = False) -> None:
+        self.calls.append(f"stop force={force}")
+
+
+def test_tracking_waits_for_pending_offsets_or_discards_them() -> None:
+    clock = SimClock()
+    robot = _Robot(clock, pending_s=0.1)
+    with tracking(robot, clock, 1.0):
+        pass
+    assert robot.calls == ["start", "stop force=False"] and clock.now() >= 0.1
+    robot = _Robot(clock, pending_s=5.0)
+    with pytest.raises(AbortError, match="offsets still pending"), tracking(robot, clock, 0.5):
+        pass
+    assert robot.calls[-1] == "stop force=True"
+    robot = _Robot(clock)
+    with pytest.raises(RuntimeError), tracking(robot, clock, 1.0):
+        raise RuntimeError("boom")
+    assert robot.calls == ["start", "stop force=True"]
+    robot = _Robot(clock, pending_s=5.0)
+    with tracking(robot, clock, 1.0) as session:
+        session.discard()
+    assert robot.calls == ["start", "stop force=True"]
+
+
+# --- metric and controllers -------------------------------------------------------------
+
+
+def test_true_overshoot_is_the_excursion_against_the_initial_sign() -> None:
+    e = np.zeros((4, 6))
+    e[:, 0] = [2.0, 0.5, -0.03, 0.0]  # x crosses zero by 0.03 mm
+    e[:, 1] = [-1.0, -0.2, 0.01, 0.0]  # y by 0.01
+    e[:, 4] = [0.3, -0.02, 0.0, 0.0]  # p by 0.02°
+    mm, deg = overshoot_true(e)
+    assert mm == pytest.approx(0.03) and deg == pytest.approx(0.02)
+    assert overshoot_true(np.zeros((0, 6))) == (None, None)
+
+
+def test_simc_gains_follow_the_rule() -> None:
+    from dpc_controllers.pid import PidConfig, PidController, simc_gains
+
+    robot, tracker = ROBOT_PRESETS["nominal"], TRACKER_PRESETS["nominal"]
+    kp, ki, kd = simc_gains(robot, tracker, 0.345, 0.17)
+    theta = 0.016 + 0.05 + 0.17 + 0.345 / 2 + 0.25 / 10
+    kc, ti = 1 / (2 * theta), 8 * theta
+    assert (kp, ki, kd) == pytest.approx((kc * (1 + 0.033 / ti), kc / ti, kc * 0.033))
+    c = PidController(PidConfig(tuning="simc", response="pessimistic"))
+    slower = c.update(PoseError(1, 0, 0, 0, 0, 0), 0.0).x
+    assert 0 < slower < PidController(PidConfig(tuning="simc")).update(
+        PoseError(1, 0, 0, 0, 0, 0), 0.0
+    ).x
+
+
+def test_predictive_steps_what_is_not_yet_on_its_way() -> None:
+    from dpc_controllers.predictive import PredictiveConfig, PredictiveController
+
+    settled = PredictiveController(PredictiveConfig())
+    step = settled.update(PoseError(2.0, 0.05, 0.001, 0, 0, 0), 0.0)
+    assert step.x == pytest.approx(2.0 - 0.05)  # stands off on the near side
+    assert step.y == pytest.approx(0.05)  # small: lands
+    assert step.z == 0.0  # noise: no step
+    measured = PredictiveController(PredictiveConfig(input="measured", standoff_mm=0.0))
+    assert measured.update(PoseError(1.0, 0, 0, 0, 0, 0), 0.0).x == pytest.approx(1.0)
+    # 40 ms later the arm has barely moved in what the tracker saw: nothing more to send
+    assert abs(measured.update(PoseError(1.0, 0, 0, 0, 0, 0), 0.04).x) < 0.05
+
+
+def test_a_missing_response_file_is_a_config_error_before_anything_moves(tmp_path) -> None:
+    from pathlib import Path
+
+    from dpc.job import Job
+    from dpc.recipe.loader import load_recipe
+    from dpc.report import Progress
+
+    root = Path(__file__).resolve().parents[1]
+    loaded = load_recipe(root / "recipes" / "moving_cube_pose.yaml", ["estimator.response=nope.json"])
+    out = Job(loaded, tmp_path / "out", progress=Progress(enabled=False), plots=False).run()
+    assert out.exit_code == 2
+    assert "nope.json: response file not found" in (out.error or "")
+    assert out.holes == []
