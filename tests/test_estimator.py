@@ -175,7 +175,7 @@ def test_gate_holds_bad_frames_and_times_out() -> None:
     assert gate.next() is good
     assert holds == ["NaN in the pose of model 'tool'"]  # once per run of bad frames
     gate = FrameGate(_Tracker(clock, [nan] * 100), clock, ["tool"], 0.2)
-    with pytest.raises(GateTimeout, match="tracking lost for more than 0.2 s"):
+    with pytest.raises(GateTimeout, match=r"tracking lost for more than 0\.2 s"):
         gate.next()
 
 
@@ -238,9 +238,11 @@ def test_simc_gains_follow_the_rule() -> None:
     assert (kp, ki, kd) == pytest.approx((kc * (1 + 0.033 / ti), kc / ti, kc * 0.033))
     c = PidController(PidConfig(tuning="simc", response="pessimistic"))
     slower = c.update(PoseError(1, 0, 0, 0, 0, 0), 0.0).x
-    assert 0 < slower < PidController(PidConfig(tuning="simc")).update(
-        PoseError(1, 0, 0, 0, 0, 0), 0.0
-    ).x
+    assert (
+        0
+        < slower
+        < PidController(PidConfig(tuning="simc")).update(PoseError(1, 0, 0, 0, 0, 0), 0.0).x
+    )
 
 
 def test_predictive_steps_what_is_not_yet_on_its_way() -> None:
@@ -265,7 +267,9 @@ def test_a_missing_response_file_is_a_config_error_before_anything_moves(tmp_pat
     from dpc.report import Progress
 
     root = Path(__file__).resolve().parents[1]
-    loaded = load_recipe(root / "recipes" / "moving_cube_pose.yaml", ["estimator.response=nope.json"])
+    loaded = load_recipe(
+        root / "recipes" / "moving_cube_pose.yaml", ["estimator.response=nope.json"]
+    )
     out = Job(loaded, tmp_path / "out", progress=Progress(enabled=False), plots=False).run()
     assert out.exit_code == 2
     assert "nope.json: response file not found" in (out.error or "")
