@@ -78,9 +78,6 @@ class Estimate:
     in_transit: np.ndarray | None = None
     worth_correcting: bool = True
     """False when the settled error is not significantly outside the goal: wait for frames."""
-    aim: np.ndarray | None = None
-    """What the controller is asked to correct (None: ``settled``): the settled error held
-    short, per axis, by the ringing the arm still has, so that it lands on the near side."""
 
 
 @functools.cache
@@ -354,13 +351,7 @@ class KalmanEstimator:
         ringing = (ring_amp * self.mask > sp.arrived_fraction * tol) & (
             ring_amp > 2.0 * self.ringing_sigma()
         )
-        # aim short by the ringing still there (and its uncertainty): the arm lands on
-        # the near side and rings there; the rest is trimmed as the ringing decays
-        hold = np.minimum(np.abs(settled), ring_amp + 2.0 * self.ringing_sigma())
-        aim = settled - np.sign(settled) * hold
-        significant_aim = significant & (np.abs(aim) > sp.step_sigmas * sig_s)
-        active_damping = sp.shaping == "cancel" and bool(np.any(ringing))
-        worth = bool(np.any(significant_aim) or active_damping) and not (
+        worth = bool(np.any(significant) or np.any(ringing)) and not (
             pred.queue_ticks() > 0 or float(np.max(np.abs(pred.sent - executed))) > 0
         )
         if self.tool_mean is None and self.tool_n:
@@ -378,7 +369,6 @@ class KalmanEstimator:
             sigma_error=sig_e,
             in_transit=transit_now,
             worth_correcting=worth,
-            aim=settled if active_damping else aim,
         )
 
 
