@@ -40,7 +40,6 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-from scipy.linalg import expm
 
 from dpc.filters import make_window
 from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance, WaitSpec
@@ -374,6 +373,8 @@ class KalmanEstimator:
 
 @functools.lru_cache(maxsize=256)
 def _free_mode(w: float, z: float, dt: float) -> np.ndarray:
+    from scipy.linalg import expm  # lazily: `dpc --help` must not load scipy
+
     return expm(np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]]) * dt)
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from dpc.response import RobotResponse
 
@@ -85,6 +84,8 @@ class ArmPredictor:
         n = A.shape[0]
         M = np.zeros((n + 1, n + 1))
         M[:n, :n], M[:n, n] = A * T, B * T
+        from scipy.linalg import expm  # lazily: `dpc --help` must not load scipy
+
         E = expm(M)
         self._phi, self._gamma = E[:n, :n], E[:n, n]
         self._dead = float(response.dead_time_s)

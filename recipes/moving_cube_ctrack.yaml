@@ -23,7 +23,6 @@ devices:
       reference: ref                # dynamic referencing: poses relative to the reference model
       models: [tool, cube, ref]
       emulator:
-        dynamics: nominal           # 50 ms pipeline latency, AR(1) noise
         reference: {name: ref, pose: [1000, 300, -400, 0, 0, 0]}
         sensor_motion:
           drift_mm_s: [0.02, -0.01, 0.0]   # the tripod creeps; referencing removes it
@@ -34,7 +33,6 @@ devices:
   robot:
     plugin: sim
     config:
-      dynamics: nominal  # dead time, servo lag, 10 Hz mode, backlash
       jog_s: 2.0         # a quick operator (the job runs in real time); a much shorter jog
                          # lets a frame exposed in its last instants into the teaching mean
       settle_s: 0.1

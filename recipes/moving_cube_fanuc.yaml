@@ -24,7 +24,6 @@ devices:
         step_between_holes_mm: 3.0
         step_between_holes_deg: 0.4
         drift_mm_s: [0.01, -0.01, 0.0]
-      dynamics: nominal
   robot:
     plugin: fanuc_dpm
     config:
@@ -32,7 +31,6 @@ devices:
       max_offset_deg: 2.0
       track_backoff_mm: 1.0       # the tracking routine's approach move (a zero-distance one raises DPMO-005)
       emulator:
-        dynamics: nominal         # the simulated arm behind the emulator
         max_offset_mm: 10.0       # the controller-side limits (the KAREL server's)
         max_offset_deg: 2.5
         robot:

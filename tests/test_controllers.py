@@ -518,9 +518,9 @@ def test_every_field_is_described_and_strict(config):
 # -- registration ------------------------------------------------------------------------------
 
 
-def test_hook_registers_the_four_controllers():
+def test_hook_registers_the_five_controllers():
     records = dpc_controllers()
-    assert [r.name for r in records] == ["pid", "direct", "deadbeat", "learned"]
+    assert [r.name for r in records] == ["pid", "direct", "deadbeat", "predictive", "learned"]
     context = DeviceContext(clock=SimClock())
     for record in records:
         assert isinstance(record, ControllerType) and record.description

@@ -268,7 +268,12 @@ def test_tracking_lost_during_a_hole_aborts_and_keeps_the_log(tmp_path: Path) ->
     assert h1_rows and h1_rows[-1]["state"] == "converged"
     assert run.log[: len(h1_rows)] == h1_rows  # H1's rows come first, all of them
     h2_rows = run.rows("H2")
-    assert [r["state"] for r in h2_rows] == ["correct", "hold", "aborted"]
+    # (the kalman loop logs the frames still in flight as "measure" estimates)
+    assert [r["state"] for r in h2_rows if r["state"] != "measure"] == [
+        "correct",
+        "hold",
+        "aborted",
+    ]
     assert float(h2_rows[-1]["t_s"]) - float(h2_rows[0]["t_s"]) == pytest.approx(1.0, abs=0.1)
 
 
@@ -306,8 +311,13 @@ def test_nan_frames_hold_the_loop_and_never_reach_the_robot(tmp_path: Path) -> N
     assert sum(r["state"] == "hold" for r in run.log) > 0, "the NaN frames were never held"
     logged = [r for r in run.log if _sent(r)]
     assert logged and all(_finite(r, "corr_") for r in logged)
-    assert len(sent) == len(logged)
     assert all(np.all(np.isfinite(c)) for c in sent)
+    # every correction logged reached the robot, and nothing else did (the kalman loop
+    # streams each one in per-ITP pieces: compare the totals)
+    cols = [k for k in logged[0] if k.startswith("corr_")]  # x, y, z, w, p, r (with units)
+    assert len(cols) == 6
+    total_logged = np.sum([[float(r[c]) for c in cols] for r in logged], axis=0)
+    np.testing.assert_allclose(np.sum(sent, axis=0), total_logged, atol=1e-6)
 
 
 @pytest.mark.slow

@@ -198,7 +198,9 @@ def _run(tmp_path: Path, name: str, *sets: str, file: Path | None = None):
 
 
 def test_second_round_starts_from_the_learned_pose(tmp_path: Path) -> None:
-    run = _run(tmp_path, "two")
+    # on the ideal arm: on the nominal one the first estimate also sees the ringing the
+    # gross move to the start leaves (±0.2 mm), which is the dynamics', not the pose's
+    run = _run(tmp_path, "two", "devices.robot.config.dynamics=ideal")
     r1, r2 = run.report["rounds"]
     h1, h2 = r1["holes"][0], r2["holes"][0]
     assert h1["status"] == h2["status"] == "inserted"
