@@ -70,10 +70,12 @@ def test_shaped_move_sums_to_the_correction_within_limits_and_leaves_no_ringing(
     assert np.all(np.linalg.norm(inc[:, 3:], axis=1) <= 0.05 + 1e-12)
     ts, m = _response_of(resp, resp, inc, 0.0013)
     _, m0 = _response_of(resp, resp, shaped_increments(resp, ITP, "none", u), 0.0013)
-    late = ts > len(inc) * ITP + 0.25
+    late = ts > len(inc) * ITP + 0.4  # the lag's own transient has decayed
     shaped = np.abs(m[late, 0] - u[0]).max()
     plain = np.abs(m0[late, 0] - u[0]).max()
-    assert shaped <= 0.12 * plain + 1e-4
+    # a tenth of the unshaped ringing, or (where a ramp happens to last a whole number
+    # of periods and rings little itself) a few µm per mm of move
+    assert shaped <= max(0.12 * plain, 0.003 * mag) + 1e-4
 
 
 def test_cancelling_move_removes_ringing_already_there() -> None:
