@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from dpc.manager import PluginManager
 
 
-def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
+def _parser(with_plugins: bool = True, run_options: bool = False) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dpc",
         description="Dynamic pose correction of industrial robots: run YAML recipes on real or simulated cells.",
@@ -56,6 +56,10 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no progress display")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
+    if run_options:  # plugins' options of `dpc run`; _cmd_run warns of their problems
+        from dpc.manager import get_manager
+
+        get_manager().call_each("dpc_run_options", parser=run)
 
     val = sub.add_parser("validate", help="check a recipe without running it")
     val.add_argument("recipe", type=Path)
@@ -150,7 +154,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in argv if not a.startswith("-")), None)
     # built-in commands (and bare --help) answer without importing any plugin
-    parser = _parser(with_plugins=first is not None and first not in _COMMANDS)
+    parser = _parser(
+        with_plugins=first is not None and first not in _COMMANDS, run_options=first == "run"
+    )
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
@@ -185,7 +191,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     progress = Progress(enabled=None if not args.quiet else False)
     seed = args.seed if args.seed is not None else loaded.recipe.seed
     print(f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}", file=sys.stderr)
-    job = Job(loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots)
+    job = Job(
+        loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots, options=vars(args)
+    )
     try:
         outcome = job.run()
     except DpcError:

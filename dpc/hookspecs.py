@@ -15,7 +15,11 @@ from typing import TYPE_CHECKING, Any
 import pluggy
 
 if TYPE_CHECKING:
+    import argparse
+
+    from dpc.job import Job, JobOutcome
     from dpc.plugin import ControllerType, RegistrarType, RobotType, TrackerType
+    from dpc.report import HoleResult
 
 hookspec = pluggy.HookspecMarker("dpc")
 
@@ -51,15 +55,32 @@ PHASES: tuple[Phase, ...] = (
         "`dpc.errors.AbortError`). The error names the plugin and its distribution; a "
         "`DpcError` keeps its type and exit code, any other exception becomes "
         "`dpc.errors.PluginHookError` (exit 1).",
-        ("dpc_before_step", "dpc_after_step", "dpc_on_step_error", "dpc_on_cycle"),
+        (
+            "dpc_job_started",
+            "dpc_before_step",
+            "dpc_after_step",
+            "dpc_on_step_error",
+            "dpc_on_cycle",
+            "dpc_hole_done",
+        ),
+    ),
+    Phase(
+        "End-of-job hook",
+        "Called once by the job runner after the report is finished (whatever the "
+        "outcome), for every plugin that implements it: flush what the plugin recorded, "
+        "stop what it serves.",
+        "`dpc` warns on stderr, naming the plugin; the job's outcome, exit code and report "
+        "stand, and the other plugins' implementations still run.",
+        ("dpc_job_finished",),
     ),
     Phase(
         "Command-line hooks",
-        "Called when `dpc` builds its parser for a command that is not built in "
-        "(and by `dpc plugins`), once per implementing plugin.",
-        "Only that plugin's commands are missing: `dpc` warns, naming the plugin, and "
-        "the other plugins' commands work; `dpc plugins` lists the problem (exit 2).",
-        ("dpc_cli_commands",),
+        "Called when `dpc` builds its parser, once per implementing plugin: "
+        "`dpc_cli_commands` for a command that is not built in (and by `dpc plugins`), "
+        "`dpc_run_options` for `dpc run`.",
+        "Only that plugin's commands (or options) are missing: `dpc` warns, naming the "
+        "plugin, and the other plugins' commands work; `dpc plugins` lists the problem (exit 2).",
+        ("dpc_cli_commands", "dpc_run_options"),
     ),
 )
 """When each hook is called; every hook below is in exactly one phase."""
@@ -111,6 +132,17 @@ def dpc_registrars() -> list[RegistrarType]:
 
 
 @hookspec
+def dpc_job_started(job: Job) -> None:
+    """Called once when a job starts: its report folder exists (``job.out_dir``,
+    ``job.report``), no device is open yet and no step has run.
+
+    :param job: the :class:`dpc.job.Job`: ``job.recipe`` (validated), ``job.loaded``
+        (path, part, device configs), ``job.seed``, ``job.options`` (the values of the
+        ``dpc run`` options plugins added with :func:`dpc_run_options`, by ``dest``).
+    """
+
+
+@hookspec
 def dpc_before_step(step: Any, index: int, job: Any) -> None:
     """Called before recipe step ``index`` (0-based) runs.
 
@@ -144,6 +176,30 @@ def dpc_on_cycle(cycle: Any, job: Any) -> None:
     """
 
 
+@hookspec
+def dpc_hole_done(job: Job, result: HoleResult) -> None:
+    """Called when one hole (or servo run) of one round has ended and is in the report.
+
+    :param result: its :class:`dpc.report.HoleResult` (status, reason, times, final
+        measured and true errors in mm/deg, overshoot, learned start).
+    """
+
+
+# ---------------------------------------------------------------------------
+# End-of-job hook: called once after the report is finished.
+# ---------------------------------------------------------------------------
+
+
+@hookspec
+def dpc_job_finished(job: Job, outcome: JobOutcome) -> None:
+    """Called once when a job has ended and its report is written, whatever the outcome
+    (also after an internal error). Exceptions are warnings: the outcome stands.
+
+    :param outcome: the :class:`dpc.job.JobOutcome` (status, error, exit code, report
+        and plot paths, hole results).
+    """
+
+
 # ---------------------------------------------------------------------------
 # Command-line hooks: called when the ``dpc`` command builds its parser, plugin by
 # plugin (one that raises costs only that plugin its commands).
@@ -159,4 +215,14 @@ def dpc_cli_commands(subparsers: Any) -> None:
         ``p.set_defaults(handler=func)``, where ``func(args) -> int`` returns the exit
         code. Import heavy libraries inside ``func``, not at module level, so that
         ``dpc --help`` stays fast.
+    """
+
+
+@hookspec
+def dpc_run_options(parser: argparse.ArgumentParser) -> None:
+    """Add options to ``dpc run`` (e.g. ``parser.add_argument("--live", ...)``). Their
+    parsed values reach the lifecycle hooks as ``job.options[dest]``; a job started
+    without the command line has none of them (use ``job.options.get``).
+
+    :param parser: the ``argparse`` parser of ``dpc run``.
     """

@@ -9,7 +9,9 @@ job; what was logged stays logged and ``report.json`` says why.
 from __future__ import annotations
 
 import math
+import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -91,8 +93,11 @@ class Job:
         manager: PluginManager | None = None,
         progress: Progress | None = None,
         plots: bool = True,
+        options: Mapping[str, Any] | None = None,
     ) -> None:
         self.loaded = loaded
+        self.options: dict[str, Any] = dict(options or {})
+        """Values of the ``dpc run`` options plugins added (hook ``dpc_run_options``)."""
         self.plots = plots
         self.recipe = loaded.recipe
         self.part: PartSpec = loaded.part
@@ -186,6 +191,7 @@ class Job:
         )
         status, error, exit_code = "completed", None, 0
         try:
+            self.manager.call_hook("dpc_job_started", job=self)
             self._build_devices()
             for round_ in range(1, self.recipe.rounds + 1):
                 self.round = round_
@@ -203,6 +209,7 @@ class Job:
         except Exception as exc:
             status, error, exit_code = "failed", f"internal error: {type(exc).__name__}: {exc}", 1
             self._finish(status, error, wall0)
+            self._job_finished(JobOutcome(status, error, self.out_dir, {}, list(self.results), 1))
             raise
         finally:
             self._close_devices()
@@ -211,7 +218,14 @@ class Job:
         ):
             status, exit_code = "completed_with_failures", 6
         paths = self._finish(status, error, wall0)
-        return JobOutcome(status, error, self.out_dir, paths, list(self.results), exit_code)
+        outcome = JobOutcome(status, error, self.out_dir, paths, list(self.results), exit_code)
+        self._job_finished(outcome)
+        return outcome
+
+    def _job_finished(self, outcome: JobOutcome) -> None:
+        """Hook ``dpc_job_finished``, plugin by plugin: one that raises is a warning."""
+        for problem in self.manager.call_each("dpc_job_finished", job=self, outcome=outcome):
+            print(f"dpc: warning: {problem}", file=sys.stderr)
 
     def _finish(self, status: str, error: str | None, wall0: float) -> dict[str, Path]:
         assert self.report is not None
@@ -805,6 +819,7 @@ class Job:
         assert self.report is not None
         self.report.add_hole(result)
         self.progress.hole_done(result)
+        self.manager.call_hook("dpc_hole_done", job=self, result=result)
 
     def _standoff(self, hole_id: str) -> float:
         for step in self.recipe.steps:

@@ -2,10 +2,17 @@
 # Install what dpc needs on a fresh Debian machine, once: the Debian libraries
 # open3d loads (libusb-1.0-0, libgomp1), a virtualenv in .venv, and dpc with its
 # test extras (editable). Later calls only check and return quickly.
+# DPC_TEST_PACKAGES=1 (scripts/test.sh sets it) also installs what the tests drive:
+# chromium + chromium-driver (the live view's browser test) and postgresql (the
+# history on a real PostgreSQL server).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 DEBIAN_PACKAGES=(libusb-1.0-0 libgomp1)
+TEST_DEBIAN_PACKAGES=(chromium chromium-driver postgresql)
+if [ "${DPC_TEST_PACKAGES:-0}" = 1 ]; then
+  DEBIAN_PACKAGES+=("${TEST_DEBIAN_PACKAGES[@]}")
+fi
 PYTHON=${PYTHON:-python3}
 
 missing=()
