@@ -59,6 +59,9 @@ def pytest_configure(config: pytest.Config) -> None:
     global _snapshot
     _snapshot = Path(tempfile.mkdtemp(prefix="dpc-test-recipes-"))
     shutil.copytree(RECIPES, _snapshot / "recipes")
+    # every job records its history (plugin dpc_history): into this session's file,
+    # never the user's (tests that look at the history set their own)
+    os.environ["DPC_HISTORY"] = str(_snapshot / "history.sqlite")
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

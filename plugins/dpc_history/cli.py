@@ -14,6 +14,12 @@ from dpc.errors import DpcError
 from dpc.records import AXES
 
 
+class HistoryInput(DpcError):
+    """Bad input to a ``dpc history`` command (exit 2)."""
+
+    exit_code = 2
+
+
 def add_commands(subparsers: Any) -> None:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument(
@@ -104,7 +110,7 @@ def _dates(args: argparse.Namespace) -> tuple[Any, Any]:
     try:
         return parse_date(args.since, "--since"), parse_date(args.until, "--until")
     except ValueError as exc:
-        raise DpcError(str(exc), hint="e.g. --since 2026-12-01") from None
+        raise HistoryInput(str(exc), hint="e.g. --since 2026-12-01") from None
 
 
 def _print_json(data: Any) -> None:
@@ -242,7 +248,7 @@ def _export(args: argparse.Namespace) -> int:
         with open(args.out, "w", newline="", encoding="utf-8") as f:
             _write_csv(rows, EXPORT_COLUMNS, f)
     except OSError as exc:
-        raise DpcError(
+        raise HistoryInput(
             f"--out {args.out}: {exc.strerror or exc}", hint="choose a writable file"
         ) from None
     print(f"wrote {len(rows)} hole results to {args.out}")
@@ -252,15 +258,16 @@ def _export(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace) -> int:
     from .entries import JOURNAL, read_journal
 
-    store = _store(args, create=True)
-    total = {"runs": 0, "holes": 0, "folders": 0}
-    for d in args.dirs:
-        journal = d / JOURNAL if d.is_dir() else d
+    journals = [d / JOURNAL if d.is_dir() else d for d in args.dirs]
+    for d, journal in zip(args.dirs, journals, strict=True):
         if not journal.is_file():
-            raise DpcError(
+            raise HistoryInput(
                 f"{d}: no {JOURNAL} in it",
                 hint="give the folder of a run (`dpc run` writes its journal there)",
             )
+    store = _store(args, create=True)
+    total = {"runs": 0, "holes": 0, "folders": 0}
+    for journal in journals:
         try:
             counts = store.apply_all(read_journal(journal))
         except DpcError:
@@ -287,7 +294,7 @@ def _plot(args: argparse.Namespace) -> int:
 
     data = series(_store(args), args.recipe, args.hole, args.truth)
     if not data["points"]:
-        raise DpcError(
+        raise HistoryInput(
             f"no results of hole {args.hole!r} of recipe {args.recipe!r} in the history",
             hint="`dpc history holes` lists the recorded holes",
         )
