@@ -143,7 +143,7 @@ def test_two_processes_write_at_once_nothing_lost_or_duplicated(tmp_path: Path) 
         for i in range(2)
     ]
     for p in procs:
-        out, err = p.communicate(timeout=120)
+        _, err = p.communicate(timeout=120)
         assert p.returncode == 0, err
     con = sqlite3.connect(db)
     assert con.execute("select count(*), count(distinct uuid) from dpc_runs").fetchone() == (
@@ -223,7 +223,7 @@ def _free_port() -> int:
 def test_database_server_down_run_goes_on(tmp_path: Path, capsys) -> None:
     url = f"postgresql://dpc:secret@127.0.0.1:{_free_port()}/dpc"
     out = tmp_path / "r"
-    code = main(["run", str(recipe("moving_cube_pose")), *sum((["--set", s] for s in ONE_HOLE), []),
+    code = main(["run", str(recipe("moving_cube_pose")), *[a for s in ONE_HOLE for a in ("--set", s)],
                  "--no-plots", "--quiet", "--out", str(out), "--history", url])  # fmt: skip
     assert code == 0
     err = capsys.readouterr().err

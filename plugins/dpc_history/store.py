@@ -179,15 +179,16 @@ class HistoryStore:
         if kind == "run":
             row = _run_row(op["run"])
             stmt = self._insert(runs).values(**row).on_conflict_do_nothing(index_elements=["uuid"])
-            return conn.execute(stmt).rowcount
+            return len(conn.execute(stmt.returning(runs.c.id)).all())
         if kind == "hole":
             row = _hole_row(op["run_uuid"], op["hole"])
             stmt = (
                 self._insert(holes)
                 .values(**row)
                 .on_conflict_do_nothing(index_elements=["run_uuid", "seq"])
+                .returning(holes.c.id)
             )
-            return conn.execute(stmt).rowcount
+            return len(conn.execute(stmt).all())  # rowcount is not portable here
         if kind == "end":
             end = op["end"]
             values = {k: end.get(k) for k in _END_KEYS}
