@@ -60,7 +60,15 @@ class LiveHub:
         self.job: dict[str, Any] = {"status": "waiting"}
         self.holes: dict[str, dict[str, Any]] = {}
         self.cycles: deque[dict[str, Any]] = deque(maxlen=keep_cycles)
-        self.tracker: dict[str, Any] = {"rate_hz": None, "cycle_hz": None, "samples": None}
+        self.tracker: dict[str, Any] = {
+            "rate_hz": None,
+            "frame_hz": None,
+            "cycle_hz": None,
+            "samples": None,
+            "visible": [],
+            "stale": False,
+        }
+        self._last_frame: float | None = None
         self.corrections = {"count": 0, "last": None}
         self._last_clock: float | None = None
 
@@ -160,6 +168,22 @@ class LiveHub:
                 event["new_hole"] = True
             self.cycles.append(event)
         self._publish(event)
+
+    def frame(self, frame: Any) -> None:
+        """One tracker frame (:class:`dpc.records.Measurement`): its models seen and the
+        measured frame rate; cheap, never blocks (called from the loop's thread)."""
+        wall = time.time()
+        visible = sorted(frame.poses)
+        with self._lock:
+            t = frame.timestamp
+            if self._last_frame is not None and t > self._last_frame:
+                hz = 1.0 / (t - self._last_frame)
+                old = self.tracker["frame_hz"]
+                self.tracker["frame_hz"] = hz if old is None else 0.9 * old + 0.1 * hz
+            self._last_frame = t
+            self.tracker.update(visible=visible, stale=bool(frame.stale), last_wall=wall)
+            tracker = dict(self.tracker)
+        self._publish({"type": "frame", "tracker": tracker, "wall": wall})
 
     def hole_done(self, result: Any) -> None:
         key = f"{result.round}:{result.id}"

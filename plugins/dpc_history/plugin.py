@@ -54,6 +54,13 @@ def dpc_job_started(job: Any) -> None:
 
 
 @hookimpl
+def dpc_before_step(step: Any, index: int, job: Any) -> None:
+    session = _sessions.get(job)
+    if session is not None and session.hub is not None:
+        session.watch_tracker()  # the devices exist now
+
+
+@hookimpl
 def dpc_on_cycle(cycle: Any, job: Any) -> None:
     session = _sessions.get(job)
     if session is not None and session.hub is not None:

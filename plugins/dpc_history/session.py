@@ -85,6 +85,29 @@ class Session:
         while self._pending:
             self.job.report.warn(self._pending.pop(0))
 
+    def watch_tracker(self) -> None:
+        """With a live view: pass every frame the job reads to the hub (the tracker's
+        visibility and rate, at its own rate) by wrapping the tracker's ``read``."""
+        tracker = self.job.tracker
+        if self.hub is None or tracker is None or getattr(tracker, "_dpc_live", False):
+            return
+        read, hub = tracker.read, self.hub
+
+        def live_read(timeout_s: float) -> Any:
+            frame = read(timeout_s)
+            try:
+                hub.frame(frame)
+            except Exception:  # the view must never cost the job a frame
+                pass
+            return frame
+
+        try:
+            tracker.read = live_read
+            tracker._dpc_live = True
+            self.hub.tracker["rate_hz"] = getattr(tracker, "rate_hz", None)
+        except AttributeError:  # a tracker with slots: the view shows cycles only
+            pass
+
     def cycle(self, rec: Any) -> None:
         if self.hub is None:
             return

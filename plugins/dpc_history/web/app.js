@@ -45,7 +45,7 @@ function plot(canvas, series, tol, unit, xlabel) {
   g.fillStyle = "#6b7385"; g.font = "11px system-ui, sans-serif";
   for (const v of [y0 + pad, 0, y1 - pad]) { g.fillText(v.toFixed(3), 4, Y(v) + 4); }
   g.fillText(x0.toFixed(1), L, h - 8); g.fillText(x1.toFixed(1) + " " + xlabel, w - R - 60, h - 8);
-  g.fillText(unit, 4, T + 10);
+  g.fillText(unit, w - R + 8, h - B);
   series.forEach((s, k) => {
     g.strokeStyle = s.color; g.fillStyle = s.color; g.lineWidth = 1.5; g.beginPath();
     let on = false;
@@ -54,7 +54,7 @@ function plot(canvas, series, tol, unit, xlabel) {
       if (y === null || !isFinite(y)) { on = false; continue; }
       if (on) g.lineTo(X(s.xs[i]), Y(y)); else g.moveTo(X(s.xs[i]), Y(y));
       on = true;
-      if (s.dots) g.fillRect(X(s.xs[i]) - 1.5, Y(y) - 1.5, 3, 3);
+      g.fillRect(X(s.xs[i]) - 2, Y(y) - 2, 4, 4);
     }
     g.stroke();
     g.fillText(s.name, w - R + 8, T + 14 + 14 * k);
@@ -63,7 +63,7 @@ function plot(canvas, series, tol, unit, xlabel) {
 
 // ---- live ------------------------------------------------------------------------------------
 const live = { job: {}, holes: new Map(), cycles: [], tracker: {}, dirty: false, drawnWall: null,
-  lags: [], lastEvent: null };
+  lags: [], lastEvent: null, newest: null };
 window.dpcLive = live;
 
 function lagStats() {
@@ -96,7 +96,7 @@ function renderHoles() {
 function renderTracker(t, corrections) {
   if (!t) return;
   $("trk-rate").textContent = t.rate_hz ? `${num(t.rate_hz, 1)} Hz` : "—";
-  $("trk-cycle").textContent = t.cycle_hz ? `${num(t.cycle_hz, 1)} Hz` : "—";
+  $("trk-cycle").textContent = (t.frame_hz ? `frames ${num(t.frame_hz, 1)} Hz` : "") + (t.cycle_hz ? ` · corrections ${num(t.cycle_hz, 1)} Hz` : "") || "—";
   $("trk-samples").textContent = t.samples ?? "—";
   if (corrections !== undefined) $("corr-count").textContent = corrections;
 }
@@ -104,7 +104,8 @@ function renderVisibility() {
   const t = live.tracker;
   const age = t.last_wall ? Date.now() / 1000 - t.last_wall : null;
   const running = live.job.status === "running";
-  $("trk-visible").textContent = age === null ? "—" : (running && age > 1.0 ? `no correction data for ${age.toFixed(1)} s` : "tool and part seen");
+  const seen = (t.visible || []).join(", ");
+  $("trk-visible").textContent = age === null ? "—" : (running && age > 1.0 ? `no frame for ${age.toFixed(1)} s` : (t.stale ? "stale frame; " : "") + (seen ? "sees " + seen : "nothing visible"));
 }
 function renderCorrection(c) {
   const body = $("corr-last"); body.replaceChildren();
@@ -123,14 +124,14 @@ function draw() {
   $("plot-hole").textContent = last ? `${last.hole} (round ${last.round})` : "—";
   $("plot-state").textContent = last ? `${last.state}, cycle ${last.cycle}, t ${num(last.t, 2)} s` : "";
   document.body.dataset.cycles = String(cs.length);
-  if (last) {
-    live.drawnWall = last.wall;
-    const lag = Date.now() - last.wall * 1000;
-    if (live.lastEvent !== last) { live.lags.push(lag); if (live.lags.length > 5000) live.lags.shift(); live.lastEvent = last; }
-    const s = lagStats();
-    if (s) $("lag").textContent = `${s.p50.toFixed(0)} ms median, ${s.p95.toFixed(0)} ms p95 over ${s.n} updates`;
-  }
   renderVisibility();
+  const ev = live.newest;  // display lag: from the server's publishing to this drawing
+  if (ev && live.lastEvent !== ev) {
+    live.lags.push(Date.now() - ev.wall * 1000); if (live.lags.length > 5000) live.lags.shift();
+    live.lastEvent = ev;
+    const s = lagStats();
+    if (s) $("lag").textContent = `${s.p50.toFixed(0)} ms median, ${s.p95.toFixed(0)} ms p95, ${s.max.toFixed(0)} ms max over ${s.n} updates`;
+  }
 }
 function schedule() { if (!live.dirty) { live.dirty = true; requestAnimationFrame(draw); } }
 
@@ -160,8 +161,10 @@ function startLive() {
     else if (!h) { live.holes.set(c.key, { key: c.key, round: c.round, id: c.hole, status: "correcting" }); renderHoles(); }
     renderTracker(c.tracker, c.corrections);
     if (c.corr) renderCorrection(c.corr);
+    live.newest = c;
     schedule();
   });
+  es.addEventListener("frame", (e) => { const f = JSON.parse(e.data); live.tracker = f.tracker; renderTracker(f.tracker); live.newest = f; schedule(); });
   es.addEventListener("hole", (e) => { const d = JSON.parse(e.data); live.holes.set(d.hole.key, d.hole); live.job.done = d.done; renderHoles(); renderJob(); });
   es.addEventListener("end", (e) => { const d = JSON.parse(e.data); live.job = d.job; renderJob(); es.close(); $("conn").textContent = "job ended: live view closed"; });
 }
