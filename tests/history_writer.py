@@ -4,6 +4,7 @@ two at once: ``python history_writer.py TARGET FOLDER N``."""
 
 from __future__ import annotations
 
+import random
 import sys
 import uuid
 from datetime import UTC, datetime
@@ -24,7 +25,7 @@ def ops(run_uuid: str, k: int, holes: int = 4) -> list[dict]:
         }
     ]  # fmt: skip
     for seq in range(holes):
-        err = {a: 0.001 * (seq + 1) for a in AXES}
+        err = {a: round(random.gauss(0.002 * seq, 0.01), 6) for a in AXES}
         out.append(
             {
                 "op": "hole",

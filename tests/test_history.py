@@ -37,7 +37,7 @@ def cli_json(capsys, *argv: str):
 # --- statistics ------------------------------------------------------------------------------
 
 
-def test_cp_cpk_against_a_hand_computation() -> None:
+def test_cp_cpk_against_a_hand_computation(tmp_path: Path) -> None:
     from dpc_history.spc import capability, hole_stats
 
     x = np.array([0.01, 0.02, 0.03, 0.00, -0.01])
@@ -61,6 +61,23 @@ def test_cp_cpk_against_a_hand_computation() -> None:
     assert s["failure_rate"] == pytest.approx(1 / 6)
     assert s["axes"]["x"]["cpk"] == pytest.approx(0.843274, rel=1e-5)  # the failed one left out
     assert s["axes"]["w"]["cp"] == pytest.approx(0.2 / (6 * sigma))  # orientation: ±0.1°
+    # the database's one-scan aggregation gives the same figures
+    from dpc_history.spc import summary_stats
+    from dpc_history.store import HistoryStore
+
+    store = HistoryStore(str(tmp_path / "spc.sqlite"))
+    ops = [{"op": "run", "run": {"uuid": f"u{i}", "recipe": "r", "started_at": f"2026-01-0{i + 1}",
+            "tol_mm": 0.05, "tol_deg": 0.1}} for i in range(6)]  # fmt: skip
+    for i, row in enumerate(rows):
+        errors = {a: row[f"err_{a}"] for a in AXES}
+        ops.append({"op": "hole", "run_uuid": f"u{i}", "hole": {"seq": 0, "round": 1, "id": "H1",
+                    "status": row["status"], "final_error_measured": errors}})  # fmt: skip
+    store.apply_all(ops)
+    (db,) = summary_stats(store.hole_summary())
+    for a in AXES:
+        for k in ("n", "mean", "sigma", "cp", "cpk"):
+            assert db["axes"][a][k] == pytest.approx(s["axes"][a][k], rel=1e-9), (a, k)
+    assert (db["count"], db["inserted"], db["failure_rate"]) == (6, 5, pytest.approx(1 / 6))
 
 
 # --- real runs recorded --------------------------------------------------------------------------

@@ -61,7 +61,13 @@ def test_two_processes_write_to_postgresql(pg, tmp_path: Path) -> None:
     n = 10
     procs = [
         subprocess.Popen(
-            [sys.executable, str(HERE / "history_writer.py"), pg.url(), str(tmp_path / f"p{i}"), str(n)],
+            [
+                sys.executable,
+                str(HERE / "history_writer.py"),
+                pg.url(),
+                str(tmp_path / f"p{i}"),
+                str(n),
+            ],
             stderr=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -71,7 +77,9 @@ def test_two_processes_write_to_postgresql(pg, tmp_path: Path) -> None:
     for p in procs:
         _, err = p.communicate(timeout=120)
         assert p.returncode == 0, err
-    runs = _count(pg.url(), "select count(*), count(distinct uuid) from dpc_runs where recipe = 'two_writers'")
+    runs = _count(
+        pg.url(), "select count(*), count(distinct uuid) from dpc_runs where recipe = 'two_writers'"
+    )
     assert runs == (2 * n, 2 * n)
     holes = _count(pg.url(), "select count(*) from dpc_holes where run_uuid in "
                    "(select uuid from dpc_runs where recipe = 'two_writers')")[0]  # fmt: skip

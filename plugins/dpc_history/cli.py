@@ -182,10 +182,11 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _holes(args: argparse.Namespace) -> int:
-    from .spc import hole_stats
+    from .spc import summary_stats
 
     since, until = _dates(args)
-    stats = hole_stats(_store(args).hole_rows(args.recipe, args.hole, since, until), args.truth)
+    summary = _store(args).hole_summary(args.recipe, args.hole, since, until, args.truth)
+    stats = summary_stats(summary, args.truth)
     if args.json:
         _print_json(stats)
     elif args.csv:

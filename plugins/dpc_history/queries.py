@@ -7,7 +7,7 @@ from typing import Any
 
 from dpc.records import AXES
 
-from .spc import hole_stats
+from .spc import summary_stats
 from .store import HistoryStore
 
 
@@ -65,7 +65,7 @@ def answer(store: HistoryStore, path: str, query: dict[str, str]) -> Any:
     if path == "/api/run":
         return store.get_run(query["id"])
     if path == "/api/holes":
-        return hole_stats(store.hole_rows(recipe=recipe, since=since, until=until), truth)
+        return summary_stats(store.hole_summary(recipe, None, since, until, truth), truth)
     if path == "/api/series":
         return series(store, recipe, query["hole"], truth)
     return None

@@ -57,6 +57,7 @@ class Recorder:
         self._db_failed = False
         self._behind = False  # some operation is only in the journal
         self._said: set[str] = set()
+        self._done = threading.Event()  # everything written (the engine may still close)
         self._thread = threading.Thread(target=self._work, name="dpc-history", daemon=True)
         self._thread.start()
 
@@ -70,14 +71,14 @@ class Recorder:
             self._append(op)
 
     def close(self, timeout_s: float = 15.0) -> bool:
-        """Write what is queued (then the journal, if the database missed some of it)
-        and stop the thread; True when everything reached the database."""
+        """Write what is queued (then the journal, if the database missed some of it);
+        True when everything reached the database. The thread closes the database
+        after this returns."""
         try:
             self._queue.put(_STOP, timeout=timeout_s)
         except queue.Full:
             pass
-        self._thread.join(timeout_s)
-        if self._thread.is_alive():
+        if not self._done.wait(timeout_s):
             self._problem(
                 "slow",
                 f"history: still writing to {self._where()} after {timeout_s:g} s; the run's "
@@ -138,22 +139,33 @@ class Recorder:
         return self._store
 
     def _work(self) -> None:
-        while True:
-            op = self._queue.get()
-            if op is _STOP:
-                break
-            self._append(op)
+        stop = False
+        while not stop:
+            batch = [self._queue.get()]
+            while True:  # what queued meanwhile goes in the same transaction
+                try:
+                    batch.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            if _STOP in batch:
+                stop = True
+                batch = [op for op in batch if op is not _STOP]
+            if not batch:
+                continue
+            for op in batch:
+                self._append(op)
             store = self._open()
             if store is None:
                 continue
             try:
-                store.apply(op)
-                self.written += 1
+                store.apply_all(batch)
+                self.written += len(batch)
             except Exception as exc:
                 self._db_problem(store.unavailable(exc) if not isinstance(exc, DpcError) else exc)
         if self._db_failed or self._behind:
             self._catch_up()
-        if self._store is not None:
+        self._done.set()
+        if self._store is not None:  # SQLite checkpoints its WAL here: nobody waits for it
             self._store.close()
 
     def _catch_up(self) -> None:

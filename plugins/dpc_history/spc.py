@@ -24,56 +24,83 @@ from dpc.records import AXES
 POSITION = AXES[:3]
 
 
-def capability(values: np.ndarray, tol: float) -> dict[str, float | None]:
-    """Mean, σ, Cp and Cpk of ``values`` against ±``tol`` (None where undefined:
-    fewer than two values, or no spread)."""
+def capability_of(n: int, mean: float | None, ss: float | None, tol: float) -> dict[str, Any]:
+    """Mean, σ, Cp and Cpk from ``n`` values' mean and sum of squared deviations ``ss``,
+    against ±``tol`` (None where undefined: fewer than two values, or no spread)."""
+    sigma = math.sqrt(ss / (n - 1)) if n > 1 and ss is not None else None
+    cp = cpk = None
+    tol_ok = tol is not None and math.isfinite(tol) and tol > 0
+    if sigma is not None and tol_ok and sigma > 1e-9 * tol:  # below: rounding, no spread
+        cp = 2 * tol / (6 * sigma)
+        cpk = (tol - abs(mean)) / (3 * sigma)
+    return {"n": n, "mean": mean if n else None, "sigma": sigma, "cp": cp, "cpk": cpk}
+
+
+def capability(values: np.ndarray, tol: float) -> dict[str, Any]:
+    """:func:`capability_of` the finite ``values``."""
     values = values[np.isfinite(values)]
     n = int(values.size)
     mean = float(values.mean()) if n else None
-    sigma = float(values.std(ddof=1)) if n > 1 else None
-    cp = cpk = None
-    if sigma is not None and sigma > 0 and math.isfinite(tol) and tol > 0:
-        cp = 2 * tol / (6 * sigma)
-        cpk = (tol - abs(mean)) / (3 * sigma)
-    return {"n": n, "mean": mean, "sigma": sigma, "cp": cp, "cpk": cpk}
+    ss = float(((values - mean) ** 2).sum()) if n else None
+    return capability_of(n, mean, ss, tol)
+
+
+def summary_stats(groups: Iterable[Mapping[str, Any]], truth: bool = False) -> list[dict[str, Any]]:
+    """The per-hole statistics from :meth:`dpc_history.store.HistoryStore.hole_summary`."""
+    out = []
+    for g in groups:
+        tol_mm, tol_deg = g["tol_mm"], g["tol_deg"]
+        out.append(
+            {
+                "recipe": g["recipe"],
+                "hole": g["hole"],
+                "count": g["count"],
+                "inserted": g["inserted"],
+                "failure_rate": (g["count"] - g["inserted"]) / g["count"] if g["count"] else None,
+                "tol_mm": tol_mm,
+                "tol_deg": tol_deg,
+                "error": "true" if truth else "measured",
+                "axes": {
+                    a: capability_of(*g["axes"][a], tol_mm if a in POSITION else tol_deg)
+                    for a in AXES
+                },
+                "first": g["first"],
+                "last": g["last"],
+            }
+        )
+    return out
 
 
 def hole_stats(rows: Iterable[Mapping[str, Any]], truth: bool = False) -> list[dict[str, Any]]:
-    """One entry per (recipe, hole), in recipe then first-seen order. ``truth``: the
+    """The same statistics from hole rows (:meth:`~dpc_history.store.HistoryStore.hole_rows`),
+    one entry per (recipe, hole) in recipe then first-seen order. ``truth``: the
     simulator's true final error instead of the measured one."""
     prefix = "true_" if truth else "err_"
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for row in rows:
-        if row.get("kind", "hole") != "hole":
-            continue
-        groups.setdefault((row["recipe"], row["hole"]), []).append(row)
-    out = []
+        if row.get("kind", "hole") == "hole":
+            groups.setdefault((row["recipe"], row["hole"]), []).append(row)
+    summary = []
     for (recipe, hole), items in sorted(groups.items(), key=lambda kv: kv[0][0]):
         ok = [r for r in items if r["status"] == "inserted"]
-        tol_mm = min((r["tol_mm"] for r in items if r.get("tol_mm") is not None), default=math.nan)
-        tol_deg = min(
-            (r["tol_deg"] for r in items if r.get("tol_deg") is not None), default=math.nan
-        )
         axes = {}
         for a in AXES:
-            vals = np.array(
-                [r[prefix + a] if r[prefix + a] is not None else math.nan for r in ok], dtype=float
-            )
-            axes[a] = capability(vals, tol_mm if a in POSITION else tol_deg)
-        failed = len(items) - len(ok)
-        out.append(
+            v = np.array([math.nan if r[prefix + a] is None else r[prefix + a] for r in ok], float)
+            v = v[np.isfinite(v)]
+            mean = float(v.mean()) if v.size else None
+            axes[a] = (int(v.size), mean, float(((v - mean) ** 2).sum()) if v.size else None)
+        tols = [(r.get("tol_mm"), r.get("tol_deg")) for r in items]
+        summary.append(
             {
                 "recipe": recipe,
                 "hole": hole,
                 "count": len(items),
                 "inserted": len(ok),
-                "failure_rate": failed / len(items) if items else None,
-                "tol_mm": tol_mm,
-                "tol_deg": tol_deg,
-                "error": "true" if truth else "measured",
-                "axes": axes,
+                "tol_mm": min((t[0] for t in tols if t[0] is not None), default=None),
+                "tol_deg": min((t[1] for t in tols if t[1] is not None), default=None),
                 "first": items[0]["started_at"],
                 "last": items[-1]["started_at"],
+                "axes": axes,
             }
         )
-    return out
+    return summary_stats(summary, truth)

@@ -290,6 +290,69 @@ class HistoryStore:
             out.append(d)
         return out
 
+    def hole_summary(
+        self,
+        recipe: str | None = None,
+        hole: str | None = None,
+        since: datetime | None = None,
+        until: datetime | None = None,
+        truth: bool = False,
+    ) -> list[dict[str, Any]]:
+        """Per (recipe, hole) over runs, aggregated in the database (one scan; no row
+        leaves it): attempts, inserted, the strictest tolerances, first and last run,
+        and per axis over the inserted results the count, mean and the sum of squared
+        deviations from it (``ss``), of the measured (or ``truth``: true) final error.
+        The input of :func:`dpc_history.spc.summary_stats`.
+
+        ``ss`` comes from Σx² − (Σx)²/n: it loses digits only when |mean| exceeds σ by
+        ~10⁶ or more, which pose errors of a few hundredths of a mm never do."""
+        from sqlalchemy import case, func
+
+        prefix = "true_" if truth else "err_"
+        ok = holes.c.status == "inserted"
+        cols = {a: case((ok, holes.c[prefix + a])) for a in AXES}
+        q = select(
+            runs.c.recipe.label("recipe"),
+            holes.c.hole.label("hole"),
+            func.count().label("count"),
+            func.sum(case((ok, 1), else_=0)).label("inserted"),
+            func.min(runs.c.tol_mm).label("tol_mm"),
+            func.min(runs.c.tol_deg).label("tol_deg"),
+            func.min(runs.c.started_at).label("first"),
+            func.max(runs.c.started_at).label("last"),
+            *(func.count(c).label(f"n_{a}") for a, c in cols.items()),
+            *(func.sum(c).label(f"s_{a}") for a, c in cols.items()),
+            *(func.sum(c * c).label(f"q_{a}") for a, c in cols.items()),
+        ).select_from(holes.join(runs, runs.c.uuid == holes.c.run_uuid))
+        q = _filtered(q, recipe, None, since, until).where(holes.c.kind == "hole")
+        if hole:
+            q = q.where(holes.c.hole == hole)
+        q = q.group_by(runs.c.recipe, holes.c.hole).order_by(runs.c.recipe, func.min(holes.c.id))
+        with self.read() as conn:
+            groups = list(conn.execute(q).mappings())
+        out = []
+        for g in groups:
+            axes = {}
+            for a in AXES:
+                n, total, squares = int(g[f"n_{a}"]), g[f"s_{a}"], g[f"q_{a}"]
+                mean = total / n if n else None
+                ss = max(0.0, squares - total * total / n) if n else None
+                axes[a] = (n, mean, ss)
+            out.append(
+                {
+                    "recipe": g["recipe"],
+                    "hole": g["hole"],
+                    "count": int(g["count"]),
+                    "inserted": int(g["inserted"] or 0),
+                    "tol_mm": g["tol_mm"],
+                    "tol_deg": g["tol_deg"],
+                    "first": _iso(g["first"]),
+                    "last": _iso(g["last"]),
+                    "axes": axes,
+                }
+            )
+        return out
+
 
 _END_KEYS = ("status", "error", "exit_code", "wall_time_s", "sim_time_s", "plots_dir")
 
@@ -305,6 +368,9 @@ def _sqlite_events(engine: Engine) -> None:
         cur = dbapi_conn.cursor()
         try:
             cur.execute("PRAGMA journal_mode=WAL")
+            # WAL + NORMAL: a commit survives a crash of dpc, not always a power cut;
+            # the run folder's journal keeps a second copy of every record
+            cur.execute("PRAGMA synchronous=NORMAL")
         except Exception:  # a read-only medium: stay in the default journal mode
             pass
         cur.execute("PRAGMA foreign_keys=ON")
