@@ -11,7 +11,7 @@
 3. ``dpc history holes`` over 10,000 recorded runs (40,000 hole results) on SQLite,
    as a command (with Python's start-up) and in-process — target ≤ 1 s.
 
-    .venv/bin/python benchmarks/bench_history.py            # everything (~3 min)
+    .venv/bin/python benchmarks/bench_history.py            # everything (~4 min)
     .venv/bin/python benchmarks/bench_history.py --skip-live --runs 2000
 """
 
@@ -49,15 +49,17 @@ def bench_recording(tmp: Path, repeats: int) -> None:
     from dpc_history import session as sess
 
     spent: list[float] = []
+    spent_cpu: list[float] = []
     holes = [0]
 
     def timed(fn):
         def wrapper(self, *a, **k):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 return fn(self, *a, **k)
             finally:
                 spent.append(time.perf_counter() - t0)
+                spent_cpu.append(time.thread_time() - c0)
 
         return wrapper
 
@@ -65,15 +67,17 @@ def bench_recording(tmp: Path, repeats: int) -> None:
     sess.Session.__init__ = timed(orig[0])
     sess.Session.hole_done = timed(orig[1])
     sess.Session.finish = timed(orig[2])
-    on, off, c_on, c_off, per_hole = [], [], [], [], []
+    on, off, c_on, c_off, per_hole, per_hole_cpu = [], [], [], [], [], []
     try:
         db = tmp / "bench.sqlite"
         _job("moving_cube_pose", tmp / "warm", {"history": str(db)})  # imports, schema
         for k in range(repeats):
             spent.clear()
+            spent_cpu.clear()
             outcome, wall, comp = _job("moving_cube_pose", tmp / f"on{k}", {"history": str(db)})
             holes[0] = len(outcome.holes)
             per_hole.append(sum(spent) / holes[0])
+            per_hole_cpu.append(sum(spent_cpu) / holes[0])
             on.append(wall)
             c_on.append(comp["median"])
             _, wall, comp = _job("moving_cube_pose", tmp / f"off{k}", {"history": "off"})
@@ -109,32 +113,26 @@ def bench_recording(tmp: Path, repeats: int) -> None:
     )
 
 
-def bench_live(tmp: Path) -> None:
-    import browser
-
-    reason = browser.why_not()
-    if reason:
-        print(f"2. live view: skipped: {reason}")
-        return
-    _, wall0, c0 = _job("moving_cube_ctrack", tmp / "ct_off", {"history": "off"})
-    port_holder: dict = {}
-
+def _live_run(tmp: Path, k: int) -> tuple[dict, list[float]]:
+    """One moving_cube_ctrack run with --live and headless chromium on its page: the
+    loop's compute figures and the page's display lags (ms)."""
     import socket
+    import urllib.request
+
+    import browser
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     result: dict = {}
-
-    def run() -> None:
-        result["r"] = _job(
-            "moving_cube_ctrack", tmp / "ct_on", {"history": "off", "live": ("127.0.0.1", port)}
-        )
-
-    th = threading.Thread(target=run, daemon=True)
+    options = {"history": "off", "live": ("127.0.0.1", port)}
+    th = threading.Thread(
+        target=lambda: result.setdefault(
+            "r", _job("moving_cube_ctrack", tmp / f"ct_on{k}", options)
+        ),
+        daemon=True,
+    )
     th.start()
-    import urllib.request
-
     url = f"http://127.0.0.1:{port}/"
     for _ in range(300):
         try:
@@ -142,30 +140,75 @@ def bench_live(tmp: Path) -> None:
             break
         except OSError:
             time.sleep(0.1)
-    lag = None
     with browser.chromium() as driver:
         driver.get(url)
-        while th.is_alive():
-            lag = driver.execute_script("return window.dpcLag && window.dpcLag()") or lag
-            time.sleep(0.5)
         th.join()
         lags = driver.execute_script("return window.dpcLive.lags")
-    _, wall1, c1 = result["r"]
-    del port_holder
-    print("2. live view (moving_cube_ctrack: real time, 29 Hz C-Track over loopback, 4 holes)")
+    return result["r"][2], lags
+
+
+def bench_live(tmp: Path, repeats: int) -> None:
+    import browser
+
+    reason = browser.why_not()
+    if reason:
+        print(f"2. live view: skipped: {reason}")
+        return
+    off, on, lags = [], [], []
+    for k in range(repeats):  # alternating, so that the machine's load hits both alike
+        off.append(_job("moving_cube_ctrack", tmp / f"ct_off{k}", {"history": "off"})[2])
+        comp, lag = _live_run(tmp, k)
+        on.append(comp)
+        lags += lag
+    print(
+        f"2. live view (moving_cube_ctrack: real time, 29 Hz C-Track over loopback, 4 holes; {repeats} pairs)"
+    )
     if lags:
-        lags = sorted(lags)
+        lags.sort()
         q = lambda f: lags[min(len(lags) - 1, int(f * len(lags)))]  # noqa: E731
         print(
             f"   display lag (server publish → page drawn) over {len(lags)} updates: median "
             f"{q(0.5):.0f} ms, p95 {q(0.95):.0f} ms, max {lags[-1]:.0f} ms  (target ≤ 200 ms)"
         )
-    ch = 100 * (c1["median"] - c0["median"]) / c0["median"]
+    for name, key in (("median", "median"), ("p95", "p95")):
+        a = statistics.median(c[key] for c in off)
+        b = statistics.median(c[key] for c in on)
+        print(
+            f"   loop compute per cycle ({name} of each run, median over runs): without view "
+            f"{a:.3f} ms, with a browser connected {b:.3f} ms → {100 * (b - a) / a:+.1f} %  (target ≤ 5 %)"
+        )
     print(
-        f"   loop compute per cycle: without view {c0['median']:.3f} ms (p95 {c0['p95']:.3f}), with "
-        f"browser {c1['median']:.3f} ms (p95 {c1['p95']:.3f}) → {ch:+.1f} %  (target ≤ 5 %)"
+        "   per run (off | on) median ms: "
+        + ", ".join(f"{x['median']:.3f} | {y['median']:.3f}" for x, y in zip(off, on, strict=True))
     )
-    print(f"   job wall time {wall0:.1f} s without, {wall1:.1f} s with")
+
+
+def bench_hub() -> None:
+    """What the live view costs the loop's thread itself, per tracker frame and per
+    correction cycle, with one browser's queue attached (no browser reading it)."""
+    from dpc_history.live import LiveHub
+    from test_history import FakeCycle
+
+    from dpc.records import Measurement
+
+    hub = LiveHub()
+    hub.subscribe()
+    frame = Measurement(1.0, {"tool": None, "cube": None})
+    n = 20_000
+    best_f = best_c = float("inf")
+    for _ in range(3):
+        c0 = time.thread_time()
+        for i in range(n):
+            hub.frame(Measurement(1.0 + i / 29, frame.poses))
+        best_f = min(best_f, (time.thread_time() - c0) / n)
+        c0 = time.thread_time()
+        for i in range(n):
+            hub.cycle(FakeCycle(i))
+        best_c = min(best_c, (time.thread_time() - c0) / n)
+    print(
+        f"   on the loop's thread: {1e6 * best_f:.1f} µs per tracker frame, {1e6 * best_c:.1f} µs per"
+        " correction cycle (CPU, best of 3 × 20,000, one browser queue attached)"
+    )
 
 
 def bench_holes(tmp: Path, n_runs: int) -> None:
@@ -183,21 +226,26 @@ def bench_holes(tmp: Path, n_runs: int) -> None:
             batch = []
     store.apply_all(batch)
     fill = time.perf_counter() - t0
-    from dpc_history.spc import hole_stats
+    from dpc_history.spc import summary_stats
 
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        stats = hole_stats(store.hole_rows())
+        stats = summary_stats(store.hole_summary())
         times.append(time.perf_counter() - t0)
     store.close()
     env = {**os.environ, "DPC_HISTORY": str(db)}
-    cmd = []
+    import resource
+
+    cmd, cpu = [], []
     for _ in range(3):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run([str(ROOT / ".venv/bin/dpc"), "history", "holes"], env=env, check=True,
                        stdout=subprocess.DEVNULL)  # fmt: skip
         cmd.append(time.perf_counter() - t0)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
     print(
         f"3. dpc history holes over {n_runs} runs ({4 * n_runs} hole results, SQLite; filled in {fill:.1f} s)"
     )
@@ -207,7 +255,13 @@ def bench_holes(tmp: Path, n_runs: int) -> None:
     )
     print(
         f"   the command (Python start-up, plugins, query, print): best {min(cmd):.3f} s, median "
-        f"{statistics.median(cmd):.3f} s  (target ≤ 1 s)"
+        f"{statistics.median(cmd):.3f} s wall, {statistics.median(cpu):.3f} s CPU  (target ≤ 1 s)"
+    )
+    t0 = time.perf_counter()
+    subprocess.run([str(ROOT / ".venv/bin/dpc"), "history", "list", "--limit", "1"], env=env,
+                   check=True, stdout=subprocess.DEVNULL)  # fmt: skip
+    print(
+        f"   for scale, `dpc history list --limit 1` (start-up, no statistics): {time.perf_counter() - t0:.3f} s"
     )
 
 
@@ -215,6 +269,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--live-repeats", type=int, default=2)
     ap.add_argument("--skip-live", action="store_true")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores ({_cpu()}); python {sys.version.split()[0]}")
@@ -222,7 +277,7 @@ def main() -> int:
         tmp = Path(d)
         bench_recording(tmp, args.repeats)
         if not args.skip_live:
-            bench_live(tmp)
+            bench_live(tmp, args.live_repeats)
         bench_holes(tmp, args.runs)
     return 0
 

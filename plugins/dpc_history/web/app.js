@@ -125,7 +125,10 @@ function draw() {
   $("plot-state").textContent = last ? `${last.state}, cycle ${last.cycle}, t ${num(last.t, 2)} s` : "";
   document.body.dataset.cycles = String(cs.length);
   renderVisibility();
-  const ev = live.newest;  // display lag: from the server's publishing to this drawing
+  stampLag();
+}
+function stampLag() {
+  const ev = live.newest;  // display lag: from the server's publishing to the frame drawn
   if (ev && live.lastEvent !== ev) {
     live.lags.push(Date.now() - ev.wall * 1000); if (live.lags.length > 5000) live.lags.shift();
     live.lastEvent = ev;
@@ -133,7 +136,10 @@ function draw() {
     if (s) $("lag").textContent = `${s.p50.toFixed(0)} ms median, ${s.p95.toFixed(0)} ms p95, ${s.max.toFixed(0)} ms max over ${s.n} updates`;
   }
 }
+// the plots are redrawn when a cycle arrives; a tracker frame only changes text
 function schedule() { if (!live.dirty) { live.dirty = true; requestAnimationFrame(draw); } }
+let lagPending = false;
+function scheduleLag() { if (!lagPending) { lagPending = true; requestAnimationFrame(() => { lagPending = false; stampLag(); }); } }
 
 function onSnapshot(d) {
   live.job = d.job || {};
@@ -164,7 +170,7 @@ function startLive() {
     live.newest = c;
     schedule();
   });
-  es.addEventListener("frame", (e) => { const f = JSON.parse(e.data); live.tracker = f.tracker; renderTracker(f.tracker); live.newest = f; schedule(); });
+  es.addEventListener("frame", (e) => { const f = JSON.parse(e.data); live.tracker = f.tracker; renderTracker(f.tracker); live.newest = f; scheduleLag(); });
   es.addEventListener("hole", (e) => { const d = JSON.parse(e.data); live.holes.set(d.hole.key, d.hole); live.job.done = d.done; renderHoles(); renderJob(); });
   es.addEventListener("end", (e) => { const d = JSON.parse(e.data); live.job = d.job; renderJob(); es.close(); $("conn").textContent = "job ended: live view closed"; });
 }
