@@ -157,7 +157,8 @@ def check_report_schema(report: dict[str, Any]) -> None:
 
 def comparable(report: dict[str, Any]) -> dict[str, Any]:
     """``report.json`` without what depends on the wall clock (wall time, engine
-    compute time), on where the run was written, or on whether plots were drawn."""
+    compute time), on where the run was written, on whether plots were drawn, or on
+    the run's identity (its history id)."""
     out = json.loads(json.dumps(report))
     out.pop("wall_time_s", None)
     out.pop("plots", None)
@@ -167,6 +168,7 @@ def comparable(report: dict[str, Any]) -> dict[str, Any]:
     meta = out.get("meta", {})
     meta.pop("engine_compute_ms", None)
     meta.pop("recipe_path", None)
+    meta.pop("history", None)  # the run's own history id
     return out
 
 
