@@ -40,6 +40,24 @@ def ops(run_uuid: str, k: int, holes: int = 4) -> list[dict]:
     return out
 
 
+def run_two_writers(target: str, folder: Path, n: int) -> None:
+    """Two processes recording ``n`` runs each to ``target`` at once; both must succeed."""
+    import subprocess
+
+    procs = [
+        subprocess.Popen(
+            [sys.executable, __file__, target, str(folder / f"p{i}"), str(n)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    for p in procs:
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+
+
 def main(target: str, folder: Path, n: int) -> int:
     problems: list[str] = []
     for k in range(n):

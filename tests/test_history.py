@@ -10,8 +10,6 @@ import io
 import json
 import socket
 import sqlite3
-import subprocess
-import sys
 import threading
 import time
 import urllib.error
@@ -21,11 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ONE_HOLE, recipe, run_job
+from history_writer import run_two_writers
+from pg_server import free_port
 
 from dpc.cli import main
 
 AXES = ("x", "y", "z", "w", "p", "r")
-HERE = Path(__file__).resolve().parent
 
 
 def cli_json(capsys, *argv: str):
@@ -144,24 +143,7 @@ def test_history_verbs_bad_input(tmp_path: Path, capsys) -> None:
 def test_two_processes_write_at_once_nothing_lost_or_duplicated(tmp_path: Path) -> None:
     db = tmp_path / "shared.sqlite"
     n = 15
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                str(HERE / "history_writer.py"),
-                str(db),
-                str(tmp_path / f"p{i}"),
-                str(n),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for i in range(2)
-    ]
-    for p in procs:
-        _, err = p.communicate(timeout=120)
-        assert p.returncode == 0, err
+    run_two_writers(str(db), tmp_path, n)
     con = sqlite3.connect(db)
     assert con.execute("select count(*), count(distinct uuid) from dpc_runs").fetchone() == (
         2 * n,
@@ -230,15 +212,9 @@ def test_unwritable_history_path_run_goes_on_then_import(
     assert listed["status"] == "completed" and listed["inserted"] == 1
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_database_server_down_run_goes_on(tmp_path: Path, capsys) -> None:
-    url = f"postgresql://dpc:secret@127.0.0.1:{_free_port()}/dpc"
+    url = f"postgresql://dpc:secret@127.0.0.1:{free_port()}/dpc"
     out = tmp_path / "r"
     code = main(["run", str(recipe("moving_cube_pose")), *[a for s in ONE_HOLE for a in ("--set", s)],
                  "--no-plots", "--quiet", "--out", str(out), "--history", url])  # fmt: skip

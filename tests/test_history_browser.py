@@ -16,6 +16,7 @@ from pathlib import Path
 import browser
 import pytest
 from conftest import recipe
+from pg_server import free_port
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -29,14 +30,6 @@ def driver():
         pytest.skip(reason)
     with browser.chromium() as d:
         yield d
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _wait(pred, timeout_s: float, what: str):
@@ -62,7 +55,7 @@ def test_live_view_in_a_browser(driver, tmp_path: Path) -> None:
     from dpc.job import Job
     from dpc.recipe.loader import load_recipe
 
-    port = _free_port()
+    port = free_port()
     db = tmp_path / "h.sqlite"
     loaded = load_recipe(recipe("moving_cube_ctrack"), list(TWO_HOLES))
     job = Job(loaded, tmp_path / "run", plots=False,

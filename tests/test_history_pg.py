@@ -4,18 +4,16 @@ read back, two processes writing at once, and a wrong password (the run goes on)
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pg_server
 import pytest
 from conftest import ONE_HOLE, recipe, run_job
+from history_writer import run_two_writers
 
 from dpc.cli import main
 
 pytestmark = [pytest.mark.postgres, pytest.mark.slow]
-HERE = Path(__file__).resolve().parent
 
 
 @pytest.fixture(scope="module")
@@ -59,24 +57,7 @@ def test_two_processes_write_to_postgresql(pg, tmp_path: Path) -> None:
     before = _count(pg.url(), "select count(*) from dpc_holes where run_uuid in "
                     "(select uuid from dpc_runs where recipe = 'two_writers')")[0]  # fmt: skip
     n = 10
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                str(HERE / "history_writer.py"),
-                pg.url(),
-                str(tmp_path / f"p{i}"),
-                str(n),
-            ],
-            stderr=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        for i in range(2)
-    ]
-    for p in procs:
-        _, err = p.communicate(timeout=120)
-        assert p.returncode == 0, err
+    run_two_writers(pg.url(), tmp_path, n)
     runs = _count(
         pg.url(), "select count(*), count(distinct uuid) from dpc_runs where recipe = 'two_writers'"
     )

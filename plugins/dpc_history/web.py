@@ -12,7 +12,6 @@ other origins (Content-Security-Policy).
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import threading
 from collections.abc import Callable
@@ -23,6 +22,7 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from dpc.errors import DpcError
+from dpc.net import is_loopback
 from dpc.report.records import json_safe
 
 from .live import LiveHub
@@ -66,15 +66,6 @@ def parse_listen(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
     return host, number
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 class Server:
     """The page, ``/events`` (SSE of ``hub``, when live) and ``/api/*`` (history, when
     ``history`` gives a store), on ``host:port`` in a background thread."""
@@ -90,7 +81,7 @@ class Server:
         self.hub = hub
         self.history = history
         self.keepalive_s = keepalive_s
-        self.loopback = _is_loopback(host)
+        self.loopback = is_loopback(host)
         handler = type("Handler", (_Handler,), {"app": self})
         server_class = ThreadingHTTPServer
         if ":" in host:
