@@ -87,8 +87,9 @@ def bench_recording(tmp: Path, repeats: int) -> None:
         sess.Session.__init__, sess.Session.hole_done, sess.Session.finish = orig
     print("1. recording (moving_cube_pose, 4 holes, simulated clock, SQLite)")
     print(
-        f"   plugin time on the job thread per hole: median {1e3 * statistics.median(per_hole):.2f} ms,"
-        f" max {1e3 * max(per_hole):.2f} ms  (target ≤ 5 ms; includes waiting for the writer at the end)"
+        f"   plugin time on the job thread per hole: median {1e3 * statistics.median(per_hole):.2f} ms"
+        f" wall (max {1e3 * max(per_hole):.2f}), {1e3 * statistics.median(per_hole_cpu):.2f} ms CPU"
+        "  (target ≤ 5 ms; wall includes waiting for the writer at the end)"
     )
     d = [(a - b) / holes[0] for a, b in zip(on, off, strict=True)]
     print(
@@ -177,6 +178,7 @@ def bench_live(tmp: Path, repeats: int) -> None:
             f"   loop compute per cycle ({name} of each run, median over runs): without view "
             f"{a:.3f} ms, with a browser connected {b:.3f} ms → {100 * (b - a) / a:+.1f} %  (target ≤ 5 %)"
         )
+    bench_hub()
     print(
         "   per run (off | on) median ms: "
         + ", ".join(f"{x['median']:.3f} | {y['median']:.3f}" for x, y in zip(off, on, strict=True))
