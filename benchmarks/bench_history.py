@@ -114,7 +114,15 @@ def bench_recording(tmp: Path, repeats: int) -> None:
     )
 
 
-def _live_run(tmp: Path, k: int) -> tuple[dict, list[float]]:
+_SSE_READER = """
+import sys, urllib.request
+with urllib.request.urlopen(sys.argv[1]) as r:
+    while r.read1(65536):
+        pass
+"""
+
+
+def _live_run(tmp: Path, k: int, client: str = "browser") -> tuple[dict, list[float]]:
     """One moving_cube_ctrack run with --live and headless chromium on its page: the
     loop's compute figures and the page's display lags (ms)."""
     import socket
@@ -141,6 +149,14 @@ def _live_run(tmp: Path, k: int) -> tuple[dict, list[float]]:
             break
         except OSError:
             time.sleep(0.1)
+    if client == "sse":  # a plain SSE reader in another process: the server's cost alone
+        reader = subprocess.Popen(
+            [sys.executable, "-c", _SSE_READER, url + "events"], stdout=subprocess.DEVNULL
+        )
+        th.join()
+        reader.kill()
+        reader.wait()
+        return result["r"][2], []
     with browser.chromium() as driver:
         driver.get(url)
         th.join()
@@ -155,12 +171,13 @@ def bench_live(tmp: Path, repeats: int) -> None:
     if reason:
         print(f"2. live view: skipped: {reason}")
         return
-    off, on, lags = [], [], []
-    for k in range(repeats):  # alternating, so that the machine's load hits both alike
+    off, on, sse, lags = [], [], [], []
+    for k in range(repeats):  # alternating, so that the machine's load hits all alike
         off.append(_job("moving_cube_ctrack", tmp / f"ct_off{k}", {"history": "off"})[2])
         comp, lag = _live_run(tmp, k)
         on.append(comp)
         lags += lag
+        sse.append(_live_run(tmp, 100 + k, "sse")[0])
     print(
         f"2. live view (moving_cube_ctrack: real time, 29 Hz C-Track over loopback, 4 holes; {repeats} pairs)"
     )
@@ -178,6 +195,12 @@ def bench_live(tmp: Path, repeats: int) -> None:
             f"   loop compute per cycle ({name} of each run, median over runs): without view "
             f"{a:.3f} ms, with a browser connected {b:.3f} ms → {100 * (b - a) / a:+.1f} %  (target ≤ 5 %)"
         )
+    a = statistics.median(c["median"] for c in off)
+    b = statistics.median(c["median"] for c in sse)
+    print(
+        f"   with a plain SSE reader (another process) instead of chromium: {b:.3f} ms → "
+        f"{100 * (b - a) / a:+.1f} % (the server's threads alone, no browser rendering on these cores)"
+    )
     bench_hub()
     print(
         "   per run (off | on) median ms: "
