@@ -28,6 +28,7 @@ from conftest import (
 )
 
 from dpc.report import LOG_COLUMNS, load_report
+from dpc.report.writer import log_column
 
 MOVING = recipe("moving_cube_pose")
 RECIPES = ["moving_cube_pose", "fixed_cube_position", "thesis_simulation"]
@@ -48,7 +49,7 @@ def test_run_moving_cube_pose_end_to_end(tmp_path: Path, job_cache) -> None:
     """``dpc run`` in a fresh interpreter: every hole inserted, report, log and plots
     written, and the very numbers of the same seed run in this process."""
     out = tmp_path / "run"
-    res = dpc_subprocess("run", MOVING, "--out", out, "--quiet")
+    res = dpc_subprocess("run", MOVING, "--out", out)
     assert res.code == 0, res.err
     assert_no_traceback(res.err)
     assert f"dpc: running moving_cube_pose (seed 1) → {out}" in res.err
@@ -140,7 +141,7 @@ def test_bad_recipe_is_refused_with_file_and_line(
 
 
 BAD_SETS = {
-    "steps.3.insert.depth_mm=deep": "moving_cube_pose.yaml (from --set): steps[3] → insert → depth_mm: "
+    "steps.3.insert.depth_mm=deep": "--set steps.3.insert.depth_mm=deep: steps[3] → insert → depth_mm: "
     "expected a number, got 'deep'",
     "controller.plugin=nosuch": "controller → plugin: unknown controller plugin 'nosuch'",
     "filter.bogus=1": "filter: unknown key 'bogus'",
@@ -226,9 +227,11 @@ def test_correction_beyond_max_step_aborts(cli, tmp_path: Path) -> None:
     run = read_run(out)
     assert [r["state"] for r in run.log] == ["aborted"]
     (row,) = run.log
-    assert all(row[f"corr_{a}"] == "" for a in "xyzwpr")
+    assert all(row[log_column("corr", a)] == "" for a in "xyzwpr")
     for a in "xyzwpr":
-        assert float(row[f"err_{a}"]) == pytest.approx(h1["final_error_measured"][a], abs=1e-6)
+        assert float(row[log_column("err", a)]) == pytest.approx(
+            h1["final_error_measured"][a], abs=1e-6
+        )
     assert max_abs(h1["final_error_measured"], "xyz") > 0.5
 
 
@@ -259,10 +262,10 @@ def test_nan_frames_converge_without_sending_nan(cli, tmp_path: Path) -> None:
     assert res.code == 0, res.err
     run = read_run(out)
     assert any(r["state"] == "hold" for r in run.log)
-    sent = [r for r in run.log if r["corr_x"] != ""]
+    sent = [r for r in run.log if r["corr_x_mm"] != ""]
     assert sent
     for r in sent:
-        assert all(r[f"corr_{a}"] not in ("", "nan", "inf", "-inf") for a in "xyzwpr"), r
+        assert all(r[log_column("corr", a)] not in ("", "nan", "inf", "-inf") for a in "xyzwpr"), r
     assert max_abs(run.hole("H1")["final_error_true"], "xyz") <= TOL_MM
 
 

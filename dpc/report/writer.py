@@ -27,6 +27,15 @@ REPORT_FILE = "report.json"
 LOG_FILE = "log.csv"
 PLOTS_DIR = "plots"
 
+AXIS_UNITS = {"x": "mm", "y": "mm", "z": "mm", "w": "deg", "p": "deg", "r": "deg"}
+
+
+def log_column(prefix: str, axis: str) -> str:
+    """The ``log.csv`` column of one axis, with its unit: ``("err", "x")`` →
+    ``"err_x_mm"``, ``("corr", "w")`` → ``"corr_w_deg"``."""
+    return f"{prefix}_{axis}_{AXIS_UNITS[axis]}"
+
+
 LOG_COLUMNS: tuple[str, ...] = (
     "round",
     "hole",
@@ -35,13 +44,19 @@ LOG_COLUMNS: tuple[str, ...] = (
     "clock_s",
     "state",
     "samples",
-    *(f"err_{a}" for a in AXES),
-    *(f"true_{a}" for a in AXES),
-    *(f"corr_{a}" for a in AXES),
+    *(log_column("err", a) for a in AXES),
+    *(log_column("true", a) for a in AXES),
+    *(log_column("corr", a) for a in AXES),
     "pending_mm",
 )
-"""The columns of ``log.csv``: ``err_*`` measured error, ``true_*`` ground truth
-(empty when unknown), ``corr_*`` the correction sent (empty when none)."""
+"""The columns of ``log.csv``, each physical one named with its unit: ``t_s`` time
+since the start of the hole's correction and ``clock_s`` the job clock (s);
+``samples`` the tracker frames the filter used (a count); ``err_*`` the measured
+error, ``true_*`` the ground truth (empty when unknown), ``corr_*`` the correction
+sent (empty when none), in mm (x, y, z) and deg (w, p, r), user frame;
+``pending_mm`` the offset the robot had not yet executed (mm). ``round``, ``hole``,
+``cycle`` and ``state`` are the round number, hole id, cycle index and what the
+cycle did."""
 
 
 def _cell(value: float | int | None) -> str:
@@ -78,19 +93,21 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
 
 def round_stats(holes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Figures of one round from its hole entries: holes inserted of total, time to
-    tolerance (median, p95, max, s) of the inserted ones, and how many holes started
+    """Figures of one round from its hole entries: holes inserted of total, servo runs
+    that reached the tolerance, time to tolerance (median, p95, max, s) of both, and how many holes started
     from a learned pose (``learned_starts``) or discarded one (``learned_discarded``)."""
     from dpc.report.metrics import summary_stats
 
     inserted = [h for h in holes if h.get("status") == "inserted"]
+    ok = [h for h in holes if h.get("status") in ("inserted", "reached")]
     starts = [h["learned"].get("start") for h in holes if isinstance(h.get("learned"), dict)]
     return {
         "holes": len(holes),
         "inserted": len(inserted),
+        "reached": len(ok) - len(inserted),
         "time_to_tolerance_s": summary_stats(
             t
-            for h in inserted
+            for h in ok
             if isinstance(t := h.get("time_to_tolerance_s"), int | float)
             and not isinstance(t, bool)
         ),
@@ -284,9 +301,12 @@ class RunReport:
             self._log.close()
 
     def _draw_plots(self) -> None:
-        from .plots import plot_filename, plot_hole, plot_round_overview
+        from .plots import plot_filename, plot_hole, plot_round_overview, plot_scale
 
         results = {(h.round, str(h.id)): h for h in self.holes}
+        # one scale for every hole of the run (servo runs among themselves): comparable plots
+        ends = [h.insertion_window_s[1] for h in self.holes if h.insertion_window_s]
+        scale = plot_scale(self.rows, ends)
         used: set[str] = set()
         by_round: dict[int, dict[str, list[CycleRecord]]] = {}
         for (rnd, hole), rows in self.rows.items():
@@ -312,6 +332,8 @@ class RunReport:
                     title,
                     self.tolerance,
                     result.time_to_tolerance_s if result else None,
+                    insertion_window_s=result.insertion_window_s if result else None,
+                    scale=scale,
                 )
             except Exception as e:  # a plot must never cost the report
                 self.warnings.append(f"plot of round {rnd} hole {hole} failed: {error_text(e)}")
@@ -345,7 +367,8 @@ class RunReport:
             if plot is not None:
                 entry["plot"] = self._rel(plot)
             rounds.setdefault(int(h.round), []).append(entry)
-        times = [h.time_to_tolerance_s for h in self.holes if h.status == "inserted"]
+        times = [h.time_to_tolerance_s for h in self.holes if h.status in ("inserted", "reached")]
+        plan = self.meta.get("plan") if isinstance(self.meta.get("plan"), dict) else {}
         wall = self._wall if self._wall is not None else time.monotonic() - self._t0
         return {
             "schema_version": SCHEMA_VERSION,
@@ -360,6 +383,9 @@ class RunReport:
             "summary": {
                 "holes": len(self.holes),
                 "inserted": sum(1 for h in self.holes if h.status == "inserted"),
+                "reached": sum(1 for h in self.holes if h.status == "reached"),
+                "planned_holes": plan.get("holes"),
+                "planned_servo": plan.get("servo"),
                 "time_to_tolerance_s": summary_stats(times),
             },
             "rounds": [
