@@ -52,7 +52,7 @@ def add_commands(subparsers: Any) -> None:
     p.set_defaults(handler=_list)
     p = hs.add_parser("show", parents=[common], help="one run and its hole results")
     p.add_argument("run", help="run id or uuid (prefix) from `dpc history list`")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(handler=_show)
     p = hs.add_parser(
         "holes",
@@ -69,14 +69,14 @@ def add_commands(subparsers: Any) -> None:
         "import", parents=[common], help="write run folders' history.jsonl into the database"
     )
     p.add_argument("dirs", nargs="+", type=Path, metavar="DIR", help="run folders")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the counts as JSON")
     p.set_defaults(handler=_import)
     p = hs.add_parser(
         "plot", parents=[common], help="one hole's final error over its runs, with the band (PNG)"
     )
-    p.add_argument("hole")
-    p.add_argument("--recipe", required=True)
-    p.add_argument("--truth", action="store_true")
+    p.add_argument("hole", help="the hole id, e.g. H1")
+    p.add_argument("--recipe", required=True, help="the recipe (name) the hole belongs to")
+    p.add_argument("--truth", action="store_true", help="the true (simulated) final error")
     p.add_argument("--out", type=Path, required=True, help="PNG file")
     p.set_defaults(handler=_plot)
 
