@@ -91,11 +91,11 @@ def test_live_view_in_a_browser(driver, tmp_path: Path) -> None:
     _wait(lambda: status()["1:H2"] in ("correcting", "inserted"), 60, "H2 to start")
     after = driver.execute_script("return arguments[0].toDataURL()", canvas)
     assert after != before  # the plot was redrawn with new data
-    _save(driver, tmp_path / "live.png")
     thread.join(90)
     assert result["outcome"].exit_code == 0
     _wait(lambda: driver.find_element(By.ID, "job-status").text == "completed", 10, "the end")
     assert status() == {"1:H1": "inserted", "1:H2": "inserted"}
+    _save(driver, tmp_path / "live.png")  # the last hole's whole curve
     lag = driver.execute_script("return window.dpcLag()")
     assert lag["n"] > 10 and lag["p50"] < 2000  # generous here; benchmarks/ has the figure
     # the history page of the same database
