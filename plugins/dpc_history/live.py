@@ -31,12 +31,13 @@ class Subscriber:
         self.resync = False
         self.closed = False
 
-    def push(self, event: dict[str, Any]) -> None:
+    def push(self, event: dict[str, Any], wake: bool = True) -> None:
         if len(self.events) == self.events.maxlen:
             self.dropped += 1
             self.resync = True
         self.events.append(event)
-        self.ready.set()
+        if wake:
+            self.ready.set()
 
     def take(self, timeout_s: float) -> tuple[list[dict[str, Any]], bool]:
         """The queued events and whether some were dropped (send a snapshot then)."""
@@ -96,9 +97,9 @@ class LiveHub:
             sub.closed = True
             sub.ready.set()
 
-    def _publish(self, event: dict[str, Any]) -> None:
+    def _publish(self, event: dict[str, Any], wake: bool = True) -> None:
         for sub in list(self._subs):
-            sub.push(event)
+            sub.push(event, wake)
 
     def snapshot(self) -> dict[str, Any]:
         """Everything the page needs to draw itself from scratch."""
@@ -183,7 +184,10 @@ class LiveHub:
             self._last_frame = t
             self.tracker.update(visible=visible, stale=bool(frame.stale), last_wall=wall)
             tracker = dict(self.tracker)
-        self._publish({"type": "frame", "tracker": tracker, "wall": wall})
+        # no wake-up: the frame is read just before the loop computes, and a sender
+        # thread woken now would take the GIL in the middle of it; the senders pick
+        # frames up on their own tick (web.FRAME_TICK_S) or with the next cycle
+        self._publish({"type": "frame", "tracker": tracker, "wall": wall}, wake=False)
 
     def hole_done(self, result: Any) -> None:
         key = f"{result.round}:{result.id}"

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from collections.abc import Callable
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -41,6 +42,8 @@ SECURITY_HEADERS = {
     "Cache-Control": "no-store",
 }
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+FRAME_TICK_S = 1 / 30
+"""How often a browser's sender looks for tracker frames (cycles wake it at once)."""
 
 
 class ListenError(DpcError):
@@ -223,15 +226,22 @@ class _Handler(BaseHTTPRequestHandler):
             self.end_headers()
             self.close_connection = True
             self._event(hub.snapshot())
+            self.wfile.flush()
+            quiet_since = time.monotonic()
             while not sub.closed:
-                events, resync = sub.take(self.app.keepalive_s)
+                events, resync = sub.take(FRAME_TICK_S)
                 if resync:
                     self._event(hub.snapshot() | {"dropped": sub.dropped})
                 else:
                     for event in events:
                         self._event(event)
-                if not events and not resync:
+                if events or resync:
+                    quiet_since = time.monotonic()
+                elif time.monotonic() - quiet_since > self.app.keepalive_s:
                     self.wfile.write(b": keepalive\n\n")
+                    quiet_since = time.monotonic()
+                else:
+                    continue
                 self.wfile.flush()
         except (BrokenPipeError, ConnectionResetError, TimeoutError, OSError):
             pass
