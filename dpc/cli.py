@@ -102,7 +102,7 @@ def _exit_codes_text() -> str:
     return "exit codes: " + "; ".join(f"{code} {what}" for code, what in EXIT_CODES)
 
 
-def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
+def _parser(with_plugins: bool = True, run_options: bool = False) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dpc",
         description="Dynamic pose correction of industrial robots: run YAML recipes on real or "
@@ -146,6 +146,10 @@ def _parser(with_plugins: bool = True) -> argparse.ArgumentParser:
         help="print only warnings, errors, where the report is and the holes inserted",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
+    if run_options:  # plugins' options of `dpc run`; _cmd_run warns of their problems
+        from dpc.manager import get_manager
+
+        get_manager().call_each("dpc_run_options", parser=run)
 
     ide = sub.add_parser(
         "identify",
@@ -344,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     first = next((a for a in argv if not a.startswith("-")), None)
     # built-in commands answer without importing any plugin; `dpc --help` (and no
     # command) lists the plugins' commands too
-    parser = _parser(with_plugins=first not in _COMMANDS)
+    parser = _parser(with_plugins=first not in _COMMANDS, run_options=first == "run")
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
@@ -412,7 +416,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     seed = args.seed if args.seed is not None else loaded.recipe.seed
     _say(args, f"dpc: running {loaded.recipe.name} (seed {seed}) → {out}")
     job = Job(
-        loaded, out, seed=args.seed, progress=progress, plots=not args.no_plots, fresh=args.fresh
+        loaded,
+        out,
+        seed=args.seed,
+        progress=progress,
+        plots=not args.no_plots,
+        fresh=args.fresh,
+        options=vars(args),
     )
     try:
         outcome = job.run()

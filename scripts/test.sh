@@ -6,7 +6,7 @@
 # is fine when the other pass ran tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/bootstrap.sh
+DPC_TEST_PACKAGES=1 bash scripts/bootstrap.sh
 parallel=0
 .venv/bin/python -m pytest -q -n 2 -m "not realtime" "$@" || parallel=$?
 if [ "$parallel" -ne 0 ] && [ "$parallel" -ne 5 ]; then

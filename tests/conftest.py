@@ -59,6 +59,9 @@ def pytest_configure(config: pytest.Config) -> None:
     global _snapshot
     _snapshot = Path(tempfile.mkdtemp(prefix="dpc-test-recipes-"))
     shutil.copytree(RECIPES, _snapshot / "recipes")
+    # every job records its history (plugin dpc_history): into this session's file,
+    # never the user's (tests that look at the history set their own)
+    os.environ["DPC_HISTORY"] = str(_snapshot / "history.sqlite")
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
@@ -154,7 +157,8 @@ def check_report_schema(report: dict[str, Any]) -> None:
 
 def comparable(report: dict[str, Any]) -> dict[str, Any]:
     """``report.json`` without what depends on the wall clock (wall time, engine
-    compute time), on where the run was written, or on whether plots were drawn."""
+    compute time), on where the run was written, on whether plots were drawn, or on
+    the run's identity (its history id)."""
     out = json.loads(json.dumps(report))
     out.pop("wall_time_s", None)
     out.pop("plots", None)
@@ -164,6 +168,7 @@ def comparable(report: dict[str, Any]) -> dict[str, Any]:
     meta = out.get("meta", {})
     meta.pop("engine_compute_ms", None)
     meta.pop("recipe_path", None)
+    meta.pop("history", None)  # the run's own history id
     return out
 
 
