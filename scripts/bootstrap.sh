@@ -10,26 +10,37 @@ cd "$(dirname "$0")/.."
 
 DEBIAN_PACKAGES=(libusb-1.0-0 libgomp1)
 TEST_DEBIAN_PACKAGES=(chromium chromium-driver postgresql)
-if [ "${DPC_TEST_PACKAGES:-0}" = 1 ]; then
-  DEBIAN_PACKAGES+=("${TEST_DEBIAN_PACKAGES[@]}")
-fi
 PYTHON=${PYTHON:-python3}
 
-missing=()
-if command -v dpkg-query >/dev/null 2>&1; then
-  for pkg in "${DEBIAN_PACKAGES[@]}"; do
-    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
+# missing_packages PKG...: the ones dpkg does not have installed
+missing_packages() {
+  command -v dpkg-query >/dev/null 2>&1 || return 0
+  for pkg in "$@"; do
+    dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || echo "$pkg"
   done
+}
+
+# apt_install PKG...: install as root with apt-get (one 'apt-get update' per bootstrap)
+apt_updated=0
+apt_install() {
+  [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1 || return 1
+  echo "bootstrap: installing Debian packages: $*" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  if [ "$apt_updated" = 0 ]; then apt-get update -qq >/dev/null || return 1; apt_updated=1; fi
+  apt-get install -y -qq --no-install-recommends "$@" >/dev/null
+}
+
+mapfile -t missing < <(missing_packages "${DEBIAN_PACKAGES[@]}")
+if [ ${#missing[@]} -gt 0 ] && ! apt_install "${missing[@]}"; then
+  echo "bootstrap: please install the Debian packages: ${missing[*]} (sudo apt-get install ${missing[*]})" >&2
+  exit 1
 fi
-if [ ${#missing[@]} -gt 0 ]; then
-  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
-    echo "bootstrap: installing Debian packages: ${missing[*]}" >&2
-    export DEBIAN_FRONTEND=noninteractive
-    apt-get update -qq >/dev/null
-    apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
-  else
-    echo "bootstrap: please install the Debian packages: ${missing[*]} (sudo apt-get install ${missing[*]})" >&2
-    exit 1
+# The test-only packages are not fatal: without them the browser and PostgreSQL tests
+# skip and say why.
+if [ "${DPC_TEST_PACKAGES:-0}" = 1 ]; then
+  mapfile -t missing < <(missing_packages "${TEST_DEBIAN_PACKAGES[@]}")
+  if [ ${#missing[@]} -gt 0 ] && ! apt_install "${missing[@]}"; then
+    echo "bootstrap: could not install ${missing[*]}: the browser / PostgreSQL tests will skip" >&2
   fi
 fi
 
