@@ -35,49 +35,48 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Any, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dpc.errors import ConfigError
+from dpc.quantities import Number, StrictModel
 
 PRESET_NAMES = ("ideal", "nominal", "pessimistic")
 
-_Number = Annotated[float, Strict()]
-"""A float (an int is accepted); not a boolean, not a string."""
 RESPONSE_FORMAT = "dpc-response"
 RESPONSE_VERSION = 1
 
 
-class _Finite(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+class _Finite(StrictModel):
+    model_config = ConfigDict(**StrictModel.model_config, frozen=True)
 
 
 class RobotResponse(_Finite):
     """The arm's response to a commanded offset, per axis (s, Hz, mm)."""
 
-    dead_time_s: _Number = Field(
+    dead_time_s: Number = Field(
         0.0,
         ge=0.0,
         le=1.0,
         description="dead time from the offset being consumed to the servo starting to move (s)",
     )
-    servo_lag_s: _Number = Field(
+    servo_lag_s: Number = Field(
         0.0,
         ge=0.0,
         le=1.0,
         description="first-order servo time constant = 1 / position-loop gain (s)",
     )
-    mode_hz: _Number = Field(
+    mode_hz: Number = Field(
         0.0,
         ge=0.0,
         le=200.0,
         description="natural frequency of the dominant structural mode (Hz); 0: no mode",
     )
-    mode_damping: _Number = Field(
+    mode_damping: Number = Field(
         0.0, ge=0.0, lt=1.0, description="damping ratio ζ of that mode (0 ≤ ζ < 1)"
     )
-    backlash_mm: _Number = Field(
+    backlash_mm: Number = Field(
         0.0, ge=0.0, le=1.0, description="lost motion at the tool per axis on a reversal (mm)"
     )
 
@@ -95,10 +94,10 @@ class RobotResponse(_Finite):
 class TrackerResponse(_Finite):
     """The tracker's pipeline latency and noise colour (s, unitless)."""
 
-    latency_s: _Number = Field(
+    latency_s: Number = Field(
         0.015, ge=0.0, le=1.0, description="delay from exposure to delivery of a frame (s)"
     )
-    noise_correlation: _Number = Field(
+    noise_correlation: Number = Field(
         0.0, ge=0.0, lt=1.0, description="lag-one correlation of the frame noise (AR(1)); 0: white"
     )
 
