@@ -18,6 +18,7 @@ from dpc.recipe.schema import HoleSelection, Recipe, Samples, Strict
 from dpc.spatial import xyzwpr_from_pose
 from dpc.steps.base import Step, StepIssue, TargetStep
 from dpc.steps.context import JobContext
+from dpc.steps.stillness import StillSpec, measure_still
 
 
 class TeachApproachParams(Strict):
@@ -29,6 +30,11 @@ class TeachApproachParams(Strict):
         5.0, ge=0, description="height of the approach pose above the mouth (mm)"
     )
     samples: Samples = Field(20, ge=1, description="frames averaged for the taught pose")
+    still: StillSpec | None = Field(
+        default_factory=StillSpec,
+        description="average only once the tool is still relative to the part, judged from the "
+        "frames (the arm lags and rings after a jog); null: the first frames after the jog",
+    )
 
 
 class TeachApproach(TargetStep):
@@ -65,7 +71,19 @@ class TeachApproach(TargetStep):
                     standoff_mm=p.standoff_mm,
                 )
             )
-            m = ctx.measure([tool, part_model], p.samples)
+            if p.still is None:
+                m = ctx.measure([tool, part_model], p.samples)
+            else:
+                rest = measure_still(
+                    ctx,
+                    [tool, part_model],
+                    p.samples,
+                    p.still,
+                    watch=tool,
+                    relative_to=part_model,
+                    what=f"teach_approach {hole_id}",
+                )
+                m = rest.poses
             approach2part = frames.approach_from_measurement(m[tool], m[part_model])
             truth = ctx.truth()
             true_a2p = None
@@ -73,5 +91,7 @@ class TeachApproach(TargetStep):
                 true_a2p = frames.approach_from_measurement(truth[tool], truth[part_model])
             ctx.targets[hole_id] = PartRelativeTarget(approach2part, part_model, true_a2p)
             out[hole_id] = {"approach2part": xyzwpr_from_pose(approach2part).round(4).tolist()}
+            if p.still is not None:
+                out[hole_id]["still_after_s"] = round(rest.waited_s, 3)
         ctx.teach("approach", out)
         return out

@@ -14,6 +14,7 @@ from dpc.recipe.schema import Strict
 from dpc.spatial import xyzwpr_from_pose
 from dpc.steps.base import StepBase
 from dpc.steps.context import JobContext
+from dpc.steps.stillness import StillSpec, measure_still
 
 
 class TeachTcpParams(Strict):
@@ -30,6 +31,12 @@ class TeachTcpParams(Strict):
         description="refuse the result if the fit residual rms exceeds this (mm); the flange poses "
         "come from the robot's nominal kinematics, so an uncalibrated robot leaves ~0.3–1 mm",
     )
+    still: StillSpec | None = Field(
+        default_factory=StillSpec,
+        description="read each flange pose only once the tracker sees the tool still (a window "
+        "of still.min_frames; the arm lags and rings after a jog); null: at once (a tracker "
+        "that cannot see the tool in these orientations)",
+    )
 
 
 class TeachTcp(StepBase):
@@ -41,6 +48,7 @@ class TeachTcp(StepBase):
         p = self.params
         robot = ctx.robot
         flanges = []
+        waited = []
         for wpr in p.orientations:
             robot.jog(
                 JogTarget(
@@ -50,6 +58,16 @@ class TeachTcp(StepBase):
                     wpr_deg=tuple(wpr),
                 )
             )
+            if p.still is not None:
+                rest = measure_still(
+                    ctx,
+                    [ctx.tool_model],
+                    1,
+                    p.still,
+                    watch=ctx.tool_model,
+                    what=f"teach_tcp at W,P,R {list(wpr)}",
+                )
+                waited.append(round(rest.waited_s, 3))
             flanges.append(robot.flange_pose())
         try:
             res = frames.tcp_from_flange_poses(flanges)
@@ -68,5 +86,7 @@ class TeachTcp(StepBase):
             "tool2flange": xyzwpr_from_pose(res.tool2flange).round(4).tolist(),
             "rms_mm": round(float(res.rms_mm), 5),
         }
+        if waited:
+            info["still_after_s"] = waited
         ctx.teach("tcp", info)
         return info

@@ -14,6 +14,7 @@ from dpc.recipe.schema import Samples, Strict
 from dpc.spatial import invert, pose_from_xyzwpr, xyzwpr_from_pose
 from dpc.steps.base import StepBase
 from dpc.steps.context import JobContext
+from dpc.steps.stillness import StillSpec, measure_still
 
 
 class TeachUFrameParams(Strict):
@@ -26,6 +27,11 @@ class TeachUFrameParams(Strict):
         150.0, gt=0, description="jog distance d from B to A and to C (mm)"
     )
     samples: Samples = Field(10, ge=1, description="frames averaged per point")
+    still: StillSpec | None = Field(
+        default_factory=StillSpec,
+        description="average only once the tool is still in the sensor frame, judged from the "
+        "frames (the arm lags and rings after a move); null: the first frames after the move",
+    )
 
 
 class TeachUFrame(StepBase):
@@ -43,9 +49,17 @@ class TeachUFrame(StepBase):
         C = B.copy()
         C[:3, 3] += (0.0, p.distance_mm, 0.0)
         points = []
-        for pose in (A, B, C):  # thesis §5.2.4: A, then −x to B, then +y to C
+        waited = []
+        for name, pose in zip("ABC", (A, B, C), strict=True):  # §5.2.4: A, −x to B, +y to C
             ctx.robot.move_to(pose)
-            points.append(ctx.measure([tool], p.samples)[tool][:3, 3])
+            if p.still is None:
+                points.append(ctx.measure([tool], p.samples)[tool][:3, 3])
+                continue
+            rest = measure_still(
+                ctx, [tool], p.samples, p.still, watch=tool, what=f"teach_uframe point {name}"
+            )
+            points.append(rest.poses[tool][:3, 3])
+            waited.append(round(rest.waited_s, 3))
         try:
             res = frames.uframe_from_points(*points)
         except ValueError as exc:  # degenerate measured points: the data, not a bug
@@ -63,6 +77,8 @@ class TeachUFrame(StepBase):
             "uframe2sensor": xyzwpr_from_pose(ctx.uframe2sensor).round(4).tolist(),
             "angle_deg": round(float(res.angle_deg), 4),
         }
+        if waited:
+            info["still_after_s"] = waited
         ctx.teach("uframe", info)
         ctx.message(f"user frame taught: angle BA–BC {res.angle_deg:.3f}°")
         return info

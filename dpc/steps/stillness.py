@@ -1,0 +1,180 @@
+"""Waiting until the arm is still, judged from the tracker, before a teach step samples.
+
+A teach step that measures right after a jog or a move trusts the robot's word that it
+has arrived. A real arm (and the simulated one with ``dynamics``) still lags its
+command and rings for a while after a fast move: a 10 Hz mode with damping 0.05
+decays with a time constant of 1/(ζω) ≈ 0.3 s, so millimetres after a 1 m/s jog take
+one to two seconds to fall below the tracker's noise. An integrator teaching a real
+cell watches the readings until they stop changing; :func:`measure_still` does the
+same: it slides a window over the tracker frames and takes the first window in which
+the measured pose neither spreads nor drifts more than the tracker's noise allows
+(:class:`StillSpec`), with a timeout and a clear error if the arm never comes to rest.
+
+The pose watched is the tool in the part's frame when a part is given (a part that
+drifts slowly, or a sensor that creeps, does not count as motion), else the tool in the
+sensor frame. Units: mm, degrees, seconds.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated
+
+import numpy as np
+from pydantic import Field
+
+from dpc.correction import FrameGate, GateTimeout
+from dpc.errors import AbortError, TeachError
+from dpc.quantities import Count, Number, plausible
+from dpc.recipe.schema import Strict
+from dpc.spatial import invert, mean_pose, rotvec_from_matrix
+
+if TYPE_CHECKING:
+    from dpc.steps.context import JobContext
+
+
+class StillSpec(Strict):
+    """When the arm counts as still (judged from tracker frames, mm, deg, s).
+
+    A window of frames is still when, over it, the watched pose's largest per-axis
+    standard deviation is within ``spread_mm`` / ``spread_deg`` (ringing) and the means
+    of its first and second halves differ by at most ``drift_mm`` / ``drift_deg`` on
+    every axis (lag, creep). The defaults suit a C-Track (thesis §3.4: σ up to 0.019 mm
+    along Z, correlated frame to frame): pure noise passes, a ringing of more than
+    ≈ 0.07 mm amplitude does not; a noisier tracker needs larger values."""
+
+    min_frames: Annotated[Count, Field(ge=4, le=1000)] = Field(
+        10, description="frames of the shortest window judged (≈ 0.35 s at 29 Hz)"
+    )
+    spread_mm: Annotated[Number, plausible(0.001, 10.0, "mm")] = Field(
+        0.05, gt=0, description="largest per-axis standard deviation of the position (mm)"
+    )
+    spread_deg: Annotated[Number, plausible(0.0001, 5.0, "deg")] = Field(
+        0.05, gt=0, description="largest per-axis standard deviation of the orientation (deg)"
+    )
+    drift_mm: Annotated[Number, plausible(0.001, 10.0, "mm")] = Field(
+        0.03, gt=0, description="largest difference of the two half-window means, per axis (mm)"
+    )
+    drift_deg: Annotated[Number, plausible(0.0001, 5.0, "deg")] = Field(
+        0.03, gt=0, description="as drift_mm, for the orientation (deg)"
+    )
+    timeout_s: Annotated[Number, plausible(0.1, 600.0, "s")] = Field(
+        10.0,
+        gt=0,
+        description="give up (a teach error, exit 3) if the arm is not still by then (s)",
+    )
+
+
+@dataclass(frozen=True)
+class Motion:
+    """How much a window of frames moved: largest per-axis standard deviation and
+    half-window mean difference of the position (mm) and orientation (deg)."""
+
+    spread_mm: float
+    spread_deg: float
+    drift_mm: float
+    drift_deg: float
+
+    def still(self, spec: StillSpec) -> bool:
+        """True when every figure is within ``spec``."""
+        return (
+            self.spread_mm <= spec.spread_mm
+            and self.spread_deg <= spec.spread_deg
+            and self.drift_mm <= spec.drift_mm
+            and self.drift_deg <= spec.drift_deg
+        )
+
+    def describe(self, spec: StillSpec) -> str:
+        return (
+            f"spread {self.spread_mm:.3f} mm / {self.spread_deg:.4f}° "
+            f"(max {spec.spread_mm:g} / {spec.spread_deg:g}), drift {self.drift_mm:.3f} mm / "
+            f"{self.drift_deg:.4f}° (max {spec.drift_mm:g} / {spec.drift_deg:g})"
+        )
+
+
+def window_motion(watched2ref: Sequence[np.ndarray]) -> Motion:
+    """The :class:`Motion` of a sequence of poses (4×4, mm), at least 2."""
+    T = np.asarray(watched2ref, dtype=float)
+    if T.ndim != 3 or T.shape[0] < 2:
+        raise ValueError("window_motion needs at least two 4×4 poses")
+    p = T[:, :3, 3]
+    R_mean = mean_pose(list(T))[:3, :3]
+    rot_deg = np.degrees(np.array([rotvec_from_matrix(R_mean.T @ R) for R in T[:, :3, :3]]))
+    half = len(T) // 2
+    return Motion(
+        spread_mm=float(np.max(np.std(p, axis=0))),
+        spread_deg=float(np.max(np.std(rot_deg, axis=0))),
+        drift_mm=float(np.max(np.abs(p[half:].mean(axis=0) - p[:half].mean(axis=0)))),
+        drift_deg=float(np.max(np.abs(rot_deg[half:].mean(axis=0) - rot_deg[:half].mean(axis=0)))),
+    )
+
+
+@dataclass(frozen=True)
+class StillMeasurement:
+    """The mean ``model2sensor`` of each model over the still window (mm), how long the
+    arm took to come to rest (s, from the call) and the window's :class:`Motion`."""
+
+    poses: dict[str, np.ndarray]
+    waited_s: float
+    frames_skipped: int
+    motion: Motion
+
+
+def measure_still(
+    ctx: JobContext,
+    models: list[str],
+    samples: int,
+    spec: StillSpec,
+    *,
+    watch: str,
+    relative_to: str | None = None,
+    what: str = "the teach step",
+) -> StillMeasurement:
+    """Mean ``model2sensor`` (mm) of each of ``models`` over the first window of
+    ``max(samples, spec.min_frames)`` consecutive valid frames, exposed after this call,
+    in which ``watch`` (in the frame of ``relative_to``, else of the sensor) is still.
+
+    Raises :class:`dpc.errors.TeachError` (exit 3) when no window is still within
+    ``spec.timeout_s``, with the last window's figures; :class:`dpc.errors.AbortError`
+    when tracking is lost for ``safety.tracking_timeout_s``."""
+    need = [*models, *(m for m in (watch, relative_to) if m is not None and m not in models)]
+    n = max(samples, spec.min_frames)
+    clock = ctx.clock
+    start = clock.now()
+    gate = FrameGate(ctx.tracker, clock, need, ctx.recipe.safety.tracking_timeout_s, None, start)
+    frames: deque[dict[str, np.ndarray]] = deque(maxlen=n)
+    watched: deque[np.ndarray] = deque(maxlen=n)
+    seen = 0
+    motion: Motion | None = None
+    while True:
+        try:
+            frame = gate.next()
+        except GateTimeout as exc:
+            raise AbortError(f"{what}: while measuring {', '.join(need)}: {exc.reason}") from None
+        assert frame is not None
+        seen += 1
+        poses = {m: frame.pose(m) for m in need}
+        frames.append(poses)
+        pose = poses[watch]
+        watched.append(pose if relative_to is None else invert(poses[relative_to]) @ pose)
+        if len(watched) == n:
+            motion = window_motion(list(watched))
+            if motion.still(spec):
+                waited = clock.now() - start
+                return StillMeasurement(
+                    {m: mean_pose([f[m] for f in frames]) for m in models},
+                    waited,
+                    seen - n,
+                    motion,
+                )
+        if clock.now() - start > spec.timeout_s:
+            where = f"relative to {relative_to}" if relative_to else "in the sensor frame"
+            figures = motion.describe(spec) if motion is not None else f"only {seen} frames seen"
+            raise TeachError(
+                f"{what}: {watch} did not come to rest {where} within {spec.timeout_s:g} s: over "
+                f"the last {n} frames, {figures}",
+                hint="the arm still moves or vibrates (or the part does): give it longer "
+                "(still.timeout_s), or, with a noisier tracker, raise still.spread_mm / drift_mm",
+            )
