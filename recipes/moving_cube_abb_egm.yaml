@@ -8,6 +8,12 @@
 # emulator drives. Everything runs in real time (`clock: real`).
 #
 #   dpc run recipes/moving_cube_abb_egm.yaml
+#   dpc run recipes/moving_cube_abb_egm.yaml --set devices.robot.config.emulator.dynamics=ideal \
+#       --set devices.tracker.config.dynamics=ideal --set estimator.response=ideal   # the ideal cell
+#
+# The cell is `nominal` (the arm lags and rings, the tracker is late and its noise
+# coloured; see plugins/dpc_sim/README.md). After each jog or move the teach steps wait
+# until the tracker sees the tool still (`still:` of teach_uframe / teach_tcp / teach_approach).
 #
 # Against a real controller (or `dpc emulate abb-egm` in another shell), drop
 # `emulator:` and give command_host/command_port, egm_host/egm_port and robot_address;
@@ -27,6 +33,7 @@ devices:
         step_between_holes_mm: 3.0
         step_between_holes_deg: 0.4
         drift_mm_s: [0.01, -0.01, 0.0]
+      dynamics: nominal           # 50 ms pipeline latency, AR(1) noise; it sees the emulated arm ring
   robot:
     plugin: abb_egm
     config:
@@ -37,6 +44,7 @@ devices:
       max_silence_s: 0.25         # the emulator shares this process (and its GIL) with the job: allow for
                                   # scheduling gaps on a loaded machine; against a real controller 0.1 s
       emulator:                   # the numbers of EGMActPose / EGMRunPose in controller/DPC_EGM.mod
+        dynamics: nominal       # the emulated arm: 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
         lp_filter_hz: 20          # \LpFilter
         max_speed_deviation: 25   # \MaxSpeedDeviation (mm/s): DPM's 0.2 mm per 8 ms
         max_speed_deviation_deg: 6.25
@@ -44,16 +52,19 @@ devices:
         convergence_mm: 0.02      # egm_minmax of \x \y \z
         convergence_deg: 0.02     # egm_minmax of \rx \ry \rz
         robot:
-          jog_s: 0.3              # an operator quicker than the default 5 s (real time!)
-          settle_s: 0.1
+          jog_s: 0.3              # an operator quicker than the default 5 s (real time!): the arm
+          settle_s: 0.1           # still rings when the jog ends; the teach steps wait until it is still
 
 controller:
-  plugin: deadbeat
+  plugin: predictive    # delay-aware deadbeat on the estimator's settled error
 
 models: {tool: tool, part: cube}
 part: parts/thesis_cube.yaml
 
-filter:
+estimator:
+  kind: kalman        # every frame, also while the arm moves; the cell's response model:
+  response: nominal   # a preset or the file `dpc identify` writes
+filter:               # (the window estimator's: --set estimator.kind=window)
   kind: mean
   window: 4
   fine_window: 16
@@ -64,8 +75,8 @@ wait:
 tolerance:
   position_mm: 0.05
   orientation_deg: 0.05
-  goal_position_mm: 0.02
-  goal_orientation_deg: 0.02
+  goal_position_mm: 0.01      # trim inside the band before inserting
+  goal_orientation_deg: 0.01
 safety:
   max_step_mm: 10
   max_step_deg: 2

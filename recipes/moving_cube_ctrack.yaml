@@ -4,10 +4,17 @@
 # watches the job's simulated cell (the `sim` robot's true tool and the cube) at
 # 29 Hz with the static noise of thesis §3.4. The cell carries a dynamic reference
 # (thesis §3.3) and every pose is taken relative to it, so the sensor may drift.
-# It runs in real time (clock: real): about 30 s for the four holes.
+# It runs in real time (clock: real).
 #
 #   dpc run recipes/moving_cube_ctrack.yaml
-#   dpc run recipes/moving_cube_ctrack.yaml --set steps.2.teach_approach.holes=[H1] --set steps.3.insert.holes=[H1]
+#   dpc run recipes/moving_cube_ctrack.yaml --set steps.1.teach_approach.holes=[H1] --set steps.2.insert.holes=[H1]
+#   dpc run recipes/moving_cube_ctrack.yaml --set devices.tracker.config.emulator.dynamics=ideal \
+#       --set devices.robot.config.dynamics=ideal --set estimator.response=ideal   # the ideal cell
+#
+# The cell is `nominal`: the C-Track emulator's pipeline takes 50 ms and its noise is
+# correlated frame to frame; the arm lags and rings (see plugins/dpc_sim/README.md).
+# After each jog or move the teach steps wait until the stream shows the tool still
+# (`still:` of teach_uframe / teach_approach).
 schema_version: 1
 name: moving_cube_ctrack
 description: Experiment 2 of the thesis with the C-Track stream over loopback (in-process emulator, real time).
@@ -30,21 +37,25 @@ devices:
           step_between_holes_mm: 3.0
           step_between_holes_deg: 0.4
           drift_mm_s: [0.01, -0.01, 0.0]
+        dynamics: nominal            # 50 ms pipeline latency, AR(1) noise (§3.4's 10-frame wander)
   robot:
     plugin: sim
     config:
-      jog_s: 2.0         # a quick operator (the job runs in real time); a much shorter jog
-                         # lets a frame exposed in its last instants into the teaching mean
-      settle_s: 0.1
+      dynamics: nominal  # 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
+      jog_s: 0.3         # a quick operator (the job runs in real time): the arm still rings
+      settle_s: 0.1      # when the jog ends; the teach steps wait until it is still
       speed_mm_s: 1000
 
 controller:
-  plugin: deadbeat
+  plugin: predictive    # delay-aware deadbeat on the estimator's settled error
 
 models: {tool: tool, part: cube}
 part: parts/thesis_cube.yaml
 
-filter:
+estimator:
+  kind: kalman        # every frame, also while the arm moves; the cell's response model:
+  response: nominal   # a preset or the file `dpc identify` writes
+filter:               # (the window estimator's: --set estimator.kind=window)
   kind: mean
   window: 4
   fine_window: 16
@@ -55,8 +66,8 @@ wait:
 tolerance:
   position_mm: 0.05
   orientation_deg: 0.05
-  goal_position_mm: 0.02
-  goal_orientation_deg: 0.02
+  goal_position_mm: 0.01      # trim inside the band before inserting
+  goal_orientation_deg: 0.01
 safety:
   max_step_mm: 10
   max_step_deg: 2

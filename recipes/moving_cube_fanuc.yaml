@@ -7,6 +7,13 @@
 #
 #   dpc run recipes/moving_cube_fanuc.yaml
 #   dpc run recipes/moving_cube_fanuc.yaml --set steps.2.teach_approach.holes=[H1] --set steps.3.insert.holes=[H1]
+#   dpc run recipes/moving_cube_fanuc.yaml --set devices.robot.config.emulator.dynamics=ideal \
+#       --set devices.tracker.config.dynamics=ideal --set estimator.response=ideal   # the ideal cell
+#
+# The cell is `nominal` (the arm lags and rings, the tracker is late and its noise
+# coloured; see plugins/dpc_sim/README.md). The $INI_OFS hand-over is the first 2 ITPs
+# of the arm's dead time. After each jog or move the teach steps wait until the tracker
+# sees the tool still (`still:` of teach_uframe / teach_tcp / teach_approach).
 #
 # Against a real controller (or `dpc emulate fanuc-dpm --port 59002` in another shell),
 # drop `emulator:` and give `host`/`port`; the tracker must then be a real one too.
@@ -24,6 +31,7 @@ devices:
         step_between_holes_mm: 3.0
         step_between_holes_deg: 0.4
         drift_mm_s: [0.01, -0.01, 0.0]
+      dynamics: nominal           # 50 ms pipeline latency, AR(1) noise; it sees the emulated arm ring
   robot:
     plugin: fanuc_dpm
     config:
@@ -31,19 +39,23 @@ devices:
       max_offset_deg: 2.0
       track_backoff_mm: 1.0       # the tracking routine's approach move (a zero-distance one raises DPMO-005)
       emulator:
+        dynamics: nominal       # the emulated arm: 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
         max_offset_mm: 10.0       # the controller-side limits (the KAREL server's)
         max_offset_deg: 2.5
         robot:
-          jog_s: 0.3              # an operator quicker than the default 5 s (real time!)
-          settle_s: 0.1
+          jog_s: 0.3              # an operator quicker than the default 5 s (real time!): the arm
+          settle_s: 0.1           # still rings when the jog ends; the teach steps wait until it is still
 
 controller:
-  plugin: deadbeat
+  plugin: predictive    # delay-aware deadbeat on the estimator's settled error
 
 models: {tool: tool, part: cube}
 part: parts/thesis_cube.yaml
 
-filter:
+estimator:
+  kind: kalman        # every frame, also while the arm moves; the cell's response model:
+  response: nominal   # a preset or the file `dpc identify` writes
+filter:               # (the window estimator's: --set estimator.kind=window)
   kind: mean
   window: 4
   fine_window: 16
@@ -54,8 +66,8 @@ wait:
 tolerance:
   position_mm: 0.05
   orientation_deg: 0.05
-  goal_position_mm: 0.02
-  goal_orientation_deg: 0.02
+  goal_position_mm: 0.01      # trim inside the band before inserting
+  goal_orientation_deg: 0.01
 safety:
   max_step_mm: 10
   max_step_deg: 2

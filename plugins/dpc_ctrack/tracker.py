@@ -141,7 +141,11 @@ class CTrackTracker:
                 raise TrackingLost(
                     f"{self.source.description}: end of the recording ({len(self.source.recording.frames)} frames)"
                 )
-            if now >= deadline or now - self._last_fresh >= timeout_s:
+            # silence counts only for a read long enough to judge it (≥ the stale time): a
+            # loop that reads for a few ms between the offsets it streams is not "lost"
+            # because the last frame came 10 ms ago — its read just ends at the deadline
+            judges_silence = timeout_s >= self.stale_s
+            if now >= deadline or (judges_silence and now - self._last_fresh >= timeout_s):
                 raise TrackingLost(self._lost_message(timeout_s))
             stale_at = self._last_event + self.stale_s
             if now >= stale_at:
@@ -152,7 +156,8 @@ class CTrackTracker:
                 # before this measurement (its exposure may precede `now` by its latency)
                 ts = self._last_ts if self._last_ts is not None else now - self.config.max_age_s
                 return Measurement(timestamp=ts, poses={}, received=now, stale=True)
-            self._take(self.source.poll(min(deadline, stale_at, self._last_fresh + timeout_s)))
+            lost_at = self._last_fresh + timeout_s if judges_silence else deadline
+            self._take(self.source.poll(min(deadline, stale_at, lost_at)))
 
     def close(self) -> None:
         self.source.close()

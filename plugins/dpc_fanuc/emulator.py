@@ -61,6 +61,16 @@ __all__ = [
 
 log = logging.getLogger("dpc.fanuc.emulator")
 
+MAILBOX_ITPS = 2
+"""ITPs the emulated ``$INI_OFS`` hand-over puts between an offset received and the
+simulated arm's own DPM queue: the server writes the mailbox at an ITP, DPM consumes it
+at the next, and the simulated robot executes what it is given at the ITP after that
+(measured: an offset over the emulator moves the ideal arm 16.3 ms later than the same
+offset given to the sim robot directly). These ITPs are the ones the ``dynamics``
+presets count as dead time ("taken at the next ITP, reaching the servo a period later",
+the 16 ms of ``nominal``), so the arm behind the mailbox gets the rest
+(:func:`arm_behind_mailbox`)."""
+
 
 class FanucDpmEmulator(KarelServer, DpmController, FaultInjection):
     """The emulated controller (see the module docstring). Use as a context manager
@@ -196,6 +206,17 @@ class FanucDpmEmulator(KarelServer, DpmController, FaultInjection):
 # --- construction -------------------------------------------------------------------------
 
 
+def arm_behind_mailbox(config: Any) -> Any:
+    """The simulated arm's config (a :class:`dpc_sim.robot.SimRobotConfig`) behind the
+    emulated mailbox: its ``dynamics`` with the dead time less the :data:`MAILBOX_ITPS`
+    the hand-over adds (not below 0), so that the response from an offset received to
+    the arm moving is the one ``dynamics`` names — ``nominal`` over the emulator is the
+    ``nominal`` cell. On ``ideal`` the mailbox's 2 ITPs remain: a real DPM has them."""
+    response = config.response
+    dead_s = max(0.0, response.dead_time_s - MAILBOX_ITPS * config.itp_s)
+    return config.model_copy(update={"dynamics": {**response.model_dump(), "dead_time_s": dead_s}})
+
+
 def make_standalone(
     *,
     seed: int | None = 1,
@@ -215,7 +236,7 @@ def make_standalone(
     rng = np.random.default_rng(
         np.random.SeedSequence(seed, spawn_key=[ord(c) for c in "sim.robot"])
     )
-    sim = SimRobot(SimRobotConfig(**(robot or {})), world, rng)
+    sim = SimRobot(arm_behind_mailbox(SimRobotConfig(**(robot or {}))), world, rng)
     return FanucDpmEmulator(sim, host=host, port=port, seed=seed, **kwargs)
 
 
@@ -224,7 +245,7 @@ def start_in_process(config: EmulatorConfig, context: Any) -> FanucDpmEmulator:
     placed in the job's simulated cell (shared through ``context``)."""
     from dpc_sim.robot import SimRobotConfig, make_sim_robot
 
-    sim = make_sim_robot(SimRobotConfig(**config.robot_config), context)
+    sim = make_sim_robot(arm_behind_mailbox(SimRobotConfig(**config.robot_config)), context)
     emulator = FanucDpmEmulator(
         sim,
         host="127.0.0.1",

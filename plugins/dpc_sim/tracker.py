@@ -136,22 +136,38 @@ class SimTracker:
                 frame = fresh[-1]
                 self._last_returned = frame.received
                 return frame
-            t_next = self._next_delivery()
-            if t_next > deadline:
+            if self._event_driven:
+                t_next = self._next_delivery()
+                if t_next > deadline:
+                    self.clock.sleep_until(deadline)
+                    raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
+                self.clock.sleep_until(t_next)
+                continue
+            # real time: every frame is exposed at its exposure time while a reader waits,
+            # also while an earlier one is still in flight (latency longer than a frame
+            # period) and also when the reader waits less than the latency (a loop that
+            # streams offsets between frames) — never ahead of its time (it would show the
+            # robot before the caller's move). A frame due while nobody reads is lost, as
+            # one a real tracker's client did not take.
+            t_exp = self._exposure_time(self._due_index(now))
+            in_flight = [f.received for f in self._frames if f.received > now]
+            t_del = min(in_flight) if in_flight else t_exp + self.latency_s
+            if min(t_exp, t_del) > deadline:
                 self.clock.sleep_until(deadline)
                 raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
-            in_flight = any(f.received > now for f in self._frames)
-            if not self._event_driven and not in_flight:
-                # real time: expose the next frame when its time comes, never ahead of a
-                # read (a frame exposed early would show the robot before the caller's move)
-                index = max(
-                    self._next_index, int(np.ceil((self.clock.now() - self._t0) * self.rate_hz))
-                )
-                self._next_index = index
-                self.clock.sleep_until(self._exposure_time(index))
+            if t_exp <= t_del:
+                self.clock.sleep_until(t_exp)
                 self._expose()
-                continue
-            self.clock.sleep_until(t_next)
+            else:
+                self.clock.sleep_until(t_del)
+
+    def _due_index(self, now: float) -> int:
+        """Real time: the index of the next frame to expose — the next one on the frame
+        grid, or one whose time passed less than a quarter period ago (a reader woken
+        late by the scheduler; the frame is stamped when it was taken)."""
+        late = int(np.ceil((now - self._t0) * self.rate_hz - 0.25))
+        self._next_index = max(self._next_index, late)
+        return self._next_index
 
     def close(self) -> None:
         self._connected = False
@@ -218,6 +234,8 @@ class SimTracker:
         if not self._connected:
             return
         t = self._exposure_time(self._next_index)
+        if not self._event_driven:  # real time: taken now (a late wake-up), not on the grid
+            t = max(t, self.clock.now())
         self._next_index += 1
         if self._event_driven:
             self._schedule_next()
