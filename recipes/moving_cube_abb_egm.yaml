@@ -64,6 +64,8 @@ part: parts/thesis_cube.yaml
 estimator:
   kind: kalman        # every frame, also while the arm moves; the cell's response model:
   response: nominal   # a preset or the file `dpc identify` writes
+  max_mm_per_itp: 0.1     # the rate the arm follows per 4 ms cycle (EGM \MaxSpeedDeviation 25 mm/s, 6.25 °/s):
+  max_deg_per_itp: 0.025  # the estimator shapes and predicts each correction at it
 filter:               # (the window estimator's: --set estimator.kind=window)
   kind: mean
   window: 4

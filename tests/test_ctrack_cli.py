@@ -282,7 +282,6 @@ def test_recipe_runs_with_tracker_ctrack_over_loopback(tmp_path: Path) -> None:
         "steps.1.teach_approach.holes=[H1]",
         "steps.1.teach_approach.samples=15",
         "steps.2.insert.holes=[H1]",
-        "devices.robot.config.jog_s=1.0",
     ]
     loaded = load_recipe(
         ROOT / "recipes" / "moving_cube_ctrack.yaml", overrides, manager=installed()

@@ -179,8 +179,10 @@ def manager_with(plugin: object) -> PluginManager:
     ("kind", "reason"),
     [
         ("drop", "the controller closed the connection"),
-        ("stall", "no answer to GET_STATUS within 100 ms"),
-        ("garbage", "bad answer to GET_STATUS: protocol: bad magic"),
+        # the next command after the first correction is its next streamed piece (the
+        # recipe's kalman loop streams one per ITP)
+        ("stall", "no answer to OFFSET within 100 ms"),
+        ("garbage", "bad answer to OFFSET: protocol: bad magic"),
     ],
 )
 def test_fault_mid_correction_stops_the_client_and_the_step(tmp_path, kind, reason):
