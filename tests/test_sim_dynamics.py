@@ -269,5 +269,10 @@ def test_fanuc_emulator_takes_the_robot_dynamics():
     assert cfg.robot_config == {"jog_s": 0.5, "dynamics": "pessimistic"}
     with pytest.raises(ValidationError, match="mode_hz"):
         EmulatorConfig(dynamics={"mode_hz": 100.0})
+    # the $INI_OFS hand-over is the first 2 ITPs (16 ms) of the dead time: the arm behind
+    # it gets the rest
     emu = make_standalone(robot={"dynamics": "nominal"})
-    assert emu.robot.response.dead_time_s == 0.016 and emu.robot._offsets is not None
+    assert emu.robot.response.dead_time_s == pytest.approx(0.0, abs=1e-12)
+    assert emu.robot.response.servo_lag_s == 0.033 and emu.robot._offsets is not None
+    pessimistic = make_standalone(robot={"dynamics": "pessimistic"})
+    assert pessimistic.robot.response.dead_time_s == pytest.approx(0.040 - 2 * 0.008)
