@@ -132,6 +132,11 @@ class SimTracker:
         while True:
             now = self.clock.now()
             fresh = [f for f in self._frames if self._last_returned < f.received <= now]
+            if not self._event_driven:
+                # real time: a frame delivered while nobody read, more than two periods
+                # ago, is one a real tracker would have superseded by newer frames (which
+                # the simulation exposes only while a reader waits): not returned
+                fresh = [f for f in fresh if f.received > now - 2.0 / self.rate_hz]
             if fresh:
                 frame = fresh[-1]
                 self._last_returned = frame.received
@@ -147,8 +152,8 @@ class SimTracker:
             # also while an earlier one is still in flight (latency longer than a frame
             # period) and also when the reader waits less than the latency (a loop that
             # streams offsets between frames) — never ahead of its time (it would show the
-            # robot before the caller's move). A frame due while nobody reads is lost, as
-            # one a real tracker's client did not take.
+            # robot before the caller's move). A frame due while nobody read for more than
+            # a period is lost, as one a real tracker's client did not take.
             t_exp = self._exposure_time(self._due_index(now))
             in_flight = [f.received for f in self._frames if f.received > now]
             t_del = min(in_flight) if in_flight else t_exp + self.latency_s
@@ -163,9 +168,10 @@ class SimTracker:
 
     def _due_index(self, now: float) -> int:
         """Real time: the index of the next frame to expose — the next one on the frame
-        grid, or one whose time passed less than a quarter period ago (a reader woken
-        late by the scheduler; the frame is stamped when it was taken)."""
-        late = int(np.ceil((now - self._t0) * self.rate_hz - 0.25))
+        grid, or one whose time passed less than a period ago (the reader was busy, or
+        woken late by a loaded machine: the frame is taken now and stamped now, so its
+        timestamp is the instant the simulated cell was seen)."""
+        late = int(np.ceil((now - self._t0) * self.rate_hz - 1.0))
         self._next_index = max(self._next_index, late)
         return self._next_index
 
