@@ -38,6 +38,9 @@ devices:
       max_offset_mm: 8.6          # thesis eq. 6.12: what DPM executes in 10 tracker frames
       max_offset_deg: 2.0
       track_backoff_mm: 1.0       # the tracking routine's approach move (a zero-distance one raises DPMO-005)
+      max_tracker_age_s: 0.3      # the nominal tracker's frames are 50 ms old when they arrive, and the emulator
+                                  # shares this process (and its GIL) with the job: allow for scheduling gaps
+                                  # on a loaded machine; against a real controller 0.2 s
       emulator:
         dynamics: nominal       # the emulated arm: 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
         max_offset_mm: 10.0       # the controller-side limits (the KAREL server's)

@@ -43,6 +43,9 @@ devices:
       correction_frame: BASE      # POSCORR RefCorrSys: RKorr in the user frame (BASE)
       max_silence_s: 0.25         # the emulator shares this process (and its GIL) with the job: allow for
                                   # scheduling gaps on a loaded machine; against a real controller 0.1 s
+      max_tracker_age_s: 0.3      # the nominal tracker's frames are 50 ms old when they arrive; the streamed
+                                  # pieces of one correction then carry them for 100+ ms, plus such gaps
+                                  # (measured: one 150 ms gap in 12 runs at load 5–7); against a real one 0.2 s
       emulator:
         dynamics: nominal       # the emulated arm: 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
         timeout_packets: 100      # the ETHERNET object's Timeout
