@@ -360,3 +360,18 @@ def test_reference_removes_sensor_motion_on_the_emulated_cell() -> None:
 def test_sliding_min() -> None:
     sm = SlidingMin(3)
     assert [sm.add(v) for v in [5, 3, 4, 6, 7, 8, 1]] == [5, 3, 3, 3, 4, 6, 1]
+
+
+def test_a_short_read_between_frames_ends_at_its_deadline_not_as_lost() -> None:
+    """The correction loop waits a few ms between the offsets it streams: the last frame
+    10 ms ago is no lost track (a read that short does not judge silence)."""
+    with FakeBridge([hello_line(), *stream(2, dt=0.01), (0.5, frame_line(9, 1.0))]) as bridge:
+        tr = tracker_for(bridge.port)
+        tr.connect()
+        assert len(read_fresh(tr, 2)) == 2
+        time.sleep(0.012)
+        t0 = time.monotonic()
+        with pytest.raises(TrackingLost):
+            tr.read(0.006)
+        assert time.monotonic() - t0 >= 0.006  # waited its time (no upper bound: load)
+        tr.close()

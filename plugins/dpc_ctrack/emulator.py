@@ -330,7 +330,9 @@ class Emulator:
             now = self.clock.now()
             if self.duration_s is not None and now - t_start >= self.duration_s:
                 break
-            if self.max_frames is not None and self.frames_sent >= self.max_frames and not outbox:
+            # max_frames counts frame numbers: exposures the thread missed (a loaded
+            # machine skips them) count too, else it would wait for frames never made
+            if self.max_frames is not None and k >= self.max_frames and not outbox:
                 break
             self._accept(now)
             if self._clients:
