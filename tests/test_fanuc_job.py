@@ -38,7 +38,6 @@ RECIPE = ROOT / "recipes" / "moving_cube_fanuc.yaml"
 ONE_HOLE_QUICK = (
     "steps.0.teach_uframe.samples=6",
     "steps.2.teach_approach.holes=[H1]",
-    "steps.2.teach_approach.samples=10",
     "steps.3.insert.holes=[H1]",
     "devices.robot.config.emulator.robot.speed_mm_s=1500",
     "devices.robot.config.emulator.robot.joint_speed_deg_s=400",
@@ -199,11 +198,15 @@ def test_fault_mid_correction_stops_the_client_and_the_step(tmp_path, kind, reas
     # the hole that started is in the report, failed with the reason
     (hole,) = [h for rnd in report["rounds"] for h in rnd["holes"]]
     assert (hole["id"], hole["status"]) == ("H1", "failed") and reason in hole["reason"]
-    assert hole["cycles"] == 1
-    # the log up to then is intact: the correction before the fault, then the failing cycle
+    # the fault fires on the next command after the first correction was logged: a piece
+    # of it, or (when it was a single piece) the first piece of the next correction
+    assert hole["cycles"] in (1, 2)
+    # the log up to then is intact: the corrections before the fault, then the failing cycle
     rows = read_log(out)
-    assert [r["state"] for r in rows] == ["correct", "failed"]
-    assert rows[1]["cycle"] == "2" and rows[1]["hole"] == "H1"
+    states = [r["state"] for r in rows]
+    assert states[0] == "correct" and states[-1] == "failed"
+    assert set(states[1:-1]) <= {"correct", "measure", "hold"}
+    assert states.count("correct") == hole["cycles"] and rows[-1]["hole"] == "H1"
     assert all(np.isfinite(float(rows[0][log_column("corr", a)])) for a in "xyzwpr")
     # the client sent nothing after the faulty exchange began, and never reconnected
     robot = job.robot
