@@ -94,21 +94,36 @@ class Motion:
         )
 
 
+def pose_features(watched2ref: np.ndarray, R_first: np.ndarray) -> np.ndarray:
+    """One frame's position (mm) and its rotation from ``R_first`` as a rotation vector
+    (deg): six numbers whose spread and drift over a window describe the motion."""
+    rv = np.degrees(rotvec_from_matrix(R_first.T @ watched2ref[:3, :3]))
+    return np.concatenate([watched2ref[:3, 3], rv])
+
+
+def features_motion(features: np.ndarray) -> Motion:
+    """The :class:`Motion` of a window of :func:`pose_features` rows (N × 6, N ≥ 2)."""
+    f = np.asarray(features, dtype=float)
+    if f.ndim != 2 or f.shape[1] != 6 or len(f) < 2:
+        raise ValueError("features_motion needs at least two rows of six features")
+    spread = np.std(f, axis=0)
+    half = len(f) // 2
+    drift = np.abs(f[half:].mean(axis=0) - f[:half].mean(axis=0))
+    return Motion(
+        spread_mm=float(np.max(spread[:3])),
+        spread_deg=float(np.max(spread[3:])),
+        drift_mm=float(np.max(drift[:3])),
+        drift_deg=float(np.max(drift[3:])),
+    )
+
+
 def window_motion(watched2ref: Sequence[np.ndarray]) -> Motion:
     """The :class:`Motion` of a sequence of poses (4×4, mm), at least 2."""
     T = np.asarray(watched2ref, dtype=float)
     if T.ndim != 3 or T.shape[0] < 2:
         raise ValueError("window_motion needs at least two 4×4 poses")
-    p = T[:, :3, 3]
-    R_mean = mean_pose(list(T))[:3, :3]
-    rot_deg = np.degrees(np.array([rotvec_from_matrix(R_mean.T @ R) for R in T[:, :3, :3]]))
-    half = len(T) // 2
-    return Motion(
-        spread_mm=float(np.max(np.std(p, axis=0))),
-        spread_deg=float(np.max(np.std(rot_deg, axis=0))),
-        drift_mm=float(np.max(np.abs(p[half:].mean(axis=0) - p[:half].mean(axis=0)))),
-        drift_deg=float(np.max(np.abs(rot_deg[half:].mean(axis=0) - rot_deg[:half].mean(axis=0)))),
-    )
+    R_first = T[0, :3, :3]
+    return features_motion(np.array([pose_features(P, R_first) for P in T]))
 
 
 @dataclass(frozen=True)
@@ -145,7 +160,8 @@ def measure_still(
     start = clock.now()
     gate = FrameGate(ctx.tracker, clock, need, ctx.recipe.safety.tracking_timeout_s, None, start)
     frames: deque[dict[str, np.ndarray]] = deque(maxlen=n)
-    watched: deque[np.ndarray] = deque(maxlen=n)
+    watched: deque[np.ndarray] = deque(maxlen=n)  # pose_features of each frame
+    R_first: np.ndarray | None = None
     seen = 0
     motion: Motion | None = None
     while True:
@@ -158,9 +174,12 @@ def measure_still(
         poses = {m: frame.pose(m) for m in need}
         frames.append(poses)
         pose = poses[watch]
-        watched.append(pose if relative_to is None else invert(poses[relative_to]) @ pose)
+        pose = pose if relative_to is None else invert(poses[relative_to]) @ pose
+        if R_first is None:
+            R_first = pose[:3, :3].copy()
+        watched.append(pose_features(pose, R_first))
         if len(watched) == n:
-            motion = window_motion(list(watched))
+            motion = features_motion(np.array(watched))
             if motion.still(spec):
                 waited = clock.now() - start
                 return StillMeasurement(
