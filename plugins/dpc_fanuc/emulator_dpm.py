@@ -33,6 +33,10 @@ log = logging.getLogger("dpc.fanuc.emulator")
 QUEUE_SIZE = 8
 """Offsets the KAREL server queues before it answers QUEUE_FULL."""
 
+CATCH_UP_ITPS = 4
+"""ITPs an emulated ITP task woken late runs at once (the mailbox consumed and written
+again each time), so that a scheduling gap of up to 4 ITPs does not slow what DPM takes."""
+
 
 class EmulatorStopped(Exception):
     """Raised inside a motion when the emulator stops."""
@@ -135,16 +139,21 @@ class DpmController:
                 else:
                     time.sleep(0)
             self.itp_times.append(time.monotonic())
+            # a thread woken late (a loaded machine) runs the ITPs it missed, up to a few:
+            # a real controller's ITP never starves, and the sender keeps its one piece
+            # per ITP (else the offset queue fills: DPC-018)
+            due = min(max(1, math.floor(clock.now() / itp) - k + 1), CATCH_UP_ITPS)
             with self._lock:
                 try:
-                    self._itp_tick()
+                    for _ in range(due):
+                        self._itp_tick()
                 except Exception:  # keep the ITP alive; the alarm stops everything that moves
                     log.exception("emulated ITP task failed")
                     self.ini_ofs = None
                     self._queue.clear()
                     self._alarm = (P.DPC_FACILITY, int(P.ErrorCode.FAILED))
             now = clock.now()
-            k += 1
+            k += due
             if now > k * itp:  # overran a whole period: skip to the next grid point
                 self.itp_overruns += 1
                 k = math.floor(now / itp) + 1
