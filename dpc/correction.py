@@ -327,13 +327,29 @@ class Actuator:
         s = self.s
         dt = 0.0 if self.last_update is None else now - self.last_update
         corr = np.asarray(
-            self.controller.update(PoseError.from_array(est.settled), dt), dtype=float
+            self.controller.update(PoseError.from_array(self._aim(est)), dt), dtype=float
         )
         if s.position_only:
             corr = corr * ROTATION_ZERO
         self._check_envelope(corr)
         self.last_update = now
         return corr
+
+    def _aim(self, est: Estimate) -> np.ndarray:
+        """The error the controller is given: the settled error, stepped short per axis
+        by ``estimator.ringing_standoff`` × the amplitude of the ringing the arm still has
+        (the gross move's tail and what the offsets sent leave; at most half the error,
+        only where the ringing exceeds the goal). The tool lands on the near side of the
+        target by what it still swings, so the swing does not carry it past zero; the rest
+        is trimmed once the ringing has decayed or was cancelled."""
+        s = est.settled
+        k = self.s.estimator.ringing_standoff
+        if est.ringing is None or k <= 0:
+            return s
+        assert isinstance(self.estimator, KalmanEstimator)
+        ring = k * est.ringing
+        short = np.where(ring > self.estimator.goal, np.minimum(0.5 * np.abs(s), ring), 0.0)
+        return s - np.sign(s) * short
 
     def send(self, corr: np.ndarray) -> None:
         """Apply a correction: whole (window estimator), or shaped and streamed one ITP

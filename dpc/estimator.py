@@ -87,6 +87,8 @@ class Estimate:
     in_transit: np.ndarray | None = None
     worth_correcting: bool = True
     """False when the settled error is not significantly outside the goal: wait for frames."""
+    ringing: np.ndarray | None = None
+    """Amplitude (6: mm, deg) of the structural mode's ringing the error still has (kalman)."""
 
 
 @functools.cache
@@ -435,6 +437,7 @@ class KalmanEstimator:
             sigma_error=sig_e,
             in_transit=transit_now,
             worth_correcting=worth,
+            ringing=ring_amp,
         )
 
 

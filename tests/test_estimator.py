@@ -14,10 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dpc.clock import SimClock
-from dpc.correction import FixedTarget, FrameGate, GateTimeout, tracking
+from dpc.correction import Actuator, FixedTarget, FrameGate, GateTimeout, LoopSettings, tracking
 from dpc.errors import AbortError, TrackingLost
 from dpc.estimator import AUTO_CANCEL_AFTER_S, KalmanEstimator
-from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance
+from dpc.recipe.schema import EstimatorSpec, FilterSpec, Safety, Tolerance, WaitSpec
 from dpc.records import Correction, Measurement, PoseError
 from dpc.report.metrics import overshoot_true
 from dpc.response import ROBOT_PRESETS, TRACKER_PRESETS, RobotResponse
@@ -234,6 +234,38 @@ def test_auto_shaping_cancels_only_a_long_lived_ringing() -> None:
         est.last_t = 0.0
         est.x[0, 3] = amp  # the mode's displacement state of the tail, x axis
         assert (est.ringing_decay_s(0.0) > AUTO_CANCEL_AFTER_S) is long_lived
+
+
+def test_a_correction_lands_short_of_the_target_by_the_ringing_left() -> None:
+    """The controller is given the settled error less the ringing amplitude (at most half
+    of the error, only where the ringing exceeds the goal); 0 turns it off."""
+    settled = np.array([1.0, 0.015, -0.3, 0.02, 0.0, 0.0])
+    ringing = np.array([0.2, 0.2, 0.002, 0.03, 0.0, 0.0])
+    est = _estimator(0.0)  # goal: the tolerance, 0.05 mm / 0.05°
+    estimate = est_of(settled, ringing)
+    for standoff, want in (
+        (1.0, [0.8, 0.0075, -0.3, 0.02, 0.0, 0.0]),  # x short by 0.2, y by half, z, w as is
+        (0.0, settled),
+    ):
+        spec = EstimatorSpec(kind="kalman", ringing_standoff=standoff)
+        settings = LoopSettings(
+            "tool",
+            None,
+            FilterSpec(),
+            WaitSpec(),
+            Tolerance(goal_position_mm=0.01),
+            Safety(),
+            estimator=spec,
+        )
+        est.goal = np.array([0.01] * 3 + [0.05] * 3)
+        act = Actuator(None, None, SimClock(), settings, est)  # type: ignore[arg-type]
+        assert act._aim(estimate) == pytest.approx(want)
+
+
+def est_of(settled: np.ndarray, ringing: np.ndarray):
+    from dpc.estimator import Estimate
+
+    return Estimate(settled, settled, np.eye(4), np.eye(4), 10, False, False, ringing=ringing)
 
 
 # --- frame gate and tracking ------------------------------------------------------------

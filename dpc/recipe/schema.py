@@ -164,6 +164,13 @@ class EstimatorSpec(Strict):
         0.3, ge=0, description="prior 1σ of the ringing the arm may have when tracking starts (mm)"
     )
     ringing_deg: float = Field(0.05, ge=0, description="as ringing_mm, for w, p, r (deg)")
+    ringing_standoff: float = Field(
+        1.0,
+        ge=0,
+        description="each correction lands short of the target by this many times the amplitude "
+        "of the ringing the arm still has, on the axes where it exceeds the goal (at most half the "
+        "error): the swing does not carry the tool past zero; 0: aim at the target",
+    )
     confidence: float = Field(
         0.95, gt=0.5, lt=1, description="one-sided confidence of the in-tolerance decision"
     )
