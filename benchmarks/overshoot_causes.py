@@ -86,14 +86,14 @@ def causes(
     hole: dict[str, Any], dead_s: float, lag_s: float, itp_s: float
 ) -> tuple[float, float, float]:
     """(true overshoot, the tail alone's overshoot before the first offset can have moved
-    the arm at all, and before it can have moved it by 63 %), mm."""
+    the arm at all, before it can have moved it by 63 %, and over the whole hole), mm."""
     t = np.asarray(hole["t"])
     true = np.asarray(hole["true"])
     alone = true + np.asarray(hole["motion"])  # the error had nothing been sent
     first = hole["first"] if hole["first"] is not None else np.inf
     unmoved = t <= first + itp_s + dead_s
     before = t <= first + itp_s + dead_s + lag_s
-    total = strict = tail = 0.0
+    total = strict = tail = whole = 0.0
     for i in range(3):
         if abs(true[0, i]) <= TOL_MM:
             continue
@@ -101,7 +101,8 @@ def causes(
         total = max(total, float(np.max(-true[:, i] * sign)))
         strict = max(strict, float(np.max(-alone[unmoved, i] * sign, initial=0.0)))
         tail = max(tail, float(np.max(-alone[before, i] * sign, initial=0.0)))
-    return total, strict, tail
+        whole = max(whole, float(np.max(-alone[:, i] * sign, initial=0.0)))
+    return total, strict, tail, whole
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -146,11 +147,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"    the tail alone out of the band before the first offset can act (63 %): {len(tail)}")
     print(f"    the loop's own: {len(out) - len(tail)}")
-    for h, total, unmoved, alone in out:
+    for h, total, unmoved, alone, whole in out:
         cause = "tail" if alone > TOL_MM else "loop"
         print(
             f"    seed {h['seed']:3d} hole #{h['hole']}: {total:.3f} mm (tail alone "
-            f"{unmoved:.3f} before the arm moved, {alone:.3f} before 63 %) {cause}"
+            f"{unmoved:.3f} before the arm moved, {alone:.3f} before 63 %, {whole:.3f} over "
+            f"the hole) {cause}"
         )
     return 0
 
