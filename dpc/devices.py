@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from dpc.clock import Clock
-from dpc.errors import ConfigError
+from dpc.errors import ConfigError, DpcError
 from dpc.paths import PathPolicy
 from dpc.records import Correction, Measurement, PoseError
 
@@ -438,4 +438,15 @@ class TrueToolPose(Protocol):
     def true_tool2uframe(self) -> np.ndarray:
         """The true ``tool2uframe`` now (mm): the real TCP in the user frame as realised
         in the cell (the frame the sim world places at ``uframe2world``)."""
+        ...
+
+
+@runtime_checkable
+class RobotPairing(Protocol):
+    """Optional tracker capability, for ``dpc validate``: whether this tracker can see
+    the tool of the job's robot at all (a simulated tracker sees only a robot in its
+    simulated cell). Asked with the devices built in check mode (nothing connected)."""
+
+    def pairing_problem(self, robot: object, robot_name: str) -> DpcError | None:
+        """Why this tracker cannot see ``robot``'s tool (an error with a hint), or None."""
         ...

@@ -10,6 +10,9 @@ connection, no emulator, nothing moves) and ask them what they can tell:
   belong to this recipe;
 - the learned corrections must fit the safety envelope (``safety.max_total_mm`` /
   ``max_total_deg``): a learned start beyond it would be refused at run time;
+- a tracker that can tell whether it sees the robot's tool at all
+  (:class:`dpc.devices.RobotPairing`: the ``sim`` tracker sees only a robot in its
+  simulated cell) must see it;
 - the robot must follow paths (modal corrections) at every ``follow_path`` step's speed
   and acceleration (:func:`dpc.steps.follow_path.check_robot`; the path itself is
   checked against the part when the recipe loads).
@@ -24,7 +27,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dpc.devices import ModelCatalog
+from dpc.devices import ModelCatalog, RobotPairing
 from dpc.errors import DpcError
 from dpc.job import Job
 from dpc.manager import PluginManager
@@ -60,6 +63,7 @@ def dry_run(loaded: LoadedRecipe, manager: PluginManager, *, fresh: bool = False
             )
         try:
             _check_models(job, source, result)
+            _check_pairing(job, source, result)
             _check_learned(job, source, result)
             _check_paths(job, source, result)
         finally:
@@ -106,6 +110,25 @@ def _check_models(job: Job, source: Source, result: DryRun) -> None:
                     f"{key} to one it sees",
                 )
             )
+
+
+def _check_pairing(job: Job, source: Source, result: DryRun) -> None:
+    tracker, robot = job.tracker, job.robot
+    if not isinstance(tracker, RobotPairing) or robot is None:
+        return
+    devices = job.recipe.devices
+    try:
+        problem = tracker.pairing_problem(robot, devices.robot.plugin)
+    except Exception as exc:  # a plugin's capability that breaks is its bug: say whose
+        result.warnings.append(
+            f"tracker {devices.tracker.plugin!r}: pairing_problem() failed: "
+            f"{type(exc).__name__}: {exc}"
+        )
+        return
+    if problem is not None:
+        result.issues.append(
+            source.issue(("devices", "robot", "plugin"), problem.message, problem.hint)
+        )
 
 
 def _check_learned(job: Job, source: Source, result: DryRun) -> None:

@@ -151,6 +151,11 @@ class FanucDpmRobot:
         self.reconnects = 0
         self.failures: list[str] = []
 
+    def emulates_cell_arm(self) -> bool:
+        """An in-process emulator (``emulator:`` in the config) simulates the arm in the
+        job's cell (:class:`dpc_sim.virtual_cell.EmulatedCellArm`)."""
+        return self.emulator is not None or self.config.emulator is not None
+
     # -- link --------------------------------------------------------------------------
 
     def connect(self) -> None:

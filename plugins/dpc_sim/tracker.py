@@ -15,7 +15,7 @@ from pydantic import ConfigDict, Field
 
 from dpc.clock import SimClock
 from dpc.devices import DeviceContext
-from dpc.errors import ConfigError, TrackingLost
+from dpc.errors import ConfigError, DpcError, TrackingLost
 from dpc.quantities import Count, NonNegative, Number
 from dpc.records import Measurement
 from dpc.response import TrackerResponse
@@ -84,7 +84,7 @@ class SimTrackerConfig(TrackerDynamicsConfig):
 
 class SimTracker:
     """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober``,
-    ``GroundTruth`` and ``ModelCatalog``. ``config`` has its model names resolved
+    ``GroundTruth``, ``ModelCatalog`` and ``RobotPairing``. ``config`` has its model names resolved
     (:func:`resolve_model_names`)."""
 
     def __init__(
@@ -106,6 +106,14 @@ class SimTracker:
         self._last_returned = -np.inf
         self._sigma_mm = np.asarray(config.noise_mm) * config.noise_scale
         self._sigma_rad = np.deg2rad(config.noise_deg) * config.noise_scale
+
+    # -- RobotPairing ------------------------------------------------------------
+
+    def pairing_problem(self, robot: object, robot_name: str) -> DpcError | None:
+        """Why this tracker cannot see ``robot``'s tool (:mod:`dpc_sim.virtual_cell`), or None."""
+        from .virtual_cell import pairing_problem
+
+        return pairing_problem(self.world, robot, robot_name)
 
     # -- Tracker -------------------------------------------------------------------
 
