@@ -1,15 +1,22 @@
 """Real-time figures of the ``kuka_rsi`` and ``abb_egm`` robots against their emulators
 (loopback, the emulator in its own process as a controller would be):
 
-- RSI: the reply time of the sensor thread (datagram in → reply out) p50/p99/p99.9, the
-  share of cycles answered within the 4 ms cycle, and the late packets the robot counted
-  (its ``Delay``), over a run of ``--seconds`` while corrections stream;
+- RSI: the reply time of the sensor thread (the datagram's arrival — the kernel's
+  receive stamp — to the reply's send) p50/p99/p99.9/max, the share of cycles answered
+  within the 4 ms cycle, the late packets the robot counted (its ``Delay``: a reply not
+  arrived within one cycle of the datagram's send), and the emulator's own clock (how
+  late its ticks ran, ticks it skipped), over a run of ``--seconds`` while corrections
+  stream;
 - EGM: the feedback-to-command time (EgmRobot in → EgmSensor out) p50/p99;
+- the machine: one probe per CPU (a SCHED_FIFO 45 thread — above every thread of ours —
+  sleeping to 2 ms ticks) measures how long the machine itself was gone; a late packet
+  or a failed link during such a stall is counted as the machine's;
 - ``--recipes``: median time to tolerance of the moving-cube recipes of fanuc_dpm,
   abb_egm and kuka_rsi on the same simulated arm.
 
 ``--load N`` runs N busy processes meanwhile (the test suite's load on this 2-core
-machine); the sensor thread asks for SCHED_FIFO and the output says what it got.
+machine); the sensor thread asks for SCHED_FIFO, the emulator runs ``--realtime``
+(``--emulator-normal``: not), and the output says what each got.
 
     .venv/bin/python benchmarks/bench_robots.py --seconds 60            # clean 1-minute runs
     .venv/bin/python benchmarks/bench_robots.py --seconds 60 --load 2   # under load
@@ -46,6 +53,50 @@ def _burn(stop_at: float) -> None:
         x += 1
 
 
+def _probe(cpu: int, stop_at: float, out: mp.Queue) -> None:
+    """The machine's own wake-up latency on ``cpu``: a SCHED_FIFO 45 thread (above every
+    thread of the robots and emulators) sleeping to absolute 2 ms ticks; puts the
+    overshoot p99/max (ms) and every stall over 2 ms (start, length in s) on ``out``. A
+    stall it sees is the machine's (the hypervisor taking the vCPU, the kernel), not the
+    code's: nothing of ours can delay it."""
+    import numpy as np
+
+    os.sched_setaffinity(0, {cpu})
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(45))
+        sched = "SCHED_FIFO 45"
+    except OSError:
+        sched = "normal"
+    period = 0.002
+    over, stalls = [], []
+    k = math.floor(time.monotonic() / period) + 1
+    while time.monotonic() < stop_at:
+        target = k * period
+        dt = target - time.monotonic()
+        if dt > 0:
+            time.sleep(dt)
+        late = time.monotonic() - target
+        over.append(late)
+        if late > 0.002:
+            stalls.append((target, late))
+        k = max(k + 1, math.floor(time.monotonic() / period) + 1)
+    o = np.asarray(over) * 1e3
+    out.put(
+        {
+            "cpu": cpu,
+            "scheduling": sched,
+            "p99_ms": float(np.percentile(o, 99)),
+            "max_ms": float(o.max()),
+            "stalls": stalls,
+        }
+    )
+
+
+def _stalled(t: float, stalls: list, window_s: float) -> bool:
+    """A probe stall overlapping [t, t + window_s]."""
+    return any(s < t + window_s and s + d > t for s, d in stalls)
+
+
 def _stream(robot, seconds: float) -> None:
     """Stream a correction every tracker frame (34 ms), ±0.2 mm, for ``seconds``."""
     from dpc.records import Correction
@@ -64,9 +115,15 @@ def _stream(robot, seconds: float) -> None:
     robot.stop_tracking(force=True)
 
 
-EMULATOR_REALTIME = False
-"""``--emulator-realtime``: run the emulator process under SCHED_FIFO (see the notes: on
-this shared machine it showed stalls of > 100 ms now and then)."""
+EMULATOR_REALTIME = True
+"""Run the emulator process under SCHED_FIFO (``--emulator-normal``: not), as a
+controller's real-time tasks run: at normal priority its own clock does not hold on a
+loaded 2-core machine (ticks skipped, see ``overruns``)."""
+
+MAX_SILENCE_S = 0.4
+"""The client's ``max_silence_s`` here: RSI's own patience (the emulator's
+``timeout_packets`` 100 × 4 ms), so that a stall of the machine itself (the probes')
+shows as the late packets it causes instead of ending the run (``--max-silence``)."""
 
 
 def _emulator(
@@ -98,6 +155,7 @@ def _emulator(
 def bench_stream(kind: str, seconds: float) -> dict:
     """One streaming run of ``kind`` (``rsi`` or ``egm``) against its emulator process."""
     from dpc.clock import RealClock
+    from dpc.errors import DeviceError
 
     if kind == "rsi":
         from dpc_kuka_rsi.client import KukaRsiRobot as client
@@ -110,6 +168,13 @@ def bench_stream(kind: str, seconds: float) -> dict:
 
         device, host_key, port_key = "abb-egm", "egm_host", "egm_port"
     cmd, sen = _free_port(socket.SOCK_STREAM), _free_port(socket.SOCK_DGRAM)
+    probes_out: mp.Queue = mp.Queue()
+    probes = [
+        mp.Process(target=_probe, args=(cpu, time.monotonic() + seconds + 5, probes_out))
+        for cpu in sorted(os.sched_getaffinity(0))
+    ]
+    for p in probes:
+        p.start()
     with tempfile.TemporaryDirectory() as tmp:
         stats = Path(tmp) / "stats.json"
         proc = _emulator(device, cmd, sen, seconds, stats)
@@ -117,24 +182,55 @@ def bench_stream(kind: str, seconds: float) -> dict:
             command_host="127.0.0.1",
             command_port=cmd,
             robot_address="127.0.0.1",
+            max_silence_s=MAX_SILENCE_S,
             **{host_key: "127.0.0.1", port_key: sen},
         )
         robot = client(cfg, RealClock())
         try:
             robot.connect()
-            _stream(robot, seconds)
-            out = robot.reply_stats() | {
-                "dropped": dict(robot.dropped),
-                "scheduling": robot.scheduling,
-            }
+            failure: dict = {}
+            try:
+                _stream(robot, seconds)
+            except DeviceError as exc:  # the link failed: the figures up to it still count
+                failure = {"failed": str(exc), "failed_at": time.monotonic()}
+            out = (
+                failure
+                | robot.reply_stats()
+                | {
+                    "dropped": dict(robot.dropped),
+                    "scheduling": robot.scheduling,
+                }
+            )
             if kind == "rsi":  # what the robot counted, and what was re-sent for it
                 out |= {"robot_late_packets": robot.robot_delay, "requeued": robot.requeued}
         finally:
             robot.close()
             proc.terminate()
             proc.wait(10)
-        if stats.exists():
-            out["emulator"] = json.loads(stats.read_text())["cycles"]
+        emulated = json.loads(stats.read_text()) if stats.exists() else {}
+    machine = [probes_out.get(timeout=60) for _ in probes]
+    for p in probes:
+        p.join(10)
+    stalls = [st for m in machine for st in m.pop("stalls")]
+    out["machine"] = {
+        "probes": machine,
+        "stalls_over_2ms": len(stalls),
+        "stalled_ms_total": round(1e3 * sum(d for _, d in stalls), 1),
+    }
+    if emulated:
+        out["emulator"] = emulated["cycles"]
+        late_at = emulated.get("late_at", [])
+        if "failed_at" in out:  # a stall of the machine in the silence before it?
+            silence = robot.config.max_silence_s + 0.05
+            out["failed_during_machine_stall"] = _stalled(
+                out["failed_at"] - silence, stalls, silence
+            )
+        if kind == "rsi":  # a late cycle during a stall of the machine itself
+            cycle = robot.itp_s
+            out["emulator"]["late_during_machine_stall"] = sum(
+                _stalled(t, stalls, cycle) for t in late_at
+            )
+        out["emulator"]["rejected"] = emulated.get("rejected", {})
     return out
 
 
@@ -191,11 +287,20 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=1, help="--recipes: seeds 1..N")
     ap.add_argument("--json", default=None, help="write the figures to this file")
     ap.add_argument(
-        "--emulator-realtime", action="store_true", help="run the emulators with --realtime"
+        "--emulator-normal",
+        action="store_true",
+        help="run the emulators at normal priority (default: --realtime, SCHED_FIFO)",
+    )
+    ap.add_argument(
+        "--max-silence",
+        type=float,
+        default=0.4,
+        help="the client's max_silence_s (s; default 0.4: RSI's 100 late packets)",
     )
     args = ap.parse_args()
-    global EMULATOR_REALTIME
-    EMULATOR_REALTIME = args.emulator_realtime
+    global EMULATOR_REALTIME, MAX_SILENCE_S
+    EMULATOR_REALTIME = not args.emulator_normal
+    MAX_SILENCE_S = args.max_silence
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}", flush=True)
     figures: dict = {}
     if args.recipes:

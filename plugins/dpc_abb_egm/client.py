@@ -28,7 +28,6 @@ pose still lacks of the target (zero within ``settle_mm`` / ``settle_deg``).
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
 import numpy as np
@@ -53,26 +52,12 @@ class AbbEgmRobot(StreamingArm):
     STREAM = "EGM"
     MAX_DATAGRAM = M.MAX_DATAGRAM
 
-    def __init__(
-        self,
-        config: AbbEgmConfig,
-        clock: Any,
-        *,
-        command: tuple[str, int] | None = None,
-        stream: tuple[str, int] | None = None,
-        robot_address: str | None = None,
-        emulator: Any = None,
-        log: logging.Logger | None = None,
-    ) -> None:
-        super().__init__(
-            config,
-            clock,
-            command=command,
-            stream=stream or (config.egm_host, config.egm_port),
-            robot_address=robot_address or config.robot_address,
-            emulator=emulator,
-            log=log or logging.getLogger("dpc.abb"),
-        )
+    STREAM_FIELDS = ("egm_host", "egm_port")
+    LOGGER = "dpc.abb"
+
+    def __init__(self, config: AbbEgmConfig, clock: Any, **links: Any) -> None:
+        """``links``: see :class:`~dpc_robotlink.streaming.StreamingArm`."""
+        super().__init__(config, clock, **links)
         self.config: AbbEgmConfig = config
         self._goal: np.ndarray | None = None
         """The corrected target (tool2wobj): where dpc wants the tool."""

@@ -45,7 +45,6 @@ def dpc_cli_commands(subparsers: Any) -> None:
     from dpc_robotlink.cli import add_common_options
 
     from dpc.emulate import emulate_subparsers
-    from dpc.net import port_number
 
     sub = emulate_subparsers(subparsers)
     p = sub.add_parser(
@@ -56,12 +55,12 @@ def dpc_cli_commands(subparsers: Any) -> None:
         "filter, ramp-in, convergence and the max speed deviation. Point a recipe's `robot: {plugin: "
         "abb_egm, config: {command_host: 127.0.0.1, robot_address: 127.0.0.1, egm_host: 127.0.0.1}}` at it.",
     )
-    add_common_options(p, port=1025, faults="drop, stall, garbage, seq_backwards, stop, foreign")
-    p.add_argument(
-        "--sensor-port",
-        type=port_number,
-        default=6510,
-        help="UDP port of the PC the robot sends to (the UCdevice's RemotePortNumber; default 6510)",
+    add_common_options(
+        p,
+        port=1025,
+        sensor_port=6510,
+        sensor_port_is="the UCdevice's RemotePortNumber",
+        faults="drop, stall, garbage, seq_backwards, stop, foreign",
     )
     p.add_argument("--lp-filter", type=float, default=20.0, help="EGMActPose \\LpFilter (Hz)")
     p.add_argument(

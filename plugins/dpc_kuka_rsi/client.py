@@ -35,7 +35,6 @@ Policy:
 
 from __future__ import annotations
 
-import logging
 from collections import deque
 from typing import Any
 
@@ -56,26 +55,12 @@ class KukaRsiRobot(StreamingArm):
     STREAM = "RSI"
     MAX_DATAGRAM = R.MAX_DATAGRAM
 
-    def __init__(
-        self,
-        config: KukaRsiConfig,
-        clock: Any,
-        *,
-        command: tuple[str, int] | None = None,
-        stream: tuple[str, int] | None = None,
-        robot_address: str | None = None,
-        emulator: Any = None,
-        log: logging.Logger | None = None,
-    ) -> None:
-        super().__init__(
-            config,
-            clock,
-            command=command,
-            stream=stream or (config.rsi_host, config.rsi_port),
-            robot_address=robot_address or config.robot_address,
-            emulator=emulator,
-            log=log or logging.getLogger("dpc.kuka"),
-        )
+    STREAM_FIELDS = ("rsi_host", "rsi_port")
+    LOGGER = "dpc.kuka"
+
+    def __init__(self, config: KukaRsiConfig, clock: Any, **links: Any) -> None:
+        """``links``: see :class:`~dpc_robotlink.streaming.StreamingArm`."""
+        super().__init__(config, clock, **links)
         self.config: KukaRsiConfig = config
         self._pending_lin = np.zeros(3)
         self._pending_rot = np.eye(3)

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from dpc_robotlink.emulation import StreamEmulator, cell_arm, standalone_arm
 from dpc_robotlink.protocol import pose_args
+from dpc_robotlink.realtime import recv_stamped
 
 from dpc.errors import DeviceError
 from dpc.records import Correction
@@ -99,6 +100,8 @@ class KukaRsiEmulator(StreamEmulator):
         self._total_rot = np.eye(3)
         self._late_until = 0.0
         self.late_total = 0
+        self.late_at: deque[float] = deque(maxlen=10_000)
+        """Monotonic send times of the cycles counted late (to set beside other records)."""
         self.replies = 0
         self.limit_hits = 0
         self.corrections: deque[tuple[float, tuple[float, ...]]] = deque(maxlen=200_000)
@@ -173,6 +176,9 @@ class KukaRsiEmulator(StreamEmulator):
         silent = self._silent(now)
         if not silent:
             self._send(data)
+            # the sensor's window: one cycle from the datagram's send, as on a controller
+            # whose clock holds (this thread waking late must not shorten it)
+            deadline = time.monotonic() + self.cycle_s
         reply = None if silent else self._await_reply(ipoc, deadline)
         if reply is not None and time.monotonic() < self._late_until:
             reply = None  # held back by the network: it arrives after the cycle
@@ -183,6 +189,7 @@ class KukaRsiEmulator(StreamEmulator):
                 if silent and not self._dropped:
                     return  # the controller itself paused: nothing was expected
                 self.late_total += 1
+                self.late_at.append(deadline - self.cycle_s)
                 self._late_run += 1
                 if self._late_run > self.timeout_packets:
                     self._robot_stop(RSI_TIMEOUT_TEXT)
@@ -194,15 +201,15 @@ class KukaRsiEmulator(StreamEmulator):
                 self._end_mode("RSI_MOVECORR ended by <Stop>1</Stop>", finish=True)
 
     def _await_reply(self, ipoc: int, deadline: float) -> R.SenReply | None:
-        """The sensor's reply to ``ipoc`` if it arrives before ``deadline`` (monotonic)."""
+        """The sensor's reply to ``ipoc`` if it *arrived* before ``deadline`` (monotonic;
+        the kernel's receive stamp, so a reply that came in time while this thread was
+        kept from running still counts, and one read in time that came late does not)."""
         while True:
             left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            self._udp.settimeout(left)
             try:
-                data, addr = self._udp.recvfrom(R.MAX_DATAGRAM + 1)
-            except OSError:  # a timeout, or the socket closed
+                self._udp.settimeout(max(left, 0.0))  # 0: what has arrived already, no wait
+                data, addr, arrived = recv_stamped(self._udp, R.MAX_DATAGRAM + 1)
+            except OSError:  # a timeout, nothing more waiting, or the socket closed
                 return None
             if addr[0] != self.sensor[0]:
                 self._reject("foreign sender")
@@ -218,6 +225,9 @@ class KukaRsiEmulator(StreamEmulator):
             if reply.ipoc != ipoc:
                 self._reject("wrong IPOC echo")
                 continue
+            if arrived > deadline:
+                self._reject("reply after the cycle")
+                return None
             return reply
 
     def _correct(self, reply: R.SenReply, tool: np.ndarray) -> None:

@@ -53,7 +53,6 @@ def dpc_cli_commands(subparsers: Any) -> None:
     from dpc_robotlink.cli import add_common_options
 
     from dpc.emulate import emulate_subparsers
-    from dpc.net import port_number
 
     sub = emulate_subparsers(subparsers)
     p = sub.add_parser(
@@ -65,13 +64,11 @@ def dpc_cli_commands(subparsers: Any) -> None:
         "config: {command_host: 127.0.0.1, robot_address: 127.0.0.1, rsi_host: 127.0.0.1}}` at it.",
     )
     add_common_options(
-        p, port=54600, faults="drop, stall, garbage, ipoc_backwards, late, stop, foreign"
-    )
-    p.add_argument(
-        "--sensor-port",
-        type=port_number,
-        default=49152,
-        help="UDP port of the PC the robot sends to (the config XML's PORT; default 49152)",
+        p,
+        port=54600,
+        sensor_port=49152,
+        sensor_port_is="the config XML's PORT",
+        faults="drop, stall, garbage, ipoc_backwards, late, stop, foreign",
     )
     p.add_argument("--sen-type", default="ImFree", help="the config XML's SENTYPE (default ImFree)")
     p.add_argument(

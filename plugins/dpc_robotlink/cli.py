@@ -13,8 +13,11 @@ from dpc.net import port_number
 _FAULT = re.compile(r"^(?P<kind>[a-z_]+)(?:@(?P<after>\d+))?(?::(?P<duration>[0-9.]+))?$")
 
 
-def add_common_options(p: argparse.ArgumentParser, *, port: int, faults: str) -> None:
-    """Options every robot emulator has."""
+def add_common_options(
+    p: argparse.ArgumentParser, *, port: int, sensor_port: int, sensor_port_is: str, faults: str
+) -> None:
+    """Options every robot emulator has; ``sensor_port_is``: what the vendor calls the
+    UDP port of the PC the robot streams to."""
     p.add_argument(
         "--host", default="127.0.0.1", help="loopback address to bind (default 127.0.0.1)"
     )
@@ -23,6 +26,12 @@ def add_common_options(p: argparse.ArgumentParser, *, port: int, faults: str) ->
         type=port_number,
         default=port,
         help=f"TCP port of the command channel (0: any free port; default {port})",
+    )
+    p.add_argument(
+        "--sensor-port",
+        type=port_number,
+        default=sensor_port,
+        help=f"UDP port of the PC the robot sends to ({sensor_port_is}; default {sensor_port})",
     )
     p.add_argument(
         "--seed", type=int, default=1, help="seed of the simulated arm's kinematic errors"
@@ -148,6 +157,33 @@ def emulator_config(
     return config
 
 
+def run_standalone(
+    args: argparse.Namespace,
+    label: str,
+    make_standalone: Any,
+    config_type: Any,
+    spec_type: Any,
+    config_fields: dict[str, Any],
+    **emulator_options: Any,
+) -> int:
+    """``dpc emulate LABEL``: the emulator config from the command line (``config_fields``
+    from the vendor's own options), the emulator around a standalone arm
+    (``make_standalone(config, seed=…, host=…, command_port=…, sensor_port=…, …)``), served."""
+    check_loopback(args.host)
+    config = emulator_config(config_type, args, spec_type, **config_fields)
+    emulator = make_standalone(
+        config,
+        seed=args.seed,
+        host=args.host,
+        command_port=args.command_port,
+        sensor_port=args.sensor_port,
+        idle_timeout_s=args.idle_timeout,
+        max_runtime_s=args.duration,
+        **emulator_options,
+    )
+    return serve(emulator, args, label)
+
+
 def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
     """Run a built emulator until it stops by itself or Ctrl-C; print where it listens
     (the first line of stdout, which scripts wait for) and its statistics."""
@@ -177,7 +213,12 @@ def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
         emulator.stop()
     stats = emulator.cycle_stats()
     if args.stats_json:
-        payload = {"cycles": stats, "rejected": emulator.rejected, "events": list(emulator.events)}
+        payload = {
+            "cycles": stats,
+            "rejected": emulator.rejected,
+            "events": list(emulator.events),
+            "late_at": list(getattr(emulator, "late_at", ())),
+        }
         with open(args.stats_json, "w", encoding="utf-8") as f:
             json.dump(payload, f, indent=2)
     print(f"ran {time.monotonic() - t0:.1f} s; {int(stats['cycles'])} cycles; {json.dumps(stats)}")

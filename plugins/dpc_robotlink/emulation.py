@@ -25,6 +25,7 @@ from dpc_sim.sharing import CellLock, serialise_robot
 from dpc.errors import ConfigError, DeviceError
 from dpc.net import is_loopback
 
+from .realtime import enable_stamps, keep_gc_out_of_the_cycle, set_thread_realtime
 from .server import ProgramServer, TrackHooks
 
 
@@ -86,9 +87,15 @@ class StreamEmulator(ABC):
         self.cycles = 0
         self.rejected: dict[str, int] = {}
         self.cycle_times: deque[float] = deque(maxlen=200_000)
+        self.wake_delays: deque[float] = deque(maxlen=200_000)
+        """Per tick: how late it ran (s)."""
+        self.overruns = 0
+        """Ticks the clock skipped (their whole period passed): the emulator's own lateness."""
         self.events: deque[tuple[float, str]] = deque(maxlen=10_000)
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._udp.bind((host, 0))
+        self.stamped = enable_stamps(self._udp)
+        """The kernel stamps each reply's arrival (what a deadline is judged against)."""
         self._foreign: socket.socket | None = None
         self.program = ProgramServer(
             robot,
@@ -116,6 +123,7 @@ class StreamEmulator(ABC):
     def start(self) -> Any:
         with self.lock:
             self.robot.connect()
+        keep_gc_out_of_the_cycle()
         self.program.start()
         self._started = time.monotonic()
         t = threading.Thread(target=self._clock_loop, name=f"{self.NAME}-cycle", daemon=True)
@@ -179,15 +187,19 @@ class StreamEmulator(ABC):
         self.events.append((time.monotonic(), text))
 
     def cycle_stats(self) -> dict[str, float]:
-        """The cycle clock's period and jitter (ms), the cycles run."""
+        """The cycle clock: the cycles run, their period and jitter (ms), how late the
+        clock's thread woke after a tick (p99/max, ms) and the ticks it missed."""
         t = np.asarray(self.cycle_times, dtype=float)
-        out = {"cycles": float(self.cycles)}
+        out = {"cycles": float(self.cycles), "overruns": float(self.overruns)}
         if len(t) > 2:
             periods = np.diff(t) * 1e3
             out |= {
                 "period_mean_ms": float(periods.mean()),
                 "jitter_p99_ms": float(np.percentile(np.abs(periods - self.cycle_s * 1e3), 99)),
             }
+        w = np.asarray(self.wake_delays, dtype=float) * 1e3
+        if len(w):
+            out |= {"wake_p99_ms": float(np.percentile(w, 99)), "wake_max_ms": float(w.max())}
         return out
 
     # -- the program -----------------------------------------------------------------
@@ -257,23 +269,25 @@ class StreamEmulator(ABC):
         """One cycle; ``deadline`` is the next tick (monotonic)."""
 
     def _clock_loop(self) -> None:
+        """The cycle clock: ticks on the grid of ``cycle_s`` (monotonic), each waited for
+        as an absolute deadline (a timed wait, no spinning: a spinning SCHED_FIFO thread
+        keeps the CPU from everything below it, the kernel's own network work included).
+        A tick reached late (the last cycle ran into its period: a reply window ends one
+        cycle after its send) runs at once; a tick whose whole period passed is skipped
+        and counted (:attr:`overruns`): the emulator's own lateness, told apart from the
+        sensor's. How late each tick was run is kept (:attr:`wake_delays`)."""
         if self.realtime:
-            from .streaming import set_thread_realtime
-
             self.scheduling = set_thread_realtime(40)
         cycle = self.cycle_s
         k = math.floor(time.monotonic() / cycle) + 1
         while not self._stop.is_set():
             target = k * cycle
-            while True:  # coarse sleep, then a short spin for the last half millisecond
-                dt = target - time.monotonic()
-                if dt <= 0:
-                    break
-                if dt > 0.0006:
-                    if self._stop.wait(dt - 0.0005):
-                        return
-                else:
-                    time.sleep(0)
+            now = time.monotonic()
+            while now < target:
+                if self._stop.wait(target - now):
+                    return
+                now = time.monotonic()
+            self.wake_delays.append(now - target)
             try:
                 self._one_cycle(target + cycle)
             except Exception:  # keep the clock alive; stop the robot
@@ -282,8 +296,10 @@ class StreamEmulator(ABC):
                     self._robot_stop(f"{self.NAME}: internal error of the emulator")
             now = time.monotonic()
             k += 1
-            if now > k * cycle:  # overran a whole period: skip to the next grid point
-                k = math.floor(now / cycle) + 1
+            slot = math.floor(now / cycle)
+            if slot > k:  # tick k's whole period passed: run the tick of this period now
+                self.overruns += slot - k
+                k = slot
             if self.max_runtime_s is not None and now - self._started > self.max_runtime_s:
                 self._stop.set()
             if (

@@ -15,8 +15,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import os
 import socket
+import sys
 import threading
 import time
 from abc import ABCMeta, abstractmethod
@@ -29,15 +29,12 @@ from dpc.errors import DeviceError
 from dpc.records import Correction
 
 from .client import CommandLink, LinkedArm
-
-
-def set_thread_realtime(priority: int = 30) -> str:
-    """SCHED_FIFO for the calling thread when permitted; says what it got."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return f"SCHED_FIFO {priority}"
-    except (AttributeError, OSError):
-        return "normal scheduling (no permission for SCHED_FIFO)"
+from .realtime import (
+    enable_stamps,
+    keep_gc_out_of_the_cycle,
+    recv_stamped,
+    set_thread_realtime,
+)
 
 
 class StreamingArm(LinkedArm, metaclass=ABCMeta):
@@ -48,22 +45,30 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
     NAME = "robot"
     STREAM = "stream"
     MAX_DATAGRAM = 4096
+    STREAM_FIELDS = ("stream_host", "stream_port")
+    """The config's fields of the address this PC receives the stream on."""
+    LOGGER = "dpc.robot"
 
     def __init__(
         self,
         config: Any,
         clock: Any,
         *,
-        command: tuple[str, int] | None,
-        stream: tuple[str, int],
-        robot_address: str,
+        command: tuple[str, int] | None = None,
+        stream: tuple[str, int] | None = None,
+        robot_address: str | None = None,
         emulator: Any = None,
         log: logging.Logger | None = None,
     ) -> None:
+        """``command``, ``stream`` (where this PC binds) and ``robot_address`` default to
+        the config's; ``emulator``: an in-process emulator to stop on close."""
         self.config = config
         self.clock = clock
         self.itp_s = float(config.cycle_s)
-        self.log = log or logging.getLogger(f"dpc.{self.NAME}")
+        self.log = log or logging.getLogger(self.LOGGER)
+        host_field, port_field = self.STREAM_FIELDS
+        stream = stream or (getattr(config, host_field), getattr(config, port_field))
+        robot_address = robot_address or config.robot_address
         host, port = command or (config.command_host, config.command_port)
         link = CommandLink(
             self.NAME,
@@ -87,6 +92,10 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         self._last_rx = -math.inf
         self.dropped: dict[str, int] = {}
         self.reply_times_s: deque[float] = deque(maxlen=500_000)
+        """Per reply: from the datagram's arrival (the kernel's stamp) to the reply's send (s)."""
+        self.read_delays_s: deque[float] = deque(maxlen=500_000)
+        """Per datagram: from its arrival to this thread reading it (s) — the wake-up."""
+        self.stamped = False
         self.late_replies = 0
         self.sent = 0
         self.corrections_sent = 0
@@ -94,6 +103,7 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         self._run = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._switch_interval: float | None = None
 
     # -- lifecycle -----------------------------------------------------------------------
 
@@ -122,6 +132,8 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
             raise DeviceError(f"{self.NAME}: connect() after close()")
         self.open_stream()
         self._warm_up()
+        if self.config.realtime:
+            self._share_the_interpreter()
         if not self.link.open:
             self.link.connect()
         if self._thread is None:
@@ -131,11 +143,29 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
             )
             self._thread.start()
 
+    def emulates_cell_arm(self) -> bool:
+        """An in-process emulator (``emulator:`` in the config) simulates the arm in the
+        job's cell (:class:`dpc_sim.virtual_cell.EmulatedCellArm`)."""
+        return self.emulator is not None or getattr(self.config, "emulator", None) is not None
+
     def _warm_up(self) -> None:
         """Import what the first cycle needs now (scipy's rotations), not in the cycle."""
         from dpc.spatial import angle_axis
 
         angle_axis(np.eye(3))
+
+    GIL_SWITCH_S = 0.0005
+    """The interpreter's switch interval while the stream runs (CPython's default 5 ms is
+    longer than a 4 ms cycle: the stream's thread, woken while the job's thread computes,
+    would wait that long for the interpreter)."""
+
+    def _share_the_interpreter(self) -> None:
+        """Before the stream's thread starts: the collector kept out of the cycle and a
+        short switch interval (restored by :meth:`close`) — see :mod:`.realtime`."""
+        keep_gc_out_of_the_cycle()
+        if self._switch_interval is None:
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._switch_interval, self.GIL_SWITCH_S))
 
     def close(self) -> None:
         """Stop the stream's thread, close both links and an in-process emulator; idempotent."""
@@ -153,6 +183,9 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         self.link.close()
         if self.emulator is not None:
             self.emulator.stop()
+        if self._switch_interval is not None:
+            sys.setswitchinterval(self._switch_interval)
+            self._switch_interval = None
 
     # -- the real-time thread --------------------------------------------------------------
 
@@ -162,16 +195,17 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         )
         sock = self.open_stream()
         sock.settimeout(0.01)
+        self.stamped = enable_stamps(sock)
         cycle = self.itp_s
         while self._run.is_set():
             try:
-                data, addr = sock.recvfrom(self.MAX_DATAGRAM + 1)
+                data, addr, t_arrived = recv_stamped(sock, self.MAX_DATAGRAM + 1)
             except TimeoutError:
                 self._check_silence()
                 continue
             except OSError:
                 return
-            t_rx = time.perf_counter()
+            self.read_delays_s.append(time.monotonic() - t_arrived)
             if addr[0] != self.robot_address:
                 self._drop("foreign sender")
                 continue
@@ -183,7 +217,7 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
             except OSError as exc:
                 self._fail(f"cannot answer the robot: {exc}")
                 continue
-            dt = time.perf_counter() - t_rx
+            dt = time.monotonic() - t_arrived
             self.reply_times_s.append(dt)
             self.sent += 1
             if dt > cycle:
@@ -348,10 +382,15 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         raise DeviceError(f"{self.NAME}: unknown signal {signal!r}", hint="signals: DO[1]")
 
     def reply_stats(self) -> dict[str, float]:
-        """Reply times (ms) from a datagram's arrival to the reply's send: p50/p99/p99.9,
-        the share within the cycle, counts."""
+        """Reply times (ms) from a datagram's arrival (the kernel's stamp when granted) to
+        the reply's send: p50/p99/p99.9/max, the share within the cycle, counts; and the
+        read delay (arrival to this thread reading it) p99/max."""
         t = np.asarray(self.reply_times_s, dtype=float) * 1e3
-        out: dict[str, float] = {"replies": float(len(t)), "late": float(self.late_replies)}
+        out: dict[str, float] = {
+            "replies": float(len(t)),
+            "late": float(self.late_replies),
+            "kernel_stamps": float(self.stamped),
+        }
         if len(t):
             out |= {
                 "p50_ms": float(np.percentile(t, 50)),
@@ -359,6 +398,12 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
                 "p999_ms": float(np.percentile(t, 99.9)),
                 "max_ms": float(t.max()),
                 "on_time_share": float(np.mean(t <= self.itp_s * 1e3)),
+            }
+        r = np.asarray(self.read_delays_s, dtype=float) * 1e3
+        if len(r):
+            out |= {
+                "read_delay_p99_ms": float(np.percentile(r, 99)),
+                "read_delay_max_ms": float(r.max()),
             }
         return out
 

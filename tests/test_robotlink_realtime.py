@@ -1,0 +1,107 @@
+"""The real-time helpers of the streaming robots (:mod:`dpc_robotlink.realtime`) and the
+RSI emulator's reply window: a reply is judged by when it *arrived* (the kernel's stamp),
+within one cycle of the datagram's send — not by when the emulator's thread got to read
+it. Deadlines here have tens of milliseconds of slack."""
+
+from __future__ import annotations
+
+import gc
+import socket
+import time
+
+import pytest
+from dpc_kuka_rsi import protocol as R
+from dpc_kuka_rsi.config import RsiEmulatorConfig
+from dpc_kuka_rsi.emulator import make_standalone
+from dpc_robotlink.realtime import enable_stamps, keep_gc_out_of_the_cycle, recv_stamped
+
+FAST = {"settle_s": 0.02, "jog_s": 0.05}
+
+
+@pytest.fixture
+def pair():
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    yield rx, tx
+    rx.close()
+    tx.close()
+
+
+def test_a_datagram_carries_its_arrival_not_its_reading_time(pair):
+    rx, tx = pair
+    assert enable_stamps(rx)  # Linux: granted
+    t_sent = time.monotonic()
+    tx.sendto(b"x", rx.getsockname())
+    time.sleep(0.05)  # read 50 ms after it arrived
+    rx.settimeout(1.0)
+    data, addr, arrived = recv_stamped(rx, 64)
+    read = time.monotonic()
+    assert data == b"x" and addr == tx.getsockname()
+    assert t_sent - 0.005 <= arrived <= t_sent + 0.03  # the kernel's stamp (slack for load)
+    assert read - arrived >= 0.04
+
+
+def test_without_stamps_the_arrival_is_the_reading_time(pair):
+    rx, tx = pair
+    tx.sendto(b"y", rx.getsockname())
+    time.sleep(0.02)
+    rx.settimeout(1.0)
+    _, _, arrived = recv_stamped(rx, 64)
+    assert time.monotonic() - 0.01 <= arrived <= time.monotonic()
+
+
+def test_the_collector_is_kept_out_of_the_cycle():
+    try:
+        keep_gc_out_of_the_cycle()
+        assert gc.get_freeze_count() > 1000  # what the process holds at start-up
+    finally:
+        gc.unfreeze()
+
+
+@pytest.fixture
+def emulator_and_sensor():
+    sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sensor.bind(("127.0.0.1", 0))
+    emu = make_standalone(RsiEmulatorConfig(robot=FAST), sensor_port=sensor.getsockname()[1])
+    yield emu, sensor
+    emu.stop()
+    sensor.close()
+
+
+def _reply(sensor: socket.socket, emu, ipoc: int) -> None:
+    sensor.sendto(R.encode_sen(R.SenReply(ipoc, (0.0,) * 6, "ImFree")), emu.rsi_address)
+
+
+def test_a_reply_that_arrived_in_time_counts_though_the_emulator_read_it_late(
+    emulator_and_sensor,
+):
+    emu, sensor = emulator_and_sensor
+    deadline = time.monotonic() + 0.05
+    _reply(sensor, emu, 1000)
+    time.sleep(0.1)  # the emulator's thread kept from running past the deadline
+    reply = emu._await_reply(1000, deadline)
+    assert reply is not None and reply.ipoc == 1000
+
+
+def test_a_reply_that_arrived_after_the_cycle_is_late_even_when_read_at_once(
+    emulator_and_sensor,
+):
+    emu, sensor = emulator_and_sensor
+    deadline = time.monotonic()
+    time.sleep(0.02)
+    _reply(sensor, emu, 1000)
+    time.sleep(0.02)
+    assert emu._await_reply(1000, deadline) is None
+    assert emu.rejected == {"reply after the cycle": 1}
+
+
+def test_a_wrong_ipoc_echo_is_refused_and_the_right_one_still_taken(emulator_and_sensor):
+    emu, sensor = emulator_and_sensor
+    deadline = time.monotonic() + 0.5
+    _reply(sensor, emu, 996)  # the answer to the last cycle, come late
+    _reply(sensor, emu, 1000)
+    reply = emu._await_reply(1000, deadline)
+    assert reply is not None and reply.ipoc == 1000
+    assert emu.rejected == {"wrong IPOC echo": 1}
