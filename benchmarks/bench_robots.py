@@ -190,6 +190,7 @@ def bench_stream(kind: str, seconds: float) -> dict:
             robot.connect()
             failure: dict = {}
             try:
+                t_stream = time.monotonic()
                 _stream(robot, seconds)
             except DeviceError as exc:  # the link failed: the figures up to it still count
                 failure = {"failed": str(exc), "failed_at": time.monotonic()}
@@ -216,7 +217,13 @@ def bench_stream(kind: str, seconds: float) -> dict:
         "probes": machine,
         "stalls_over_2ms": len(stalls),
         "stalled_ms_total": round(1e3 * sum(d for _, d in stalls), 1),
+        "stalls_over_10ms": [  # (s since the stream began, ms)
+            (round(t - t_stream, 3), round(1e3 * d, 1)) for t, d in sorted(stalls) if d > 0.01
+        ],
     }
+    out["late_during_machine_stall"] = sum(
+        _stalled(t, stalls, robot.itp_s) for t in robot.late_reply_at
+    )
     if emulated:
         out["emulator"] = emulated["cycles"]
         late_at = emulated.get("late_at", [])
@@ -230,6 +237,9 @@ def bench_stream(kind: str, seconds: float) -> dict:
             out["emulator"]["late_during_machine_stall"] = sum(
                 _stalled(t, stalls, cycle) for t in late_at
             )
+        out["emulator"]["overruns_during_machine_stall"] = sum(
+            n for t0, t1, n in emulated.get("overrun_at", []) if _stalled(t0, stalls, t1 - t0)
+        )
         out["emulator"]["rejected"] = emulated.get("rejected", {})
     return out
 

@@ -6,6 +6,7 @@ it. Deadlines here have tens of milliseconds of slack."""
 from __future__ import annotations
 
 import gc
+import itertools
 import socket
 import time
 
@@ -105,3 +106,31 @@ def test_a_wrong_ipoc_echo_is_refused_and_the_right_one_still_taken(emulator_and
     reply = emu._await_reply(1000, deadline)
     assert reply is not None and reply.ipoc == 1000
     assert emu.rejected == {"wrong IPOC echo": 1}
+
+
+def test_the_clock_runs_a_tick_reached_late_and_skips_only_a_whole_lost_period():
+    """A cycle that runs into the next tick's period (a reply window ends one cycle after
+    its send) does not cost that tick; one that outlasts it skips and counts. A 50 ms
+    cycle, so that the load of a test run cannot turn one case into the other."""
+    emu = make_standalone(RsiEmulatorConfig(robot={**FAST, "itp_s": 0.05}), sensor_port=9)
+    ticks: list[float] = []
+    waits = iter([0.065, 0.0, 0.16])  # into the next period; none; past two periods
+
+    def one_cycle(deadline: float) -> None:
+        ticks.append(deadline - emu.cycle_s)
+        wait = next(waits, None)
+        if wait is None:
+            emu._stop.set()
+        elif wait:
+            time.sleep(wait)
+
+    emu._one_cycle = one_cycle
+    emu.start()
+    try:
+        assert emu.wait(5.0)
+    finally:
+        emu.stop()
+    steps = [round((b - a) / emu.cycle_s) for a, b in itertools.pairwise(ticks)]
+    assert steps[:2] == [1, 1]  # the tick after the long cycle ran, late, not skipped
+    assert steps[2] >= 3 and emu.overruns == steps[2] - 1  # the lost periods, counted
+    assert max(emu.wake_delays) >= 0.01

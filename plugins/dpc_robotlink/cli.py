@@ -218,6 +218,7 @@ def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
             "rejected": emulator.rejected,
             "events": list(emulator.events),
             "late_at": list(getattr(emulator, "late_at", ())),
+            "overrun_at": list(emulator.overrun_at),
         }
         with open(args.stats_json, "w", encoding="utf-8") as f:
             json.dump(payload, f, indent=2)

@@ -90,6 +90,8 @@ class StreamEmulator(ABC):
         self.wake_delays: deque[float] = deque(maxlen=200_000)
         """Per tick: how late it ran (s)."""
         self.overruns = 0
+        self.overrun_at: deque[tuple[float, float, int]] = deque(maxlen=10_000)
+        """Per overrun: the first tick skipped, when the clock came back (monotonic), the ticks skipped."""
         """Ticks the clock skipped (their whole period passed): the emulator's own lateness."""
         self.events: deque[tuple[float, str]] = deque(maxlen=10_000)
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -299,6 +301,7 @@ class StreamEmulator(ABC):
             slot = math.floor(now / cycle)
             if slot > k:  # tick k's whole period passed: run the tick of this period now
                 self.overruns += slot - k
+                self.overrun_at.append((k * cycle, now, slot - k))
                 k = slot
             if self.max_runtime_s is not None and now - self._started > self.max_runtime_s:
                 self._stop.set()

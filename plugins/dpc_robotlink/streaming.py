@@ -96,6 +96,8 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         self.read_delays_s: deque[float] = deque(maxlen=500_000)
         """Per datagram: from its arrival to this thread reading it (s) — the wake-up."""
         self.stamped = False
+        self.late_reply_at: deque[float] = deque(maxlen=10_000)
+        """Arrival times (monotonic) of the datagrams answered later than the cycle."""
         self.late_replies = 0
         self.sent = 0
         self.corrections_sent = 0
@@ -222,6 +224,7 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
             self.sent += 1
             if dt > cycle:
                 self.late_replies += 1
+                self.late_reply_at.append(t_arrived)
 
     @abstractmethod
     def _answer(self, data: bytes) -> bytes | None:
