@@ -70,7 +70,9 @@ def recv_stamped(sock: socket.socket, bufsize: int) -> tuple[bytes, tuple[str, i
 
     The stamp is on the wall clock; it is carried over to the monotonic clock with the
     offset of this moment, and never later than now (a wall-clock step cannot move an
-    arrival into the future)."""
+    arrival into the future). Linux turns stamping on a moment after the first socket
+    asks (a deferred work item); until then a datagram's stamp is its reading time —
+    the conservative side."""
     data, ancdata, _flags, addr = sock.recvmsg(bufsize, socket.CMSG_SPACE(_TIMESPEC.size))
     now = time.monotonic()
     for level, kind, payload in ancdata:
