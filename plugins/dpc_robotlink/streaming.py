@@ -126,6 +126,7 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
                     f"{self.NAME}: cannot receive {self.STREAM} on {self._bind[0]}:{self._bind[1]}: {exc}",
                     hint="the address must be one of this PC, the port free",
                 ) from None
+            self.stamped = enable_stamps(sock)  # now: the kernel turns it on a moment later
             self._udp = sock
         return self._udp
 
@@ -197,7 +198,6 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         )
         sock = self.open_stream()
         sock.settimeout(0.01)
-        self.stamped = enable_stamps(sock)
         cycle = self.itp_s
         while self._run.is_set():
             try:
