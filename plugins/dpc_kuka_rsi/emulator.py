@@ -175,10 +175,11 @@ class KukaRsiEmulator(StreamEmulator):
             self._send_foreign(data)
         silent = self._silent(now)
         if not silent:
-            self._send(data)
             # the sensor's window: one cycle from the datagram's send, as on a controller
-            # whose clock holds (this thread waking late must not shorten it)
+            # whose clock holds (this thread waking late must not shorten it); taken
+            # before the send, so that a preemption in between shortens it, never lengthens
             deadline = time.monotonic() + self.cycle_s
+            self._send(data)
         reply = None if silent else self._await_reply(ipoc, deadline)
         if reply is not None and time.monotonic() < self._late_until:
             reply = None  # held back by the network: it arrives after the cycle
