@@ -78,10 +78,25 @@ def _reply(sensor: socket.socket, emu, ipoc: int) -> None:
     sensor.sendto(R.encode_sen(R.SenReply(ipoc, (0.0,) * 6, "ImFree")), emu.rsi_address)
 
 
+def _wait_for_stamps(emu, sensor: socket.socket) -> None:
+    """Until the kernel stamps the emulator's datagrams at arrival (it turns stamping on
+    a moment after a socket asks; before, a stamp is the reading time)."""
+    for _ in range(40):
+        _reply(sensor, emu, 4)
+        time.sleep(0.03)
+        emu._udp.settimeout(1.0)
+        _, _, arrived = recv_stamped(emu._udp, 4096)
+        if arrived < time.monotonic() - 0.02:
+            return
+    pytest.fail("the kernel never stamped a datagram at arrival")
+
+
 def test_a_reply_that_arrived_in_time_counts_though_the_emulator_read_it_late(
     emulator_and_sensor,
 ):
     emu, sensor = emulator_and_sensor
+    assert emu.stamped
+    _wait_for_stamps(emu, sensor)
     deadline = time.monotonic() + 0.05
     _reply(sensor, emu, 1000)
     time.sleep(0.1)  # the emulator's thread kept from running past the deadline
