@@ -219,3 +219,22 @@ def test_a_true_tool_pose_robot_announces_its_moves_and_the_cube_steps_between_h
     assert [m.kind for m in heard] == ["move_to", "move_tool", "jog"]
     np.testing.assert_allclose(heard[1].to_tool2uframe[:3, 3], (10.0, 0.0, 8.0), atol=1e-12)
     assert motion.step_count == 1  # … and not for an insertion or a jog
+
+
+@pytest.mark.slow
+def test_the_cube_steps_between_holes_for_a_true_tool_pose_robot(tmp_path):
+    """The generated robot's README recipe with a cube that steps between holes: its
+    gross moves are announced, so the cube steps, as it does for the ``sim`` robot (and
+    this recipe, which probes the holes once, then misses them: the cube really moved)."""
+    import yaml
+
+    path, manager = scaffold_recipe(tmp_path, "acme_movebot")
+    recipe = yaml.safe_load(path.read_text())
+    tracker = recipe["devices"]["tracker"]
+    tracker.setdefault("config", {})["part_motion"] = {"step_between_holes_mm": 3.0}
+    path.write_text(yaml.safe_dump(recipe))
+    job = Job(load_recipe(path, manager=manager), tmp_path / "run", manager, plots=False)
+    outcome = job.run()
+    motion = job.tracker.world.part_motion
+    assert motion.step_count >= 4, outcome.error  # a step at every gross move
+    assert all("collision" in (h.reason or "") for h in outcome.holes), outcome.holes
