@@ -93,7 +93,8 @@ def pairing_problem(
         "true_tool2uframe() (dpc.devices.TrueToolPose) nor a simulated arm placed in the cell",
         hint="implement `true_tool2uframe() -> 4×4 tool2uframe (mm)` in the robot (an ideal "
         "robot returns its commanded pose(); an emulator client the pose of its simulated "
-        "arm), or use a real tracker with a real robot, or the `sim` robot",
+        "arm), or give a robot that has one its in-process emulator (`emulator:` in its config), "
+        "or use a real tracker with a real robot, or the `sim` robot",
     )
 
 
