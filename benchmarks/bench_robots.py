@@ -200,6 +200,7 @@ def bench_stream(kind: str, seconds: float) -> dict:
                 | {
                     "dropped": dict(robot.dropped),
                     "scheduling": robot.scheduling,
+                    "caller_scheduling": robot.caller_scheduling,
                 }
             )
             if kind == "rsi":  # what the robot counted, and what was re-sent for it

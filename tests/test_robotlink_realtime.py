@@ -152,3 +152,75 @@ def test_the_clock_runs_a_tick_reached_late_and_skips_only_a_whole_lost_period()
     assert steps[:2] == [1, 1]  # the tick after the long cycle ran, late, not skipped
     assert steps[2] >= 3 and emu.overruns == steps[2] - 1  # the lost periods, counted
     assert max(emu.wake_delays) >= 0.01
+
+
+def test_a_thread_raised_to_real_time_gets_its_scheduling_back():
+    import os
+    import threading
+
+    from dpc_robotlink.realtime import raise_thread_realtime
+
+    seen: dict[str, object] = {}
+
+    def worker() -> None:  # a thread of its own: the test runner's keeps its scheduling
+        raised = raise_thread_realtime(1)
+        seen["during"] = os.sched_getscheduler(0)
+        seen["text"] = raised.text
+        raised.restore()
+        raised.restore()  # once only
+        seen["after"] = os.sched_getscheduler(0)
+
+    t = threading.Thread(target=worker)
+    t.start()
+    t.join(5.0)
+    if "no permission" in str(seen["text"]):
+        pytest.skip("no permission for SCHED_FIFO here")
+    assert seen["text"] == "SCHED_FIFO 1" and seen["during"] == os.SCHED_FIFO
+    assert seen["after"] == os.SCHED_OTHER
+
+
+def test_a_realtime_robot_raises_the_thread_that_connects_and_gives_it_back_on_close():
+    import os
+    import sys
+    import threading
+
+    from dpc_kuka_rsi.client import KukaRsiRobot
+    from dpc_kuka_rsi.config import KukaRsiConfig
+
+    from dpc.clock import RealClock
+
+    seen: dict[str, object] = {}
+
+    def job_thread() -> None:
+        robot = KukaRsiRobot(
+            KukaRsiConfig(realtime=True),
+            RealClock(),
+            command=("127.0.0.1", 0),
+            stream=("127.0.0.1", 0),
+            robot_address="127.0.0.1",
+        )
+        emu = make_standalone(RsiEmulatorConfig(robot=FAST), sensor_port=robot.rsi_address[1])
+        emu.start()
+        try:
+            robot.link.port = emu.command_port
+            switch = sys.getswitchinterval()
+            robot.connect()
+            seen["text"] = robot.caller_scheduling
+            seen["during"] = os.sched_getscheduler(0)
+            seen["switch"] = sys.getswitchinterval()
+            robot.close()
+            seen["after"] = os.sched_getscheduler(0)
+            seen["switch_after"], seen["switch_before"] = sys.getswitchinterval(), switch
+        finally:
+            robot.close()
+            emu.stop()
+
+    t = threading.Thread(target=job_thread)
+    t.start()
+    t.join(20.0)
+    assert seen["switch"] <= 0.0005 + 1e-12
+    assert seen["switch_after"] == seen["switch_before"]
+    if "no permission" in str(seen["text"]):
+        pytest.skip("no permission for SCHED_FIFO here")
+    assert seen["text"] == "SCHED_FIFO 1" and seen["during"] == os.SCHED_FIFO
+    assert seen["after"] == os.SCHED_OTHER

@@ -80,8 +80,10 @@ class StreamRobotConfig(StrictModel):
     )
     realtime: bool = Field(
         True,
-        description="run the stream's thread with real-time scheduling (SCHED_FIFO) when permitted, "
-        "else as it is (``scheduling`` says which)",
+        description="real-time scheduling (SCHED_FIFO) when permitted for the stream's thread (30) "
+        "and, as both share the interpreter lock, for the thread that connects and applies the "
+        "corrections (1, the lowest; given back on close); else as they are (``scheduling``, "
+        "``caller_scheduling`` say which)",
     )
     connect_timeout_s: Seconds = Field(2.0, gt=0, description="command channel connect timeout (s)")
     connect_attempts: Count = Field(

@@ -18,12 +18,15 @@ Why each exists (measured on a shared 2-core machine, see ``benchmarks/README.md
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import socket
 import struct
 import sys
+import threading
 import time
+from dataclasses import dataclass
 
 _SO_TIMESTAMPNS = getattr(
     socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None
@@ -40,6 +43,40 @@ def set_thread_realtime(priority: int = 30) -> str:
         return f"SCHED_FIFO {priority}"
     except (AttributeError, OSError):
         return "normal scheduling (no permission for SCHED_FIFO)"
+
+
+@dataclass
+class ThreadScheduling:
+    """What :func:`raise_thread_realtime` gave a thread (``text``), and how to undo it."""
+
+    text: str
+    tid: int | None = None
+    policy: int = 0
+    priority: int = 0
+
+    def restore(self) -> None:
+        """Give the thread its scheduling back (once; nothing when none was changed)."""
+        if self.tid is None:
+            return
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(self.tid, self.policy, os.sched_param(self.priority))
+        self.tid = None
+
+
+def raise_thread_realtime(priority: int) -> ThreadScheduling:
+    """SCHED_FIFO ``priority`` for the calling thread when permitted, unless it already
+    runs real-time (then it keeps its own); :meth:`ThreadScheduling.restore` undoes it."""
+    try:
+        policy = os.sched_getscheduler(0)
+        if policy in (os.SCHED_FIFO, os.SCHED_RR):
+            return ThreadScheduling(
+                f"already real-time (priority {os.sched_getparam(0).sched_priority})"
+            )
+        before = os.sched_getparam(0).sched_priority
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):
+        return ThreadScheduling("normal scheduling (no permission for SCHED_FIFO)")
+    return ThreadScheduling(f"SCHED_FIFO {priority}", threading.get_native_id(), policy, before)
 
 
 def keep_gc_out_of_the_cycle() -> None:

@@ -30,8 +30,10 @@ from dpc.records import Correction
 
 from .client import CommandLink, LinkedArm
 from .realtime import (
+    ThreadScheduling,
     enable_stamps,
     keep_gc_out_of_the_cycle,
+    raise_thread_realtime,
     recv_stamped,
     set_thread_realtime,
 )
@@ -106,6 +108,9 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         self._thread: threading.Thread | None = None
         self._closed = False
         self._switch_interval: float | None = None
+        self._caller: ThreadScheduling | None = None
+        self.caller_scheduling = "not raised (realtime: false)"
+        """What the thread that connected got (see :meth:`_share_the_interpreter`)."""
 
     # -- lifecycle -----------------------------------------------------------------------
 
@@ -162,13 +167,26 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
     longer than a 4 ms cycle: the stream's thread, woken while the job's thread computes,
     would wait that long for the interpreter)."""
 
+    CALLER_PRIORITY = 1
+    """SCHED_FIFO priority of the thread that connects (the job's, which applies the
+    corrections): the lowest, below the stream's thread (30)."""
+
     def _share_the_interpreter(self) -> None:
-        """Before the stream's thread starts: the collector kept out of the cycle and a
-        short switch interval (restored by :meth:`close`) — see :mod:`.realtime`."""
+        """Before the stream's thread starts (see :mod:`.realtime`): the collector kept
+        out of the cycle, a short switch interval, and the calling thread — the job's,
+        which shares the interpreter lock with the stream's thread — at SCHED_FIFO
+        :attr:`CALLER_PRIORITY` when permitted: a thread holding the lock that another
+        process preempts delays the stream's thread until it runs again (measured: late
+        replies of 4–65 ms under load, none with the caller real-time). All three are
+        undone by :meth:`close`. A thread the caller starts meanwhile inherits its
+        scheduling (as it would a process's)."""
         keep_gc_out_of_the_cycle()
         if self._switch_interval is None:
             self._switch_interval = sys.getswitchinterval()
             sys.setswitchinterval(min(self._switch_interval, self.GIL_SWITCH_S))
+        if self._caller is None:
+            self._caller = raise_thread_realtime(self.CALLER_PRIORITY)
+            self.caller_scheduling = self._caller.text
 
     def close(self) -> None:
         """Stop the stream's thread, close both links and an in-process emulator; idempotent."""
@@ -189,6 +207,8 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
+        if self._caller is not None:
+            self._caller.restore()
 
     # -- the real-time thread --------------------------------------------------------------
 
