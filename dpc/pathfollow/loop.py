@@ -270,13 +270,14 @@ class PathLoop:
         dwell = len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05 if s.correct else 0.1
         timed = self.timed_path(path2uframe, dwell)
 
-        # 2. run it
+        # 2. run it: the arm's predicted lag first (on a real-time robot the schedule
+        # runs from start_path on; the lag only shifts with the start)
+        lag = PathLag(self.robot_response, itp, clock.now(), _path_rows(timed, itp))
         t0 = self.follower.start_path(timed)
+        lag.t0_s = float(t0)
         self._t0 = t0
         out.started_s, out.duration_s = t0, timed.duration_s
         profile = timed.profile
-        rows = _path_rows(timed, itp)
-        lag = PathLag(self.robot_response, itp, t0, rows)
         pred = PathPredictor(
             self.robot_response,
             self.tracker_response,
@@ -392,9 +393,12 @@ class PathLoop:
         t2p = sensor2part @ truth[tool]
         sample.true_s_mm, sample.true_mm, sample.true_deg = _deviation(path2part, t2p, s_m)
         if unc_truth:
-            unc2sensor = truth[tool] @ self.robot.uncorrected2tool()  # type: ignore[attr-defined]
+            try:
+                unc2tool = self.robot.uncorrected2tool()  # type: ignore[attr-defined]
+            except DpcError:  # the path already stopped (e.g. by the controller): no truth
+                return sample, true_err
             sample.unc_s_mm, sample.unc_mm, sample.unc_deg = _deviation(
-                path2part, sensor2part @ unc2sensor, s_m
+                path2part, sensor2part @ truth[tool] @ unc2tool, s_m
             )
         return sample, true_err
 

@@ -46,7 +46,9 @@ from dpc.response_model import DPM_MAX_DEG_PER_ITP, DPM_MAX_MM_PER_ITP, ArmPredi
 
 class PathLag:
     """The predicted lag ``L(t)`` = arm − commanded path (6: mm, deg) of a path whose
-    cumulative six-axis command per ITP is ``rows`` (N, 6; row k at ``t0_s + k·itp``)."""
+    cumulative six-axis command per ITP is ``rows`` (N, 6; row k at ``t0_s + k·itp``).
+    The lag depends on the start only through the shift: ``t0_s`` may be set once the
+    robot says when the path started (computing it takes ~0.1 s for a long path)."""
 
     def __init__(
         self, response: RobotResponse, itp_s: float, t0_s: float, rows: np.ndarray

@@ -26,6 +26,13 @@ Link policy:
   younger than ``max_tracker_age_s``.
 - **alarms**: a status with the ALARM bit raises :class:`ControllerAlarm` (a
   DeviceError) with the alarm code, e.g. ``DPMO-005``.
+- **paths** (:class:`dpc.pathfollow.device.PathFollower`, modal DPM along a path):
+  ``start_path`` sends the path's motion statements (``PATH_POINT``,
+  :func:`dpc_fanuc.path.points_of`) and ``PATH_RUN``; offsets are then accepted
+  until ``end_path``; the schedule's start is taken from the controller's schedule
+  time in the answer. A controller whose server lacks the path mode (its HELLO
+  answer's feature word) is refused before anything is sent; no reconnection while
+  a path runs — the controller stops a path on the path when the link goes.
 """
 
 from __future__ import annotations
@@ -43,10 +50,18 @@ from typing import Any
 import numpy as np
 
 from dpc.errors import ConfigError, DeviceError
+from dpc.pathfollow.device import PathLimits
+from dpc.pathfollow.geometry import TimedPath
 from dpc.records import Correction
-from dpc.spatial import check_transform, pose_from_xyzwpr, xyzwpr_from_pose
+from dpc.spatial import check_transform, pose_from_xyzwpr, rotation_angle_deg, xyzwpr_from_pose
 from dpc_fanuc import protocol as P
 from dpc_fanuc.config import FanucDpmConfig
+from dpc_fanuc.path import points_of
+
+DEFAULT_MM_PER_ITP = 0.2
+DEFAULT_DEG_PER_ITP = 0.05
+"""The DPM schedule's per-ITP limits assumed before the HELLO answer gave them
+(``dpc validate`` does not connect)."""
 
 _SIGNAL = re.compile(r"^\s*(DO|DI)\s*\[\s*(\d+)\s*\]\s*$", re.IGNORECASE)
 
@@ -138,6 +153,7 @@ class FanucDpmRobot:
         self._failure: str | None = None
         self._closed = False
         self._in_tracking = False
+        self._in_path = False
         self._hb_stop = threading.Event()
         self._hb: threading.Thread | None = None
         self.last_status: P.Status | None = None
@@ -288,10 +304,9 @@ class FanucDpmRobot:
         if self._sock is not None and self._failure is None:
             return
         reason = self._failure or "not connected"
-        if self._in_tracking:
-            raise LinkError(
-                f"fanuc_dpm: {reason}; no reconnection during stationary tracking", hint=_HINT_LINK
-            )
+        if self._in_tracking or self._in_path:
+            what = "stationary tracking" if self._in_tracking else "a path"
+            raise LinkError(f"fanuc_dpm: {reason}; no reconnection during {what}", hint=_HINT_LINK)
         if self.config.reconnect_attempts == 0:
             raise LinkError(f"fanuc_dpm: {reason}", hint=_HINT_LINK)
         self.log.warning("fanuc_dpm: reconnecting after: %s", reason)
@@ -561,10 +576,10 @@ class FanucDpmRobot:
             raise DeviceError(
                 f"fanuc_dpm: refusing a non-finite offset {tuple(correction)!r}; not sent"
             )
-        if not self._in_tracking:
+        if not self._in_tracking and not self._in_path:
             raise DeviceError(
-                "fanuc_dpm: apply() outside stationary tracking; not sent",
-                hint="call start_tracking() at the FINE point first",
+                "fanuc_dpm: apply() outside stationary tracking and outside a path; not sent",
+                hint="call start_tracking() at the FINE point (or start_path()) first",
             )
         self._check_fresh(measured_at_s)
         clamped = self.clamp(Correction.from_array(v))
@@ -654,3 +669,133 @@ class FanucDpmRobot:
     def reset(self) -> None:
         """Clear the controller's alarm (the pendant's RESET)."""
         self._call(P.CommandType.RESET, "RESET")
+
+    # -- path mode (dpc.pathfollow.device.PathFollower: modal DPM along a path) ------------
+
+    def path_limits(self) -> PathLimits:
+        """The path limits: speed, acceleration and the schedule's accumulated limit from
+        the config, the per-ITP limits from the controller (before connecting: 0.2 mm,
+        0.05°)."""
+        c, lim = self.config, self.limits
+        return PathLimits(
+            max_speed_mm_s=float(c.path_max_speed_mm_s),
+            max_accel_mm_s2=float(c.path_max_accel_mm_s2),
+            max_mm_per_itp=lim.max_mm_per_itp if lim is not None else DEFAULT_MM_PER_ITP,
+            max_deg_per_itp=lim.max_deg_per_itp if lim is not None else DEFAULT_DEG_PER_ITP,
+            max_total_mm=float(c.dpm_max_total_mm),
+            max_total_deg=float(c.dpm_max_total_deg),
+        )
+
+    def _require_path_mode(self) -> None:
+        if self.limits is None:
+            self.connect()
+        assert self.limits is not None
+        if not self.limits.path_mode:
+            raise DeviceError(
+                "fanuc_dpm: the controller's DPCSRV has no path mode (its HELLO answer's "
+                "feature word lacks the path bit)",
+                hint="install the DPCSRV and DPC_PATH of this dpc version (controller/)",
+            )
+
+    def check_path(self, path: TimedPath, samples: np.ndarray) -> None:
+        """Ask the controller whether every pose of ``samples`` (commanded ``tool2uframe``,
+        N×4×4, mm) is within reach (``CHECK_POSE``); DeviceError naming the first that is
+        not. Nothing moves."""
+        self._require_path_mode()
+        poses = np.asarray(samples, dtype=float)
+        for i, pose in enumerate(poses):
+            values = tuple(float(v) for v in xyzwpr_from_pose(pose))
+            try:
+                self._call(P.CommandType.CHECK_POSE, "a reach check", values=values)
+            except CommandRejected as exc:
+                if exc.code != f"{P.DPC_FACILITY}-{int(P.ErrorCode.UNREACHABLE):03d}":
+                    raise
+                raise DeviceError(
+                    f"fanuc_dpm: path pose {i + 1} of {len(poses)} "
+                    f"({', '.join(f'{v:.1f}' for v in values[:3])} mm in uframe) is out of "
+                    "the robot's reach (the controller's check)"
+                ) from None
+
+    def start_path(self, path: TimedPath) -> float:
+        """Send the path's motion statements and run it (non-blocking) with modal DPM
+        after its dwell; the robot must stand at its first pose. Returns the job clock
+        time of the schedule's start (from the controller's schedule time)."""
+        self._require_path_mode()
+        try:
+            points = points_of(path)
+        except ValueError as exc:
+            raise DeviceError(f"fanuc_dpm: {exc}") from None
+        here = self.pose()
+        first = path.pose(0.0)
+        off = float(np.linalg.norm(here[:3, 3] - first[:3, 3]))
+        turn = rotation_angle_deg(here[:3, :3].T @ first[:3, :3])
+        if off > 0.5 or turn > 0.1:
+            raise DeviceError(
+                f"fanuc_dpm: start_path() {off:.2f} mm / {turn:.2f}° away from the path's first pose",
+                hint="move to the path's first pose (FINE) before starting it",
+            )
+        for i, p in enumerate(points, start=1):
+            values = tuple(float(v) for v in xyzwpr_from_pose(p.tool2uframe))
+            try:
+                self._call(
+                    P.CommandType.PATH_POINT,
+                    f"path point {i}",
+                    arg0=i,
+                    arg1=int(p.motion),
+                    values=values,
+                )
+            except CommandRejected as exc:
+                if exc.code == f"{P.DPC_FACILITY}-{int(P.ErrorCode.UNREACHABLE):03d}":
+                    raise DeviceError(
+                        f"fanuc_dpm: path point {i} ({', '.join(f'{v:.1f}' for v in values[:3])} "
+                        "mm in uframe) is out of the robot's reach"
+                    ) from None
+                raise
+        prof = path.profile
+        t_send = self.clock.now()
+        st = self._call(
+            P.CommandType.PATH_RUN,
+            "PATH_RUN",
+            arg0=len(points),
+            arg1=round(prof.dwell_s * 1000.0),
+            values=(float(prof.speed_mm_s), float(prof.accel_mm_s2), 0.0, 0.0, 0.0, 0.0),
+        )
+        t_recv = self.clock.now()
+        if not st.has(P.State.PATH):
+            raise DeviceError("fanuc_dpm: PATH_RUN answered without the PATH state")
+        self._in_path = True
+        return 0.5 * (t_send + t_recv) - st.detail / 1000.0
+
+    def path_running(self) -> bool:
+        """True while the controller's path still moves (PATH and BUSY)."""
+        if not self._in_path:
+            return False
+        st = self._call(P.CommandType.GET_STATUS, "a status request")
+        return st.has(P.State.PATH) and st.has(P.State.BUSY)
+
+    def end_path(self, *, force: bool = False) -> None:
+        """``Track End``: refused (CommandRejected) while the path moves or offsets are
+        pending unless ``force`` — the safe stop: the robot holds on the path, queued
+        offsets are discarded. After a failed forced stop the path counts as ended (the
+        controller stops a path itself when the link goes). No-op without a path."""
+        if not self._in_path:
+            return
+        flags = int(P.CommandFlag.FORCE) if force else 0
+        try:
+            self._call(P.CommandType.PATH_END, "PATH_END", flags=flags)
+        except DeviceError:
+            if force:
+                self._in_path = False
+            raise
+        self._in_path = False
+
+
+class EmulatedFanucDpmRobot(FanucDpmRobot):
+    """A ``fanuc_dpm`` robot whose controller is an in-process loopback emulator: also
+    the simulated arm's ground truth of a running path
+    (:class:`dpc.pathfollow.device.PathGroundTruth`, for reports only)."""
+
+    def uncorrected2tool(self) -> np.ndarray:
+        """What the emulator's simulated robot would have done without the path's offsets,
+        in the frame of its true tool now (see :meth:`dpc_sim.robot.SimRobot.uncorrected2tool`)."""
+        return self.emulator.robot.uncorrected2tool()

@@ -155,6 +155,27 @@ class FanucDpmConfig(BaseModel):
     poll_s: Number = Field(
         0.004, gt=0, le=1, description="status polling period while a motion runs (s)"
     )
+    path_max_speed_mm_s: Number = Field(
+        250.0,
+        gt=0,
+        le=2000,
+        description="path mode (follow_path): the fastest tool speed along a path with modal DPM "
+        "(mm/s); faster paths are refused before anything moves. An estimate for process paths "
+        "guided by a sensor: set it to what the cell's DPM schedule 2 was qualified for",
+    )
+    path_max_accel_mm_s2: Number = Field(
+        2000.0, gt=0, le=50_000, description="path mode: the largest path acceleration (mm/s²)"
+    )
+    dpm_max_total_mm: Number = Field(
+        10.0,
+        gt=0,
+        le=100,
+        description="path mode: the accumulated offset the DPM schedule of the path (DPM[2]) "
+        "allows along a path (mm; the controller refuses more)",
+    )
+    dpm_max_total_deg: Number = Field(
+        2.5, gt=0, le=45, description="path mode: as dpm_max_total_mm, for the rotation (deg)"
+    )
     move_timeout_s: Number = Field(120.0, gt=0, description="longest motion (s)")
     jog_timeout_s: Number = Field(
         600.0, gt=0, description="longest an operator may take to jog to a target (s)"

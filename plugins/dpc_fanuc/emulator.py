@@ -15,7 +15,11 @@ What runs, in real time, in three threads:
   server does (so that what is pending stays visible to it);
 - the **program** (the TP programs ``DPC_MAIN`` and its routines): motions, the
   tracking routine (back off, ``Track DPM[1]``, FINE move to the tracking point,
-  DO[1] on; a zero-distance tracking move raises DPMO-005), jogs.
+  DO[1] on; a zero-distance tracking move raises DPMO-005), jogs, and the path mode
+  (``DPC_PATH``: the path buffer's ``L``/``C`` statements inside ``Track DPM[2]``,
+  modal DPM along the path): the simulated robot runs the path itself
+  (:meth:`dpc_sim.robot.SimRobot.start_path`: per ITP, its kinematic errors and the
+  arm's dynamics) while the ITP task hands it the offsets of the mailbox.
 
 The DPM rules themselves (ITP grid, per-ITP limits, incremental offsets, stationary
 tracking, the sync signal) are the simulated robot's; the emulator adds the network
@@ -45,7 +49,13 @@ from dpc.errors import ConfigError, DeviceError
 from dpc.net import is_loopback
 from dpc.records import Correction
 from dpc_fanuc.config import EmulatorConfig, FaultSpec
-from dpc_fanuc.emulator_dpm import QUEUE_SIZE, DpmController, EmulatorStopped, StoppableClock
+from dpc_fanuc.emulator_dpm import (
+    QUEUE_SIZE,
+    DpmController,
+    EmulatorStopped,
+    PathState,
+    StoppableClock,
+)
 from dpc_fanuc.emulator_faults import ArmedFault, FaultInjection
 from dpc_fanuc.emulator_server import SHORT_PACKET_TIMEOUT_S, KarelServer, RxRecord, Session
 
@@ -114,6 +124,9 @@ class FanucDpmEmulator(KarelServer, DpmController, FaultInjection):
         self._alarm: tuple[str, int] | None = None
         self._do = 0  # DO[2..16] as bits 1..15
         self._programs: queue.Queue[Callable[[], None]] = queue.Queue(maxsize=1)
+        # path mode (DPC_PATH): the path buffer, and the path running in modal DPM
+        self._path_points: dict[int, tuple[int, np.ndarray]] = {}
+        self._path: PathState | None = None
         # records
         self.rx_log: deque[RxRecord] = deque(maxlen=200_000)
         self.itp_times: deque[float] = deque(maxlen=200_000)

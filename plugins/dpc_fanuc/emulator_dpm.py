@@ -1,7 +1,15 @@
 """The controller side of the Fanuc emulator: the ITP task (the DPM consuming the
 ``$INI_OFS`` mailbox every 8 ms, the KAREL server writing queued offsets into it in
-per-ITP pieces), the TP programs (motions, the tracking routine, jogs) and the
-controller's answers to offset, sync and motion commands; alarms.
+per-ITP pieces), the TP programs (motions, the tracking routine, jogs, the path mode)
+and the controller's answers to offset, sync, path and motion commands; alarms.
+
+The path mode (``DPC_PATH.LS``): PATH_POINT fills the path buffer, PATH_RUN rebuilds
+the path from it (:func:`dpc_fanuc.path.timed_from_points`) and starts it on the
+simulated robot (:meth:`dpc_sim.robot.SimRobot.start_path`: modal DPM, per ITP the
+path's pose with the robot's kinematic errors and the arm's dynamics, the executed
+offsets at the schedule's per-ITP limits); offsets are accepted while it is on, up to
+the schedule's accumulated limit. A lost link, the watchdog or an alarm stops it at
+once on the path (the robot holds; queued offsets are discarded).
 
 :class:`DpmController` is a part of :class:`dpc_fanuc.emulator.FanucDpmEmulator`,
 whose ``__init__`` sets the state it uses; the methods the server calls run under
@@ -17,6 +25,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,11 +36,23 @@ from dpc.errors import DeviceError
 from dpc.records import Correction
 from dpc.spatial import invert, make_transform, pose_from_xyzwpr, rotation_angle_deg
 from dpc_fanuc import protocol as P
+from dpc_fanuc.path import PathPoint, check_sequence, timed_from_points
 
 log = logging.getLogger("dpc.fanuc.emulator")
 
 QUEUE_SIZE = 8
 """Offsets the KAREL server queues before it answers QUEUE_FULL."""
+
+
+@dataclass
+class PathState:
+    """A path in modal DPM (DPC_PATH running): when its schedule started (base clock,
+    s), when it ends, and the offsets accepted since (their sum, mm / deg) — the
+    server refuses one that takes it beyond the schedule's accumulated limit."""
+
+    t0_s: float
+    end_s: float
+    accepted: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
 
 class EmulatorStopped(Exception):
@@ -85,6 +106,8 @@ class DpmController:
     _busy: bool
     _alarm: tuple[str, int] | None
     _programs: queue.Queue[Callable[[], None]]
+    _path_points: dict[int, tuple[int, np.ndarray]]
+    _path: PathState | None
 
     def post_alarm(self, code: str) -> None:
         """Post a controller alarm ``FACI-NNN`` now (as the controller would): the
@@ -153,12 +176,18 @@ class DpmController:
         robot = self.robot
         if robot.closed:
             return
-        if not robot.tracking:
+        if not robot.tracking and self._path is None:
             self.ini_ofs = None
             self._queue.clear()
             return
         if self.ini_ofs is not None:  # DPM reads $INI_OFS and zeroes it
-            robot.apply(self.ini_ofs)
+            try:
+                robot.apply(self.ini_ofs)
+            except DeviceError as exc:  # the schedule's accumulated limit: the DPM stops
+                log.warning("emulated DPM refused an offset: %s", exc.message)
+                self._alarm = (P.DPC_FACILITY, int(P.ErrorCode.LIMIT))
+                self._stop_path_locked("DPM refused an offset")
+                return
             self.consumed.append((time.monotonic(), self.ini_ofs))
             self.mailbox_consumed += 1
             self.ini_ofs = None
@@ -263,30 +292,141 @@ class DpmController:
         self.ini_ofs = None
         if not self.robot.closed and self.robot.tracking:
             self.robot.stop_tracking(force=True)
+        self._stop_path_locked(f"alarm {code}")
         self.events.append((time.monotonic(), f"alarm {code}"))
         log.warning("emulated controller alarm %s", code)
 
     def _refusal(self) -> tuple[int, int]:
         if self._alarm is not None:
             return (P.ErrorCode.ALARM_ACTIVE, 0)
-        return (P.ErrorCode.BUSY, 1 if self.robot.tracking else 0)
+        return (P.ErrorCode.BUSY, 1 if self.robot.tracking or self._path is not None else 0)
 
     def _offset(self, cmd: P.Command) -> tuple[int, int] | None:
         if self._alarm is not None:
             return (P.ErrorCode.ALARM_ACTIVE, 0)
         if cmd.arg0 != P.Frame.UFRAME:
             return (P.ErrorCode.FRAME, cmd.arg0)
-        if not self.robot.tracking:
+        if not self.robot.tracking and self._path is None:
             return (P.ErrorCode.NOT_TRACKING, 0)
-        v = cmd.values
-        if math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2) > self.max_offset_mm + 1e-4:
+        v = np.array(cmd.values, dtype=float)
+        if float(np.linalg.norm(v[:3])) > self.max_offset_mm + 1e-4:
             return (P.ErrorCode.LIMIT, 1)
-        if max(abs(v[3]), abs(v[4]), abs(v[5])) > self.max_offset_deg + 1e-4:
+        if float(np.max(np.abs(v[3:]))) > self.max_offset_deg + 1e-4:
             return (P.ErrorCode.LIMIT, 2)
         if len(self._queue) >= QUEUE_SIZE:
             return (P.ErrorCode.QUEUE_FULL, QUEUE_SIZE)
-        self._queue.append(np.array(v, dtype=float))
+        if self._path is not None:  # the schedule's accumulated limit along the path
+            total = self._path.accepted + v
+            rc = self.robot.config
+            if (
+                float(np.linalg.norm(total[:3])) > rc.dpm_max_total_mm
+                or float(np.linalg.norm(total[3:])) > rc.dpm_max_total_deg
+            ):
+                return (P.ErrorCode.LIMIT, 3)
+            self._path.accepted = total
+        self._queue.append(v)
         return None
+
+    # -- the path mode (DPC_PATH) ------------------------------------------------------
+
+    def _path_point(self, cmd: P.Command) -> tuple[int, int] | None:
+        """PATH_POINT: check the pose's reach and store it in the path buffer (point 1
+        starts a new path)."""
+        i = int(cmd.arg0)
+        if not 1 <= i <= P.MAX_PATH_POINTS or (i > 1 and i - 1 not in self._path_points):
+            return (P.ErrorCode.BAD_FIELD, 16)
+        if cmd.arg1 not in P.PathMotion._value2member_map_:
+            return (P.ErrorCode.BAD_FIELD, 20)
+        pose = pose_from_xyzwpr(cmd.values)
+        try:
+            self.robot.check_path(None, pose[None])
+        except DeviceError:
+            return (P.ErrorCode.UNREACHABLE, i)
+        if i == 1:
+            self._path_points.clear()
+        self._path_points[i] = (int(cmd.arg1), pose)
+        return None
+
+    def _check_pose(self, cmd: P.Command) -> tuple[int, int] | None:
+        """CHECK_POSE: is the pose within reach (nothing moves)?"""
+        try:
+            self.robot.check_path(None, pose_from_xyzwpr(cmd.values)[None])
+        except DeviceError:
+            return (P.ErrorCode.UNREACHABLE, 0)
+        return None
+
+    def _path_run(self, cmd: P.Command) -> tuple[int, int] | None:
+        """PATH_RUN: rebuild the path of points 1..arg0 from the current pose and start
+        it on the simulated robot after the dwell (arg1 ms) with modal DPM on."""
+        n, dwell_ms = int(cmd.arg0), int(cmd.arg1)
+        speed, accel = float(cmd.values[0]), float(cmd.values[1])
+        rc = self.robot.config
+        if not 1 <= n <= P.MAX_PATH_POINTS or any(
+            i not in self._path_points for i in range(1, n + 1)
+        ):
+            return (P.ErrorCode.BAD_FIELD, 16)
+        if not 0 <= dwell_ms <= 60_000:
+            return (P.ErrorCode.BAD_FIELD, 20)
+        if not 0.0 < speed <= rc.path_max_speed_mm_s:
+            return (P.ErrorCode.LIMIT, 4)
+        if not 0.0 < accel <= rc.path_max_accel_mm_s2:
+            return (P.ErrorCode.LIMIT, 5)
+        entries = [self._path_points[i] for i in range(1, n + 1)]
+        if check_sequence([m for m, _ in entries]) is not None:
+            return (P.ErrorCode.BAD_FIELD, 20)
+        points = [PathPoint(P.PathMotion(m), pose) for m, pose in entries]
+        try:
+            timed = timed_from_points(self.robot.pose(), points, speed, accel, dwell_ms / 1000.0)
+        except ValueError as exc:
+            self.events.append((time.monotonic(), f"path refused: {exc}"))
+            return (P.ErrorCode.BAD_FIELD, 24)
+        try:
+            t0 = float(self.robot.start_path(timed))
+        except DeviceError as exc:
+            self.events.append((time.monotonic(), f"path refused: {exc.message}"))
+            return (P.ErrorCode.FAILED, 0)
+        self._queue.clear()
+        self.ini_ofs = None
+        self._path = PathState(t0, t0 + timed.duration_s)
+        self.events.append((time.monotonic(), f"path started: {n} points, {timed.path.length:.1f} mm"))
+        return None
+
+    def _path_end(self, force: bool) -> tuple[int, int] | None:
+        """PATH_END: ``Track End`` once the path has ended and nothing is pending;
+        ``force``: stop on the path now, discard the queue."""
+        if self._path is None:
+            return None
+        if not force:
+            if self.robot.path_running():
+                return (P.ErrorCode.BUSY, 2)
+            if self._queue or self.ini_ofs is not None or np.any(self.robot.pending().as_array()):
+                return (P.ErrorCode.PENDING, 0)
+            self.robot.end_path()
+            self._path = None
+            self.events.append((time.monotonic(), "path ended"))
+            return None
+        self._stop_path_locked("PATH_END FORCE")
+        return None
+
+    def _stop_path_locked(self, why: str) -> None:
+        """The safe stop of a path in modal DPM: the robot holds where it is commanded
+        now (on the path), queued offsets are discarded, modal DPM ends."""
+        if self._path is None:
+            return
+        self._queue.clear()
+        self.ini_ofs = None
+        if not self.robot.closed:
+            self.robot.end_path(force=True)
+        self._path = None
+        self.events.append((time.monotonic(), f"path stopped on the path: {why}"))
+        log.warning("emulated controller: path stopped on the path (%s)", why)
+
+    def path_time_ms(self) -> int | None:
+        """The running path's schedule time (ms; negative before its start), None
+        without a path."""
+        if self._path is None:
+            return None
+        return round((self._base_clock.now() - self._path.t0_s) * 1000.0)
 
     def _sync(self, force: bool) -> tuple[int, int] | None:
         robot = self.robot

@@ -81,6 +81,7 @@ class KarelServer:
     _queue: deque[np.ndarray]
     _busy: bool
     _alarm: tuple[str, int] | None
+    _path: Any
     _do: int
     _server: socket.socket | None
     _session: Session | None
@@ -173,6 +174,8 @@ class KarelServer:
             with self._lock:  # the KAREL server zeroes $INI_OFS and its queue on disconnect
                 self._queue.clear()
                 self.ini_ofs = None
+                # and stops a path in modal DPM on the path: no uncorrected motion on
+                self._stop_path_locked("the link to the PC was lost")
             self._close_session()
 
     def _drain(self, s: Session) -> None:
@@ -272,7 +275,7 @@ class KarelServer:
         limits = None
         close_after = False
         with self._lock:
-            moving_ok = not self._busy and self._alarm is None
+            moving_ok = not self._busy and self._alarm is None and self._path is None
             if cmd.type == T.HELLO:
                 s.hello = True
                 s.watchdog_s = (
@@ -285,6 +288,7 @@ class KarelServer:
                     rc.max_mm_per_itp,
                     rc.max_deg_per_itp,
                     self.itp_s,
+                    P.FEATURE_PATH,
                 )
             elif cmd.type == T.GET_STATUS:
                 if cmd.arg0 not in P.PoseKind._value2member_map_:
@@ -325,6 +329,17 @@ class KarelServer:
                     self._do |= 1 << (cmd.arg0 - 1)
                 else:
                     self._do &= ~(1 << (cmd.arg0 - 1))
+            elif cmd.type in (T.PATH_POINT, T.PATH_RUN):
+                if not moving_ok or self.robot.tracking:
+                    reject = self._refusal()
+                elif cmd.type == T.PATH_POINT:
+                    reject = self._path_point(cmd)
+                else:
+                    reject = self._path_run(cmd)
+            elif cmd.type == T.PATH_END:
+                reject = self._path_end(bool(cmd.flags & P.CommandFlag.FORCE))
+            elif cmd.type == T.CHECK_POSE:
+                reject = self._check_pose(cmd)
             elif cmd.type == T.RESET:
                 if self._alarm is not None:
                     self.events.append((time.monotonic(), f"reset {self.alarm}"))
@@ -365,8 +380,10 @@ class KarelServer:
             state |= P.State.TRACKING
         if any(pending):
             state |= P.State.PENDING
-        if self._busy:
+        if self._busy or (self._path is not None and not robot.closed and robot.path_running()):
             state |= P.State.BUSY
+        if self._path is not None:
+            state |= P.State.PATH
         io = (1 if tracking else 0) | self._do
         return {"pose": pose, "pending": pending, "state": state, "io": io}
 
@@ -386,8 +403,9 @@ class KarelServer:
         with self._lock:
             snap = self._snapshot(pose_kind)
             alarm = self._alarm
+            path_ms = self.path_time_ms()
         state = snap["state"]
-        facility, code, detail = "", 0, 0
+        facility, code, detail = "", 0, 0 if path_ms is None else path_ms
         if reject is not None or stype == P.StatusType.FATAL:
             state |= P.State.REJECTED
             facility, code, detail = (

@@ -25,7 +25,7 @@ log = logging.getLogger("dpc.fanuc")
 def _make_robot(config: FanucDpmConfig, context: Any) -> Any:
     from dpc.errors import ConfigError
 
-    from .client import FanucDpmRobot
+    from .client import EmulatedFanucDpmRobot, FanucDpmRobot
 
     if getattr(context.clock, "simulated", False):
         raise ConfigError(
@@ -39,7 +39,7 @@ def _make_robot(config: FanucDpmConfig, context: Any) -> Any:
 
     emulator = start_in_process(config.emulator, context)
     try:
-        return FanucDpmRobot(
+        return EmulatedFanucDpmRobot(
             config,
             context.clock,
             host="127.0.0.1",

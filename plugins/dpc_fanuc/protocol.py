@@ -92,6 +92,24 @@ class CommandType(IntEnum):
     """Clear the active alarm (the pendant's RESET)."""
     BYE = 13
     """Orderly close: answered, then the controller closes the connection."""
+    PATH_POINT = 14
+    """Path mode: store point arg0 (1..:data:`MAX_PATH_POINTS`) of the path buffer,
+    values = tool pose X, Y, Z, W, P, R in the user frame, arg1 = its motion
+    (:class:`PathMotion`). Refused while a motion, tracking or a path runs, or when the
+    pose is out of reach (``UNREACHABLE``, detail: the point index)."""
+    PATH_RUN = 15
+    """Path mode: run the stored points 1..arg0 from the current pose (which must be
+    the path's start) as ``L``/``C`` motion statements inside ``Track DPM[2]`` (modal
+    DPM, user frame), after a dwell of arg1 ms with the schedule on; values[0] = speed
+    (mm/s), values[1] = peak acceleration (mm/s²). Offsets are accepted from the
+    answer on; the status's ``detail`` then carries the schedule time (ms)."""
+    PATH_END = 16
+    """Path mode: ``Track End``, modal DPM off. Refused while the path moves or
+    offsets are pending, unless flag FORCE: the robot stops on the path (a controlled
+    hold) and the queued offsets are discarded."""
+    CHECK_POSE = 17
+    """Is values = a tool pose in the user frame within reach (joint limits, the
+    robot's configuration)? Answered REJECTED ``UNREACHABLE`` when not; nothing moves."""
 
 
 class StatusType(IntEnum):
@@ -111,6 +129,10 @@ class StatusType(IntEnum):
     JOG = 0x8B
     RESET = 0x8C
     BYE = 0x8D
+    PATH_POINT = 0x8E
+    PATH_RUN = 0x8F
+    PATH_END = 0x90
+    CHECK_POSE = 0x91
     FATAL = 0xFF
     """The controller could not read a packet (framing, version): it closes the link."""
 
@@ -146,10 +168,19 @@ class State(IntFlag):
     """The command answered was rejected, not executed (facility ``DPC``, code, detail)."""
     SYNC = 32
     """The sync input is on (tracking ending)."""
+    PATH = 64
+    """Path mode: modal DPM along a path is on (PATH_RUN until PATH_END); offsets
+    accepted. With BUSY: the path still moves."""
 
 
 STATE_MASK = int(
-    State.TRACKING | State.PENDING | State.BUSY | State.ALARM | State.REJECTED | State.SYNC
+    State.TRACKING
+    | State.PENDING
+    | State.BUSY
+    | State.ALARM
+    | State.REJECTED
+    | State.SYNC
+    | State.PATH
 )
 
 
@@ -176,6 +207,25 @@ class JogKind(IntEnum):
     HOLE_APPROACH = 2
 
 
+class PathMotion(IntEnum):
+    """The motion statement a PATH_POINT belongs to (arg1)."""
+
+    LINE = 1
+    """``L PR[i]``: a straight line from the previous point to this one."""
+    CIRCLE_VIA = 2
+    """``C PR[i] PR[i+1]``: the via point of a circular arc (the next point is its end)."""
+    CIRCLE_END = 3
+    """The end point of the circular arc whose via point is the previous point."""
+
+
+MAX_PATH_POINTS = 64
+"""Points the path buffer holds (PR[101..164] on the controller)."""
+
+FEATURE_PATH = 1
+"""Bit of the HELLO answer's feature word: the server offers the path mode
+(PATH_POINT, PATH_RUN, PATH_END, CHECK_POSE). A server without it answers 0 there."""
+
+
 class ErrorCode(IntEnum):
     """Codes of facility ``DPC``: why the controller's server (or the client)
     rejected a packet. ``detail`` adds a number where it helps."""
@@ -198,6 +248,7 @@ class ErrorCode(IntEnum):
     ALARM_ACTIVE = 16
     FAILED = 17
     QUEUE_FULL = 18
+    UNREACHABLE = 19
 
 
 ERROR_TEXT: dict[int, str] = {
@@ -207,7 +258,8 @@ ERROR_TEXT: dict[int, str] = {
     ErrorCode.CHECKSUM: "check word mismatch (corrupted packet)",
     ErrorCode.UNKNOWN_TYPE: "unknown packet type",
     ErrorCode.SEQUENCE: "sequence gap (detail: the sequence number expected)",
-    ErrorCode.LIMIT: "offset beyond the controller's limits (detail: 1 = position, 2 = orientation)",
+    ErrorCode.LIMIT: "offset beyond the controller's limits (detail: 1 = position, 2 = orientation, "
+    "3 = the path's accumulated offset beyond the DPM schedule's)",
     ErrorCode.NOT_A_NUMBER: "not a number where a number is required (detail: the field index)",
     ErrorCode.NOT_TRACKING: "offset outside stationary tracking (DO[1] is off)",
     ErrorCode.FRAME: "offset frame not the DPM schedule's frame (UFRAME)",
@@ -219,6 +271,7 @@ ERROR_TEXT: dict[int, str] = {
     ErrorCode.ALARM_ACTIVE: "refused: a controller alarm is active (RESET first)",
     ErrorCode.FAILED: "the program step failed",
     ErrorCode.QUEUE_FULL: "offset queue full",
+    ErrorCode.UNREACHABLE: "pose out of the robot's reach (detail: the path point, 0 for CHECK_POSE)",
 }
 
 DPC_FACILITY = "DPC"
@@ -616,9 +669,18 @@ def limits_block(
     max_mm_per_itp: float,
     max_deg_per_itp: float,
     itp_s: float,
+    features: int = 0,
 ) -> Six:
-    """The HELLO answer's 'pending' block: the controller's limits and ITP."""
-    return (max_offset_mm, max_mm_per_itp, itp_s * 1000.0, max_offset_deg, max_deg_per_itp, 0.0)
+    """The HELLO answer's 'pending' block: the controller's limits and ITP, and its
+    feature bits (:data:`FEATURE_PATH`) as a whole number in the last value."""
+    return (
+        max_offset_mm,
+        max_mm_per_itp,
+        itp_s * 1000.0,
+        max_offset_deg,
+        max_deg_per_itp,
+        float(features),
+    )
 
 
 @dataclass(frozen=True)
@@ -630,10 +692,16 @@ class Limits:
     max_mm_per_itp: float
     max_deg_per_itp: float
     itp_s: float
+    features: int = 0
 
     @classmethod
     def from_block(cls, block: Sequence[float]) -> Limits:
-        return cls(block[0], block[3], block[1], block[4], block[2] / 1000.0)
+        return cls(block[0], block[3], block[1], block[4], block[2] / 1000.0, round(block[5]))
+
+    @property
+    def path_mode(self) -> bool:
+        """The server offers the path mode (:data:`FEATURE_PATH`)."""
+        return bool(self.features & FEATURE_PATH)
 
 
 # --- field tables (the README's byte layouts are checked against these) ---------------
@@ -645,8 +713,13 @@ COMMAND_FIELDS: tuple[tuple[int, int, str, str], ...] = (
     (8, 2, "length", "uint16, packet length in bytes (64)"),
     (10, 2, "flags", "uint16, bit 0 FORCE, bit 1 AT_CURRENT"),
     (12, 4, "seq", "uint32, sequence number: 1 for HELLO, +1 for every further command"),
-    (16, 4, "arg0", "int32, per type: frame, pose kind, DO index, jog kind, watchdog ms"),
-    (20, 4, "arg1", "int32, per type: DO value, backoff µm, client version"),
+    (
+        16,
+        4,
+        "arg0",
+        "int32, per type: frame, pose kind, DO index, jog kind, watchdog ms, path point, points",
+    ),
+    (20, 4, "arg1", "int32, per type: DO value, backoff µm, client version, path motion, dwell ms"),
     (24, 24, "values", "6 × int32 X, Y, Z (1e-4 mm), W, P, R (1e-4 deg)"),
     (48, 12, "text", "ASCII, NUL-padded (JOG: `part/hole`)"),
     (60, 4, "check", "uint32, XOR of words 0..14"),
@@ -660,7 +733,12 @@ STATUS_FIELDS: tuple[tuple[int, int, str, str], ...] = (
     (10, 2, "pose_kind", "uint16, 0 tool2uframe, 1 flange2uframe, 2 tool2flange"),
     (12, 4, "seq", "uint32, status sequence number: 1, 2, 3 … per connection"),
     (16, 4, "ack", "uint32, seq of the command answered (0 if none could be read)"),
-    (20, 4, "state", "uint32, bits: 0 TRACKING, 1 PENDING, 2 BUSY, 3 ALARM, 4 REJECTED, 5 SYNC"),
+    (
+        20,
+        4,
+        "state",
+        "uint32, bits: 0 TRACKING, 1 PENDING, 2 BUSY, 3 ALARM, 4 REJECTED, 5 SYNC, 6 PATH",
+    ),
     (24, 4, "io", "uint32, bits 0..15 DO[1..16], bits 16..31 DI[1..16]"),
     (28, 24, "pose", "6 × int32 X, Y, Z (1e-4 mm), W, P, R (1e-4 deg); all 0x80000000: unknown"),
     (52, 24, "pending", "6 × int32 offsets not yet executed, rounded away from 0 (HELLO: limits)"),
@@ -671,7 +749,12 @@ STATUS_FIELDS: tuple[tuple[int, int, str, str], ...] = (
         "ASCII, NUL-padded: `DPC` (rejection) or the alarm facility (`DPMO`, `SRVO` …)",
     ),
     (80, 4, "code", "int32, error or alarm number (0: none)"),
-    (84, 4, "detail", "int32, error detail (expected seq, field index, version …)"),
+    (
+        84,
+        4,
+        "detail",
+        "int32, error detail (expected seq, field index, version …); PATH: schedule time ms",
+    ),
     (88, 4, "reserved", "uint32, 0"),
     (92, 4, "check", "uint32, XOR of words 0..22"),
 )
