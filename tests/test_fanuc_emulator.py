@@ -161,7 +161,7 @@ def rejection(st: P.Status) -> tuple[str | None, int]:
 def test_robot_protocol_handshake_and_limits(robot):
     assert isinstance(robot, Robot)
     assert robot.itp_s == pytest.approx(0.008)
-    assert robot.limits == P.Limits(10.0, 2.5, 0.2, 0.05, 0.008)
+    assert robot.limits == P.Limits(10.0, 2.5, 0.2, 0.05, 0.008, P.FEATURE_PATH)
     assert robot.link_ok
 
 

@@ -388,7 +388,9 @@ class DpmController:
         self._queue.clear()
         self.ini_ofs = None
         self._path = PathState(t0, t0 + timed.duration_s)
-        self.events.append((time.monotonic(), f"path started: {n} points, {timed.path.length:.1f} mm"))
+        self.events.append(
+            (time.monotonic(), f"path started: {n} points, {timed.path.length:.1f} mm")
+        )
         return None
 
     def _path_end(self, force: bool) -> tuple[int, int] | None:

@@ -86,7 +86,9 @@ def check_sequence(motions: list[int]) -> str | None:
     for i, m in enumerate(motions, start=1):
         if m not in PathMotion._value2member_map_:
             return f"point {i}: unknown motion {m}"
-        if m == PathMotion.CIRCLE_VIA and (i == len(motions) or motions[i] != PathMotion.CIRCLE_END):
+        if m == PathMotion.CIRCLE_VIA and (
+            i == len(motions) or motions[i] != PathMotion.CIRCLE_END
+        ):
             return f"point {i}: a circle's via point must be followed by its end point"
         if m == PathMotion.CIRCLE_END and (i == 1 or motions[i - 2] != PathMotion.CIRCLE_VIA):
             return f"point {i}: a circle's end point must follow its via point"
