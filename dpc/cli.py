@@ -4,7 +4,7 @@ Exit codes (:data:`EXIT_CODES`, printed by ``dpc --help``): 0 success; 2 invalid
 input — recipe, config, plugin, command line, a run folder that is not one (nothing
 ran; also ``dpc plugins`` when a plugin has a problem); 3 a model, part, frame or
 TCP could not be located or taught; 4 device failure; 5 a hole was aborted by a safety rule; 6 the job ran but
-a hole was not inserted; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung
+a hole was not inserted or a path deviated from its tolerance; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM), 129 hung
 up (SIGHUP) — the robot stopped, the links closed and the report final in each case;
 1 internal error (of dpc, or a
 plugin's lifecycle hook raised). ``--debug`` (or ``DPC_DEBUG=1``) prints the
@@ -39,7 +39,7 @@ EXIT_CODES = (
     (3, "a model or part could not be located, or a response could not be identified"),
     (4, "device failure"),
     (5, "aborted by a safety rule"),
-    (6, "a hole was not inserted"),
+    (6, "a hole was not inserted, or a path deviated from its tolerance"),
     (130, "interrupted (Ctrl-C); the report so far is written"),
     (143, "terminated (SIGTERM), like Ctrl-C"),
     (129, "hung up (SIGHUP), like Ctrl-C"),

@@ -252,9 +252,10 @@ class Job:
             raise
         finally:
             self.close_devices()
-        if status == JobStatus.COMPLETED and any(
-            h.status not in (HoleStatus.INSERTED, HoleStatus.REACHED) for h in ctx.results
-        ):
+        if status == JobStatus.COMPLETED and (
+            any(h.status not in (HoleStatus.INSERTED, HoleStatus.REACHED) for h in ctx.results)
+            or any(p.status != "followed" for p in ctx.report.paths)
+        ):  # a hole not inserted, a path that deviated: the job ran, its goal not achieved
             status, exit_code = JobStatus.COMPLETED_WITH_FAILURES, 6
         paths = self._finish(status, error, wall0)
         outcome = JobOutcome(status, error, self.out_dir, paths, list(ctx.results), exit_code)

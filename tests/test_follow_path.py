@@ -117,6 +117,31 @@ def test_a_stop_while_moving_is_exit_5_with_the_log_kept(tmp_path):
     rows = [r for r in run.log if r["hole"] == "top_edge"]
     assert rows and rows[-1]["state"] == "aborted"
     assert (tmp_path / entry["data"]).is_file()
+    # the second path was planned, never ran: the summary counts it
+    assert run.report["summary"]["planned_paths"] == 2
+    assert "paths followed 0/2" in format_summary(run.report)
+
+
+def test_a_deviated_path_is_exit_6_and_the_summary_counts_planned_paths(tmp_path):
+    # the line uncorrected (1–3 mm off, below stop_deviation_mm): it runs to its end,
+    # deviated; the circle shortened to be quick
+    run = run_job(
+        tmp_path,
+        recipe("follow_path"),
+        (
+            "steps[2].follow_path.correct=false",
+            "steps[2].follow_path.speed_mm_s=50",
+            "steps[3].follow_path.speed_mm_s=50",
+            "steps[3].follow_path.segments[0].arc.sweep_deg=60",
+        ),
+    )
+    assert (run.outcome.status, run.outcome.exit_code) == ("completed_with_failures", 6)
+    statuses = {p["id"]: p["status"] for p in run.report["rounds"][0]["paths"]}
+    assert statuses == {"top_edge": "deviated", "circle_H1": "followed"}
+    summary = run.report["summary"]
+    assert (summary["planned_paths"], summary["paths"], summary["paths_followed"]) == (2, 2, 1)
+    assert run.report["meta"]["plan"]["paths_per_round"] == ["top_edge", "circle_H1"]
+    assert "paths followed 1/2" in format_summary(run.report)
 
 
 # -------------------------------------------------------------- the loop and the sim robot

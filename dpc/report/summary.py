@@ -398,9 +398,10 @@ def format_summary(report: Mapping[str, Any]) -> str:
     if planned_servo or servo:
         footer.append(f"servo runs within tolerance {sum(_ok(h) for h in servo)}/{planned_servo}")
     stats = summary_stats(_num(h.get("time_to_tolerance_s")) for _, h in holes if _ok(h))
-    if paths_all:
+    planned_paths = plan.get("paths") if isinstance(plan.get("paths"), int) else len(paths_all)
+    if planned_paths or paths_all:
         footer.append(
-            f"paths followed {sum(p.get('status') == 'followed' for p in paths_all)}/{len(paths_all)}"
+            f"paths followed {sum(p.get('status') == 'followed' for p in paths_all)}/{planned_paths}"
         )
     text = "   ".join(footer) or "nothing planned"
     if stats["median"] is not None:

@@ -431,7 +431,8 @@ class RunReport:
             "planned_servo": plan.get("servo"),
             "time_to_tolerance_s": summary_stats(times),
         }
-        if self.paths:
+        if self.paths or plan.get("paths"):
+            summary["planned_paths"] = plan.get("paths")
             summary["paths"] = len(self.paths)
             summary["paths_followed"] = sum(1 for p in self.paths if p.status == "followed")
         return {

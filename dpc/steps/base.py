@@ -38,7 +38,8 @@ class StepIssue:
 @dataclass(frozen=True)
 class Planned:
     """A result a step records each time it runs: ``kind`` ``"hole"`` (a hole it
-    corrects onto and inserts into) or ``"servo"`` (a servo run), and its id/label."""
+    corrects onto and inserts into), ``"servo"`` (a servo run) or ``"path"`` (a path
+    it follows), and its id/label."""
 
     kind: str
     id: str

@@ -111,23 +111,27 @@ class JobContext:
     """The recipe's steps, made from their params (``steps[i]`` is recipe step i)."""
 
     def plan(self) -> dict[str, Any]:
-        """What the job is meant to do: the holes (and servo runs) of one round, in
+        """What the job is meant to do: the holes (servo runs, paths) of one round, in
         order, the number of rounds, and the totals over all rounds — the denominators
         of the summary, whatever stops the job."""
         ids = self.part.hole_ids()
-        holes: list[str] = []
-        servo: list[str] = []
+        kinds: dict[str, list[str]] = {"hole": [], "servo": [], "path": []}
         for step in self.steps:
             for planned in step.plan(ids):
-                (holes if planned.kind == "hole" else servo).append(planned.id)
+                kinds.get(planned.kind, kinds["servo"]).append(planned.id)
         rounds = self.recipe.rounds
-        return {
+        holes, servo, paths = kinds["hole"], kinds["servo"], kinds["path"]
+        plan: dict[str, Any] = {
             "rounds": rounds,
             "holes_per_round": holes,
             "servo_per_round": servo,
             "holes": len(holes) * rounds,
             "servo": len(servo) * rounds,
         }
+        if paths:
+            plan["paths_per_round"] = paths
+            plan["paths"] = len(paths) * rounds
+        return plan
 
     def standoff_mm(self, hole_id: str) -> float:
         """How far above the mouth of ``hole_id`` its target is (mm): the standoff of

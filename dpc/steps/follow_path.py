@@ -29,7 +29,7 @@ from dpc.pathfollow.loop import PathLoop, PathOutcome, PathSettings
 from dpc.pathfollow.params import FollowPathParams, build_path
 from dpc.report.paths import PathResult, summarize_path
 from dpc.spatial import invert, make_transform
-from dpc.steps.base import StepBase, StepIssue
+from dpc.steps.base import Planned, StepBase, StepIssue
 from dpc.steps.context import JobContext
 
 if TYPE_CHECKING:
@@ -141,6 +141,10 @@ class FollowPath(StepBase):
         except ValueError as exc:
             issues.append(StepIssue(f"path {self.params.id!r}: {exc}", at=("segments",)))
         return issues
+
+    def plan(self, hole_ids: Sequence[str]) -> list[Planned]:
+        """One path per run (the summary's "paths followed k/n")."""
+        return [Planned("path", self.params.id)]
 
     def run(self, ctx: JobContext) -> dict[str, Any]:
         return run_follow_path(self.params, ctx).to_json()
