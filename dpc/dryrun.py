@@ -10,9 +10,10 @@ connection, no emulator, nothing moves) and ask them what they can tell:
   belong to this recipe;
 - the learned corrections must fit the safety envelope (``safety.max_total_mm`` /
   ``max_total_deg``): a learned start beyond it would be refused at run time;
-- the robot must follow paths (modal corrections) at every ``follow_path`` step's speed
-  and acceleration (:func:`dpc.steps.follow_path.check_robot`; the path itself is
-  checked against the part when the recipe loads).
+- every step's own checks against the devices (``check_devices``, the same ``dpc run``
+  makes before the first step moves): e.g. the robot must follow paths (modal
+  corrections) at every ``follow_path`` step's speed and acceleration
+  (:func:`dpc.steps.follow_path.check_robot`).
 
 Every problem is collected (:attr:`DryRun.issues`, with file, line and key path)
 and raised together; notes and warnings are returned for the caller to print.
@@ -61,7 +62,7 @@ def dry_run(loaded: LoadedRecipe, manager: PluginManager, *, fresh: bool = False
         try:
             _check_models(job, source, result)
             _check_learned(job, source, result)
-            _check_paths(job, source, result)
+            _check_steps(job, source, result)
         finally:
             job.close_devices()
     if recipe.models.part is not None and recipe.models.part != loaded.part.name:
@@ -119,19 +120,19 @@ def _check_learned(job: Job, source: Source, result: DryRun) -> None:
     )
 
 
-def _check_paths(job: Job, source: Source, result: DryRun) -> None:
+def _check_steps(job: Job, source: Source, result: DryRun) -> None:
     from dpc.errors import RecipeError
-    from dpc.steps.follow_path import FollowPath, check_robot
+    from dpc.recipe.schema import step_kind
 
     ctx = job.context
     if ctx.devices.robot is None:
         return
     for index, step in enumerate(ctx.steps):
-        if not isinstance(step, FollowPath):
+        check = getattr(step, "check_devices", None)
+        if check is None:
             continue
         try:
-            check_robot(step.params, ctx.robot)
+            check(ctx)
         except RecipeError as exc:
-            result.issues.append(
-                source.issue(("steps", index, "follow_path"), exc.message, exc.hint)
-            )
+            kind = step_kind(job.recipe.steps[index])
+            result.issues.append(source.issue(("steps", index, kind), exc.message, exc.hint))

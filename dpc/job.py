@@ -231,6 +231,7 @@ class Job:
         try:
             self.manager.call_hook("dpc_job_started", job=ctx)
             self.build_devices()
+            self._check_steps()
             self._say_learned()
             for round_ in range(1, self.recipe.rounds + 1):
                 ctx.round = round_
@@ -279,6 +280,21 @@ class Job:
         kept = dict(result) if isinstance(result, Mapping) else None
         ctx.step_records.append(StepRecord(index, kind, ctx.round, kept))
         call_hook("dpc_after_step", step=entry, index=index, job=ctx, result=result)
+
+    def _check_steps(self) -> None:
+        """Before the first step moves the robot: every step's checks against the built
+        devices (:meth:`dpc.steps.StepBase.check_devices`, e.g. a path faster than the
+        robot's limit); a refusal is exit 2 naming the step."""
+        ctx = self.context
+        for index, step in enumerate(ctx.steps):
+            check = getattr(step, "check_devices", None)
+            if check is None:
+                continue
+            try:
+                check(ctx)
+            except DpcError as exc:
+                exc.add_context(f"steps[{index}] {step_kind(self.recipe.steps[index])}")
+                raise
 
     def _job_finished(self, outcome: JobOutcome) -> None:
         """Hook ``dpc_job_finished``, plugin by plugin: one that raises is a warning."""

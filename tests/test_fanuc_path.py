@@ -259,3 +259,15 @@ def test_a_link_dropped_while_following_is_exit_5_with_the_log_kept(tmp_path):
     assert edge["status"] == "aborted" and "closed the connection" in edge["reason"]
     rows = [r for r in run.log if r["hole"] == "top_edge"]
     assert len(rows) > 10 and rows[-1]["state"] == "aborted"
+
+
+@pytest.mark.realtime
+def test_a_path_above_the_fanuc_limit_is_refused_before_anything_moves(tmp_path):
+    run = run_job(
+        tmp_path,
+        recipe("follow_path_fanuc"),
+        ("devices.robot.config.path_max_speed_mm_s=40", "steps.3.follow_path.speed_mm_s=50"),
+    )
+    assert run.outcome.exit_code == 2
+    assert "above the robot's path limit" in run.outcome.error
+    assert run.log == []

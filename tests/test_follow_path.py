@@ -98,6 +98,15 @@ def test_validate_refuses_bad_paths_before_anything_moves(cli):
         assert_no_traceback(res.err)
 
 
+def test_run_refuses_a_path_too_fast_before_the_first_step_moves(tmp_path):
+    run = run_job(tmp_path, recipe("follow_path"), ("steps[3].follow_path.speed_mm_s=400",))
+    assert run.outcome.exit_code == 2
+    assert "above the robot's path limit" in run.outcome.error
+    assert "steps[3] follow_path" in run.outcome.error
+    assert run.log == []  # nothing ran: not even the teach steps before it
+    assert "steps" not in run.report["meta"]
+
+
 def test_a_path_out_of_reach_is_refused_with_exit_2_before_the_path_moves(tmp_path):
     far = "steps[2].follow_path.segments=[{line: {start: [-50, 50.8, 50.8], end: [2950, 50.8, 50.8]}}]"
     run = run_job(tmp_path, recipe("follow_path"), (far,))

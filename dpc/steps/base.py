@@ -127,6 +127,13 @@ class StepBase(ABC):
     def check(self, recipe: Recipe, part: PartSpec, before: Sequence[Step]) -> list[StepIssue]:
         return []
 
+    def check_devices(self, ctx: JobContext) -> None:
+        """Optional (called when a step has it): what this step can tell against the
+        built devices before anything moves — ``dpc run`` calls it for every step before
+        the first one runs, ``dpc validate`` on the devices built in check mode. Raise
+        :class:`dpc.errors.RecipeError` (exit 2) saying why; the default checks nothing."""
+        return None
+
     @abstractmethod
     def run(self, ctx: JobContext) -> object:
         """Given by the subclass (see :meth:`Step.run`)."""

@@ -142,6 +142,11 @@ class FollowPath(StepBase):
             issues.append(StepIssue(f"path {self.params.id!r}: {exc}", at=("segments",)))
         return issues
 
+    def check_devices(self, ctx: JobContext) -> None:
+        """Before anything moves: the robot follows paths at this speed and acceleration
+        (:func:`check_robot`), the part is tracked and the path builds on it."""
+        check_static(self.params, ctx)
+
     def plan(self, hole_ids: Sequence[str]) -> list[Planned]:
         """One path per run (the summary's "paths followed k/n")."""
         return [Planned("path", self.params.id)]
