@@ -26,6 +26,12 @@ then the issue's targets (nominal dynamics): PASS/FAIL.
 
 A variant is ``DYNAMICS:SPEED`` or ``DYNAMICS@MODEL:SPEED`` (the cell on DYNAMICS, the
 predictor assuming MODEL: a mismatched model).
+
+``--robot fanuc`` runs ``recipes/follow_path_fanuc.yaml`` instead: the same paths with
+the robot behind the Fanuc DPM protocol, against the loopback emulator around the same
+simulated arm (real time: about a minute per job; default one worker):
+
+    .venv/bin/python benchmarks/bench_path.py --robot fanuc --seeds 3 --variants nominal:20 nominal:50
 """
 
 from __future__ import annotations
@@ -43,7 +49,10 @@ from typing import Any
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-RECIPE = REPO / "recipes" / "follow_path.yaml"
+RECIPES = {
+    "sim": REPO / "recipes" / "follow_path.yaml",
+    "fanuc": REPO / "recipes" / "follow_path_fanuc.yaml",
+}
 PATH_STEPS = (2, 3)  # the follow_path steps of the recipe
 DEFAULT_VARIANTS = ("nominal:10", "nominal:20", "nominal:50", "ideal:20", "pessimistic:20")
 QUICK_VARIANTS = ("nominal:20", "nominal:50")
@@ -66,9 +75,14 @@ def parse_variant(text: str) -> tuple[str, str, float]:
     return cell, model or cell, v
 
 
-def overrides(cell: str, model: str, speed: float) -> list[str]:
+def overrides(cell: str, model: str, speed: float, robot: str = "sim") -> list[str]:
+    arm = (
+        "devices.robot.config.emulator.dynamics"
+        if robot == "fanuc"
+        else "devices.robot.config.dynamics"
+    )
     out = [
-        f"devices.robot.config.dynamics={cell}",
+        f"{arm}={cell}",
         f"devices.tracker.config.dynamics={cell}",
         f"estimator.response={model}",
     ]
@@ -89,16 +103,16 @@ def _plugins() -> Any:
     return _MANAGER
 
 
-def run_one(args: tuple[str, int, list[str]]) -> dict[str, Any]:
+def run_one(args: tuple[str, int, list[str], str]) -> dict[str, Any]:
     """One job in a worker: the report's path entries, exit code, CPU and wall time."""
-    variant, seed, sets = args
+    variant, seed, sets, robot = args
     from dpc.job import Job
     from dpc.recipe.loader import load_recipe
     from dpc.report import Progress
 
     cpu0, wall0 = time.process_time(), time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-path-") as tmp:
-        loaded = load_recipe(RECIPE, sets, manager=_plugins())
+        loaded = load_recipe(RECIPES[robot], sets, manager=_plugins())
         quiet = Progress(enabled=False, quiet=True)
         outcome = Job(loaded, Path(tmp), _plugins(), seed=seed, plots=False, progress=quiet).run()
         import json
@@ -266,18 +280,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed-start", type=int, default=1, help="first seed (default 1)")
     ap.add_argument("--variants", nargs="+", default=None, help="DYNAMICS[@MODEL]:SPEED ...")
     ap.add_argument("--quick", action="store_true", help="3 seeds, nominal at 20 and 50 mm/s")
-    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument(
+        "--jobs", type=int, default=None, help="worker processes (default 2; --robot fanuc: 1)"
+    )
+    ap.add_argument(
+        "--robot",
+        choices=sorted(RECIPES),
+        default="sim",
+        help="sim: the sim robot (simulated time); fanuc: fanuc_dpm against the loopback "
+        "emulator (real time)",
+    )
     args = ap.parse_args(argv)
+    if args.jobs is None:
+        args.jobs = 1 if args.robot == "fanuc" else 2
     seeds = args.seeds if args.seeds is not None else (3 if args.quick else 20)
     variants = args.variants or list(QUICK_VARIANTS if args.quick else DEFAULT_VARIANTS)
     tasks = []
     for v in variants:
         cell, model, speed = parse_variant(v)
-        sets = overrides(cell, model, speed)
-        tasks += [(v, seed, sets) for seed in range(args.seed_start, args.seed_start + seeds)]
+        sets = overrides(cell, model, speed, args.robot)
+        tasks += [
+            (v, seed, sets, args.robot) for seed in range(args.seed_start, args.seed_start + seeds)
+        ]
     print(
         f"bench_path: {len(variants)} variant(s) × {seeds} seed(s) = {len(tasks)} jobs, "
-        f"{args.jobs} worker(s); recipe {RECIPE.relative_to(REPO)}; machine: {os.cpu_count()} CPU(s), "
+        f"{args.jobs} worker(s); recipe {RECIPES[args.robot].relative_to(REPO)}; machine: {os.cpu_count()} CPU(s), "
         f"load {os.getloadavg()[0]:.1f}",
         flush=True,
     )
@@ -309,9 +336,15 @@ def main(argv: list[str] | None = None) -> int:
     print_table(stats)
     cpu = [r["cpu_s"] for r in results]
     sim = [r["sim_s"] for r in results if r["sim_s"]]
+    walls = [r["wall_s"] for r in results]
     print(
-        f"\nper job: CPU median {np.median(cpu):.1f} s (max {max(cpu):.1f} s), simulated "
-        f"median {np.median(sim):.1f} s; all {len(tasks)} jobs in {wall:.0f} s wall"
+        f"\nper job: CPU median {np.median(cpu):.1f} s (max {max(cpu):.1f} s), "
+        + (
+            f"simulated median {np.median(sim):.1f} s"
+            if sim
+            else f"wall median {np.median(walls):.1f} s"
+        )
+        + f"; all {len(tasks)} jobs in {wall:.0f} s wall"
     )
     print("\ntargets (nominal dynamics, after the 10 mm lead-in, by ground truth):")
     for text, ok, figure in targets(stats, seeds):

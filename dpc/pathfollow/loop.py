@@ -223,6 +223,17 @@ class PathLoop:
         sensor2uframe = invert(uframe2sensor)
         itp = float(self.robot.itp_s)
         limits = self.follower.path_limits()
+        # the arm's predicted lag along the path (its schedule without the dwell: the
+        # dwell only delays it). Computed now, before the tracker data the first
+        # correction comes from is taken: on a real-time robot it takes ~0.1 s
+        lag = PathLag(
+            self.robot_response,
+            itp,
+            0.0,
+            _path_rows(
+                self.timed_path(path2part.transformed(sensor2uframe @ part2sensor), 0.0), itp
+            ),
+        )
         truth_dev = isinstance(self.tracker, GroundTruth)
         unc_truth = isinstance(self.robot, PathGroundTruth)
 
@@ -268,13 +279,12 @@ class PathLoop:
             )
         r = self.robot_response
         dwell = len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05 if s.correct else 0.1
+        dwell = math.ceil(dwell / itp - 1e-9) * itp  # whole ITPs: the lag's grid is the robot's
         timed = self.timed_path(path2uframe, dwell)
 
-        # 2. run it: the arm's predicted lag first (on a real-time robot the schedule
-        # runs from start_path on; the lag only shifts with the start)
-        lag = PathLag(self.robot_response, itp, clock.now(), _path_rows(timed, itp))
+        # 2. run it
         t0 = self.follower.start_path(timed)
-        lag.t0_s = float(t0)
+        lag.t0_s = float(t0) + dwell
         self._t0 = t0
         out.started_s, out.duration_s = t0, timed.duration_s
         profile = timed.profile
