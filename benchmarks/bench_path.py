@@ -290,6 +290,13 @@ def main(argv: list[str] | None = None) -> int:
         help="sim: the sim robot (simulated time); fanuc: fanuc_dpm against the loopback "
         "emulator (real time)",
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a recipe override for every job, e.g. --set steps[2].follow_path.extra_lag=false",
+    )
     args = ap.parse_args(argv)
     if args.jobs is None:
         args.jobs = 1 if args.robot == "fanuc" else 2
@@ -298,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     tasks = []
     for v in variants:
         cell, model, speed = parse_variant(v)
-        sets = overrides(cell, model, speed, args.robot)
+        sets = overrides(cell, model, speed, args.robot) + list(args.set)
         tasks += [
             (v, seed, sets, args.robot) for seed in range(args.seed_start, args.seed_start + seeds)
         ]

@@ -104,3 +104,35 @@ def test_no_overshoot_of_a_step_seen_late():
     errs = _closed_loop(lead=True, drift_mm_s=0.0)
     assert errs.max() < 0.06
     assert math.isfinite(errs.mean())
+
+
+@pytest.mark.parametrize("extra_s", [0.0, 0.04])
+def test_a_cell_slower_than_its_model_has_its_extra_lag_estimated_and_left_alone(extra_s):
+    # the tool starts moving at 20 mm/s at t = 0.3 s and stops at 1.3 s; the cell lags
+    # extra_s more than the model: beta = c + extra_s * v(t) (+ tracker noise)
+    rows = np.zeros((1, 6))
+    run = _ramp_rows(20.0, 1.0)
+    rows = np.vstack([run, np.repeat(run[-1:], 100, axis=0)])
+    lag = PathLag(NOMINAL, ITP, 0.3, rows)
+    rng = np.random.default_rng(5)
+    c = np.array([0.5, -0.3, 0.2, 0.0, 0.0, 0.0])
+    preds = {
+        on: PathPredictor(NOMINAL, TRACKER_PRESETS["nominal"], ITP, 0.0, lag, extra_lag=on)
+        for on in (False, True)
+    }
+    seen = {False: [], True: []}
+    for k in range(60):  # 29 Hz for ~2 s
+        t = k / 29.0
+        beta = c + extra_s * lag.velocity(t) + rng.normal(0.0, 0.005, 6) * [1, 1, 1, 0, 0, 0]
+        for on, pred in preds.items():
+            # the error the tracker sees: beta - L - M (no offsets sent: M = 0)
+            pred.add(t, beta - lag.at(t))
+            if 0.9 < t < 1.6:  # cruise, the stop and after it
+                seen[on].append(pred.target(t)[0] - c[0])
+    assert preds[True].extra_lag_s == pytest.approx(extra_s, abs=0.004)
+    assert preds[False].extra_lag_s == 0.0
+    # with the estimate the offsets are the constant error only; without, they carry
+    # the extra lag along the path (20 mm/s × 40 ms = 0.8 mm) and past the stop
+    assert max(abs(x) for x in seen[True]) < 0.05
+    if extra_s:
+        assert max(abs(x) for x in seen[False]) > 0.5

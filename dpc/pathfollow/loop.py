@@ -71,6 +71,7 @@ class PathSettings:
     correct: bool = True
     shaping: str = "zv"
     gain: float = 0.3
+    extra_lag: bool = True
 
 
 @dataclass
@@ -298,6 +299,7 @@ class PathLoop:
             window_s=s.window_s,
             max_mm_per_itp=limits.max_mm_per_itp,
             max_deg_per_itp=limits.max_deg_per_itp,
+            extra_lag=s.extra_lag,
         )
         for t_e, tl in zip(stamps, tools, strict=True):
             pred.add(

@@ -223,6 +223,12 @@ class FollowPathParams(StrictModel):
         description="fraction of the gap between the offset needed and the offsets sent that "
         "each frame sends (1: all at once; lower averages the tracker noise down)",
     )
+    extra_lag: bool = Field(
+        True,
+        description="estimate online how much more the arm lags than its response model "
+        "(from the known speed schedule, where the speed changes) and leave that lag "
+        "along the path uncorrected, like the modelled one (false: the model's lag only)",
+    )
     workspace: Workspace | None = Field(
         None,
         description="a box in the user frame the path and its approach must stay in (the cell's "

@@ -26,6 +26,15 @@ The arm's own lag ``L`` is predicted, not fought: on a line it is along the path
 tool is on the path, a few ms late) and feeding it back would ask for offsets the arm
 cannot follow without ringing.
 
+A cell slower than its response model (more dead time or servo lag) lags the path by
+another ``Δτ · ṙ(t)`` (``ṙ``: the commanded path velocity, known from the schedule):
+the fit would take it for a disturbance along the path, fight it at constant speed
+and carry it past the end of a line when the path stops (the tool overshoots by up
+to ``Δτ · v``). With ``extra_lag`` the window fit has a third term, ``Δτ · ṙ(t)``
+with one ``Δτ`` (s) for all axes, estimated online where the speed changes (the
+ramps: at constant speed it cannot be told from a constant, and the estimate is kept
+— a ridge towards the previous one) and, like ``L``, excluded from the offsets.
+
 Input shaping against the structural mode: the first (large) correction at the start
 is a ZV-shaped ramp (:func:`dpc.response_model.shaped_increments`); the later ones are
 the frame-to-frame change of a smooth estimate, spread as a ramp over one frame
@@ -69,6 +78,17 @@ class PathLag:
             prev = row
             lag[k] = pred.motion_at(t) - row
         self._lag = lag
+        self._vel = np.vstack([np.diff(rows, axis=0) / itp_s, np.zeros((1, 6))])
+
+    def velocity(self, t_s: float) -> np.ndarray:
+        """The commanded path velocity ``ṙ`` (6: mm/s, deg/s) at clock time ``t_s``
+        (zero before the path and after its end)."""
+        x = (t_s - self.t0_s) / self.itp_s - 0.5  # a difference of rows: mid-ITP
+        if x <= -0.5 or x >= len(self._vel) - 1:
+            return np.zeros(6)
+        i = min(max(math.floor(x), 0), len(self._vel) - 2)
+        f = min(max(x - i, 0.0), 1.0)
+        return self._vel[i] * (1.0 - f) + self._vel[i + 1] * f
 
     def at(self, t_s: float) -> np.ndarray:
         """``L`` at clock time ``t_s`` (zero before the path; held after its end)."""
@@ -103,6 +123,8 @@ class PathPredictor:
         window_s: float = 0.7,
         max_mm_per_itp: float = DPM_MAX_MM_PER_ITP,
         max_deg_per_itp: float = DPM_MAX_DEG_PER_ITP,
+        extra_lag: bool = False,
+        extra_lag_prior: float = 50.0,
     ) -> None:
         self.response = robot_response
         self.tracker = tracker_response
@@ -118,7 +140,13 @@ class PathPredictor:
             + 0.5 * self.frame_period_s
         )
         """How far ahead of now an offset sent now takes effect (s)."""
-        self._obs: deque[tuple[float, np.ndarray]] = deque()
+        self._obs: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self.extra_lag = bool(extra_lag and lag is not None)
+        self.extra_lag_prior = float(extra_lag_prior)
+        """Ridge weight of the previous Δτ ((mm/s)²: a window whose detrended commanded
+        speed carries less than this moves the estimate little)."""
+        self.extra_lag_s = 0.0
+        """Δτ: the arm's lag beyond the model's, estimated (s; with ``extra_lag``)."""
 
     @property
     def sent(self) -> np.ndarray:
@@ -140,18 +168,47 @@ class PathPredictor:
     def add(self, t_exposure_s: float, error: np.ndarray) -> np.ndarray:
         """Add a frame's error (desired − tool, 6) exposed at ``t_exposure_s``; returns its β."""
         b = self.disturbance(t_exposure_s, error)
-        self._obs.append((float(t_exposure_s), b))
+        v = self.lag.velocity(t_exposure_s) if self.extra_lag and self.lag else np.zeros(6)
+        self._obs.append((float(t_exposure_s), b, v))
         while self._obs and self._obs[0][0] < t_exposure_s - self.window_s:
             self._obs.popleft()
+        if self.extra_lag:
+            self._update_extra_lag()
         return b
+
+    def _window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.array([o[0] for o in self._obs])
+        B = np.array([o[1] for o in self._obs])
+        V = np.array([o[2] for o in self._obs])
+        return t, B, V
+
+    def _update_extra_lag(self) -> None:
+        """Δτ from the window: the least-squares ``Δτ`` of ``B ≈ a + b·t + Δτ·V`` on the
+        position axes, with a ridge towards the previous estimate."""
+        t, B, V = self._window()
+        if len(t) < 3:
+            return
+        dt = t - t.mean()
+        den = float(dt @ dt)
+
+        def detrend(X: np.ndarray) -> np.ndarray:
+            X = X - X.mean(axis=0)
+            return X - np.outer(dt, dt @ X) / den if den > 0 else X
+
+        PB, PV = detrend(B[:, :3]), detrend(V[:, :3])
+        lam = self.extra_lag_prior
+        tau = (lam * self.extra_lag_s + float(np.sum(PV * PB))) / (float(np.sum(PV * PV)) + lam)
+        self.extra_lag_s = float(np.clip(tau, -0.1, 0.25))
 
     def estimate(self, t_s: float) -> np.ndarray:
         """β̂ at clock time ``t_s`` from the window (a line through it; a constant with
-        fewer than 3 frames or a window spanning less than two frame periods)."""
+        fewer than 3 frames or a window spanning less than two frame periods); with
+        ``extra_lag`` the window without the estimated ``Δτ · ṙ``."""
         if not self._obs:
             return np.zeros(6)
-        t = np.array([o[0] for o in self._obs])
-        B = np.array([o[1] for o in self._obs])
+        t, B, V = self._window()
+        if self.extra_lag:
+            B = B - self.extra_lag_s * V
         if len(t) < 3 or t[-1] - t[0] < 2.0 * self.frame_period_s:
             return B.mean(axis=0)
         tc = t.mean()
@@ -169,4 +226,6 @@ class PathPredictor:
         e = self.estimate(t_s) - self.arm.motion_at(t_s)
         if self.lag is not None:
             e = e - self.lag.at(t_s)
+            if self.extra_lag:
+                e = e + self.extra_lag_s * self.lag.velocity(t_s)
         return e

@@ -178,6 +178,7 @@ def run_follow_path(p: FollowPathParams, ctx: JobContext) -> PathResult:
         window_s=float(p.window_s),
         gain=float(p.gain),
         correct=bool(p.correct),
+        extra_lag=bool(p.extra_lag),
     )
     uframe2sensor = ctx.need_uframe()
     assert ctx.response is not None
