@@ -50,7 +50,10 @@ def _line_arc_line(mode: str) -> TimedPath:
             Line(np.array([50.0, 40, 0]), np.array([0.0, 40, 0])),
         )
     )
-    path = PosePath(g, ToolOrientation(mode, np.array([0, 0, -1.0]), np.array([1.0, 0, 0])), 5.0)
+    blend = 10.0 if mode == "tangent" else 0.0  # a tangent tool's corners blended
+    path = PosePath(
+        g, ToolOrientation(mode, np.array([0, 0, -1.0]), np.array([1.0, 0, 0])), 5.0, blend
+    )
     path = path.transformed(make_transform(translation_mm=(300.0, 100.0, 200.0)))
     return TimedPath(path, SpeedProfile(path.length, 20.0, 500.0, 0.3))
 
@@ -70,6 +73,7 @@ def test_a_path_survives_the_wire_as_motion_statements(mode):
         20.0,
         500.0,
         0.3,
+        timed.path.blend_mm,
     )
     assert back.duration_s == pytest.approx(timed.duration_s, abs=1e-4)
     t = np.linspace(0.0, timed.duration_s, 300)

@@ -199,3 +199,38 @@ def test_short_path_lowers_the_speed():
     np.testing.assert_allclose(timed.pose(prof.duration_s + 1.0)[:3, 3], [1, 0, 0], atol=1e-12)
     with pytest.raises(ValueError, match="speed_mm_s"):
         SpeedProfile(10.0, 0.0, 500.0)
+
+
+def test_corner_blending_ramps_the_turn_rate_of_a_tangent_tool():
+    import numpy as np
+
+    from dpc.pathfollow.geometry import Arc, Line, PathGeometry, PosePath, ToolOrientation
+    from dpc.spatial import make_transform, rotation_angle_deg
+
+    g = PathGeometry(
+        (
+            Line(np.array([-40.0, 40, 0]), np.array([0.0, 40, 0])),
+            Arc(np.zeros(3), np.array([0, 0, 1.0]), 40.0, 90.0, -90.0, np.array([1.0, 0, 0])),
+            Line(np.array([40.0, 0, 0]), np.array([40.0, -40, 0])),
+        )
+    )
+    tool = ToolOrientation("tangent", np.array([0, 0, -1.0]), np.array([1.0, 0, 0]))
+    sharp, blended = PosePath(g, tool, 5.0), PosePath(g, tool, 5.0, blend_mm=10.0)
+    joins = (40.0, 40.0 + 20.0 * np.pi)
+    s = np.linspace(0.0, g.length, 4001)
+    a, b = sharp.poses(s), blended.poses(s)
+    np.testing.assert_allclose(a[:, :3, 3], b[:, :3, 3])  # positions untouched
+    off = np.array([rotation_angle_deg(x[:3, :3].T @ y[:3, :3]) for x, y in zip(a, b, strict=True)])
+    far = np.all([np.abs(s - j) > 5.5 for j in joins], axis=0)
+    assert off[far].max() < 1e-6  # away from the joins (and at both ends): tangent
+    assert 0.1 < off.max() < 5.0  # at a join: blended
+    # the heading's turn rate: a ramp over the blend, no step (sharp: 0 → 1/r at once)
+    heading = np.unwrap(np.arctan2(b[:, 1, 0], b[:, 0, 0]))
+    rate = np.diff(heading) / np.diff(s)
+    assert np.max(np.abs(np.diff(rate))) < 3.0 * (1.0 / 40.0) / (10.0 / np.diff(s)[0])
+    sharp_rate = np.diff(np.unwrap(np.arctan2(a[:, 1, 0], a[:, 0, 0]))) / np.diff(s)
+    assert np.max(np.abs(np.diff(sharp_rate))) > 0.5 / 40.0
+    # a rigid move of the path moves the blended poses with it
+    T = make_transform(translation_mm=(10.0, -3.0, 7.0))
+    T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
+    np.testing.assert_allclose(blended.transformed(T).poses(s[::40]), T @ b[::40], atol=1e-9)

@@ -308,19 +308,69 @@ class ToolOrientation:
         return ToolOrientation(self.mode, R @ self.tool_z, R @ self.tool_x)
 
 
+BLEND_STEP_MM = 0.05
+"""Arc-length step of the table of blended headings (mm)."""
+
+
 @dataclass(frozen=True)
 class PosePath:
     """Tool poses along a path: the tool point ``standoff_mm`` back from the path along
-    ``-tool_z``, its rotation from ``orientation``."""
+    ``-tool_z``, its rotation from ``orientation``.
+
+    ``blend_mm`` (orientation ``tangent`` only; 0: exactly tangent): corner blending —
+    the tool's heading about its axis is the moving average of the tangent's heading
+    over ``blend_mm`` of arc length, so where a line meets an arc its turn rate ramps
+    over ``blend_mm`` instead of stepping (a step the arm's lag turns into an
+    orientation error at the join). Away from the joins (on a line, on an arc in a
+    plane normal to the tool axis) and at the path's two ends the heading is the
+    tangent's: the table is padded with the ends' own rates."""
 
     geometry: PathGeometry
     orientation: ToolOrientation
     standoff_mm: float = 0.0
+    blend_mm: float = 0.0
 
     def __post_init__(self) -> None:
         # fail now, not half way along: every tangent gives the tool an x axis
         s = np.linspace(0.0, self.geometry.length, 64)
         self.orientation.rotations(self.geometry.tangent(s))
+        if not math.isfinite(self.blend_mm) or self.blend_mm < 0.0:
+            raise ValueError(f"blend_mm: must be ≥ 0, got {self.blend_mm}")
+        table = None
+        if self.blend_mm > 0.0 and self.orientation.mode == "tangent":
+            table = self._blend_table()
+        object.__setattr__(self, "_blend", table)
+
+    def _blend_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(arc lengths, blended headings rad, e1, e2): the heading of the tool's x axis
+        in the plane normal to ``tool_z`` (basis e1, e2), moving-averaged."""
+        L = self.geometry.length
+        n = max(2, math.ceil(L / BLEND_STEP_MM) + 1)
+        grid = np.linspace(0.0, L, n)
+        h = grid[1] - grid[0]
+        x = self.orientation.rotations(self.geometry.tangent(grid))[:, :, 0]
+        z = self.orientation.tool_z
+        e1 = self.orientation.tool_x
+        e2 = _cross(z, e1)
+        psi = np.unwrap(np.arctan2(x @ e2, x @ e1))
+        m = max(1, round(self.blend_mm / h / 2.0))
+        k = np.arange(1, m + 1)
+        head = psi[0] - (psi[1] - psi[0]) * k[::-1]  # the ends' own rates continue
+        tail = psi[-1] + (psi[-1] - psi[-2]) * k
+        padded = np.concatenate([head, psi, tail])
+        kernel = np.full(2 * m + 1, 1.0 / (2 * m + 1))
+        return grid, np.convolve(padded, kernel, mode="valid"), e1, e2
+
+    def _rotations(self, s_arr: np.ndarray) -> np.ndarray:
+        R = self.orientation.rotations(np.atleast_2d(self.geometry.tangent(s_arr)))
+        table = self._blend  # type: ignore[attr-defined]
+        if table is None:
+            return R
+        grid, psi, e1, e2 = table
+        a = np.interp(np.clip(s_arr, 0.0, grid[-1]), grid, psi)
+        x = np.outer(np.cos(a), e1) + np.outer(np.sin(a), e2)
+        z = np.broadcast_to(self.orientation.tool_z, x.shape)
+        return np.stack([x, _cross(z, x), z], axis=2)
 
     @property
     def length(self) -> float:
@@ -330,7 +380,7 @@ class PosePath:
         """Tool poses (4×4, or N×4×4) at arc lengths ``s`` (mm)."""
         s_arr = np.atleast_1d(np.asarray(s, dtype=float))
         pts = np.atleast_2d(self.geometry.point(s_arr))
-        R = self.orientation.rotations(np.atleast_2d(self.geometry.tangent(s_arr)))
+        R = self._rotations(s_arr)
         out = np.zeros((len(s_arr), 4, 4))
         out[:, :3, :3] = R
         out[:, :3, 3] = pts - self.standoff_mm * R[:, :, 2]
@@ -348,7 +398,10 @@ class PosePath:
     def transformed(self, a2b: np.ndarray) -> PosePath:
         """The same tool poses in frame b: ``a2b @ poses(s)``."""
         return PosePath(
-            self.geometry.transformed(a2b), self.orientation.transformed(a2b), self.standoff_mm
+            self.geometry.transformed(a2b),
+            self.orientation.transformed(a2b),
+            self.standoff_mm,
+            self.blend_mm,
         )
 
 

@@ -279,7 +279,16 @@ class PathLoop:
                 0.95 * limits.max_deg_per_itp,
             )
         r = self.robot_response
-        dwell = len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05 if s.correct else 0.1
+        frame_period = 1.0 / float(getattr(self.tracker, "rate_hz", 29.0) or 29.0)
+        # the first correction starts with the first frame after the path started (a
+        # real-time robot takes round trips to start it: the start frames are old by
+        # then, and offsets computed from old frames are refused)
+        first_frame = frame_period + self.tracker_response.latency_s
+        dwell = (
+            first_frame + len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05
+            if s.correct
+            else 0.1
+        )
         dwell = math.ceil(dwell / itp - 1e-9) * itp  # whole ITPs: the lag's grid is the robot's
         timed = self.timed_path(path2uframe, dwell)
 
@@ -295,7 +304,7 @@ class PathLoop:
             itp,
             clock.now(),
             lag,
-            frame_period_s=1.0 / float(getattr(self.tracker, "rate_hz", 29.0) or 29.0),
+            frame_period_s=frame_period,
             window_s=s.window_s,
             max_mm_per_itp=limits.max_mm_per_itp,
             max_deg_per_itp=limits.max_deg_per_itp,
@@ -307,17 +316,18 @@ class PathLoop:
             )
         plan: deque[np.ndarray] = deque(pieces)
         newest: float | None = stamps[-1] if stamps else None  # the frame behind the offsets
+        fresh = False  # a frame arrived since the path started
         next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
         end_s = t0 + timed.duration_s + s.settle_s
         while clock.now() < end_s:
-            if plan and clock.now() >= next_itp - 1e-9:
+            if plan and fresh and clock.now() >= next_itp - 1e-9:
                 piece = plan.popleft()
                 self._send(pred, piece, newest)
                 next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
-            frame = gate.next(until_s=min(next_itp if plan else end_s, end_s))
+            frame = gate.next(until_s=min(next_itp if plan and fresh else end_s, end_s))
             if frame is None:
                 continue
-            newest = frame.timestamp
+            newest, fresh = frame.timestamp, True
             parts.append(frame.pose(part))
             part_now = mean_pose(list(parts)) if len(parts) > 1 else parts[0]
             t_sched = frame.timestamp - t0

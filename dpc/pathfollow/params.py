@@ -173,6 +173,14 @@ class FollowPathParams(StrictModel):
         description="'held': one tool orientation along the whole path; 'tangent': the tool's x "
         "axis along the path (the tool turns with an arc)",
     )
+    corner_blend_mm: Annotated[Number, plausible(None, 1000.0, "mm")] = Field(
+        10.0,
+        ge=0,
+        description="with orientation 'tangent': the tool's turn about its axis is blended over "
+        "this arc length where segments meet (its turn rate ramps instead of stepping where a "
+        "line meets an arc, which the arm's lag would turn into an orientation error); 0: "
+        "exactly tangent. Ignored with 'held'",
+    )
     approach_mm: Annotated[Number, plausible(None, 1000.0, "mm")] = Field(
         20.0, ge=0, description="approach and leave distance along the tool axis (mm)"
     )
@@ -307,4 +315,5 @@ def build_path(params: FollowPathParams, part: Any) -> PosePath:
         np.array(params.tool_z, dtype=float),
         np.array(params.tool_x, dtype=float),
     )
-    return PosePath(geometry, orientation, float(params.standoff_mm))
+    blend = float(params.corner_blend_mm) if params.orientation == "tangent" else 0.0
+    return PosePath(geometry, orientation, float(params.standoff_mm), blend)

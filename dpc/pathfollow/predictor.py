@@ -31,9 +31,11 @@ another ``Δτ · ṙ(t)`` (``ṙ``: the commanded path velocity, known from the
 the fit would take it for a disturbance along the path, fight it at constant speed
 and carry it past the end of a line when the path stops (the tool overshoots by up
 to ``Δτ · v``). With ``extra_lag`` the window fit has a third term, ``Δτ · ṙ(t)``
-with one ``Δτ`` (s) for all axes, estimated online where the speed changes (the
-ramps: at constant speed it cannot be told from a constant, and the estimate is kept
-— a ridge towards the previous one) and, like ``L``, excluded from the offsets.
+with one ``Δτ`` (s) for all axes, estimated online from the component of β along the
+path against the commanded speed, where the speed changes (the ramps: at constant
+speed it cannot be told from a constant — nor, on an arc, from the turning tangent —
+and the estimate is kept: a ridge towards the previous one) and, like ``L``, excluded
+from the offsets.
 
 Input shaping against the structural mode: the first (large) correction at the start
 is a ZV-shaped ramp (:func:`dpc.response_model.shaped_increments`); the later ones are
@@ -79,6 +81,19 @@ class PathLag:
             lag[k] = pred.motion_at(t) - row
         self._lag = lag
         self._vel = np.vstack([np.diff(rows, axis=0) / itp_s, np.zeros((1, 6))])
+        speed = np.linalg.norm(self._vel[:, :3], axis=1)
+        moving = np.flatnonzero(speed > 1e-9)
+        direction = np.zeros((len(speed), 3))
+        if len(moving):  # where it stands, the direction it leaves or arrived in
+            nearest = moving[
+                np.clip(np.searchsorted(moving, np.arange(len(speed))), 0, len(moving) - 1)
+            ]
+            before = moving[
+                np.clip(np.searchsorted(moving, np.arange(len(speed)), "right") - 1, 0, None)
+            ]
+            idx = np.where(np.arange(len(speed)) > moving[-1], before, nearest)
+            direction = self._vel[idx, :3] / speed[idx, None]
+        self._dir = direction
 
     def velocity(self, t_s: float) -> np.ndarray:
         """The commanded path velocity ``ṙ`` (6: mm/s, deg/s) at clock time ``t_s``
@@ -89,6 +104,13 @@ class PathLag:
         i = min(max(math.floor(x), 0), len(self._vel) - 2)
         f = min(max(x - i, 0.0), 1.0)
         return self._vel[i] * (1.0 - f) + self._vel[i + 1] * f
+
+    def direction(self, t_s: float) -> np.ndarray:
+        """The unit direction of the commanded motion at ``t_s`` (3; standing at the
+        start or the end: the direction it leaves or arrived in)."""
+        x = (t_s - self.t0_s) / self.itp_s - 0.5
+        i = min(max(round(x), 0), len(self._dir) - 1)
+        return self._dir[i].copy()
 
     def at(self, t_s: float) -> np.ndarray:
         """``L`` at clock time ``t_s`` (zero before the path; held after its end)."""
@@ -144,7 +166,7 @@ class PathPredictor:
         self.extra_lag = bool(extra_lag and lag is not None)
         self.extra_lag_prior = float(extra_lag_prior)
         """Ridge weight of the previous Δτ ((mm/s)²: a window whose detrended commanded
-        speed carries less than this moves the estimate little)."""
+        speed carries less than this, summed over its frames, moves the estimate little)."""
         self.extra_lag_s = 0.0
         """Δτ: the arm's lag beyond the model's, estimated (s; with ``extra_lag``)."""
 
@@ -168,7 +190,9 @@ class PathPredictor:
     def add(self, t_exposure_s: float, error: np.ndarray) -> np.ndarray:
         """Add a frame's error (desired − tool, 6) exposed at ``t_exposure_s``; returns its β."""
         b = self.disturbance(t_exposure_s, error)
-        v = self.lag.velocity(t_exposure_s) if self.extra_lag and self.lag else np.zeros(6)
+        v = np.zeros(9)
+        if self.extra_lag and self.lag is not None:
+            v = np.concatenate([self.lag.velocity(t_exposure_s), self.lag.direction(t_exposure_s)])
         self._obs.append((float(t_exposure_s), b, v))
         while self._obs and self._obs[0][0] < t_exposure_s - self.window_s:
             self._obs.popleft()
@@ -177,27 +201,31 @@ class PathPredictor:
         return b
 
     def _window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exposure times, β (6) and the commanded velocity (6) with the direction of
+        motion (3) of the frames in the window."""
         t = np.array([o[0] for o in self._obs])
         B = np.array([o[1] for o in self._obs])
         V = np.array([o[2] for o in self._obs])
         return t, B, V
 
     def _update_extra_lag(self) -> None:
-        """Δτ from the window: the least-squares ``Δτ`` of ``B ≈ a + b·t + Δτ·V`` on the
-        position axes, with a ridge towards the previous estimate."""
+        """Δτ from the window: the least-squares ``Δτ`` of ``β·u ≈ a + b·t + Δτ·v`` (the
+        component along the direction of motion ``u`` against the commanded speed
+        ``v``), with a ridge towards the previous estimate."""
         t, B, V = self._window()
         if len(t) < 3:
             return
         dt = t - t.mean()
         den = float(dt @ dt)
 
-        def detrend(X: np.ndarray) -> np.ndarray:
-            X = X - X.mean(axis=0)
-            return X - np.outer(dt, dt @ X) / den if den > 0 else X
+        def detrend(x: np.ndarray) -> np.ndarray:
+            x = x - x.mean()
+            return x - dt * (dt @ x) / den if den > 0 else x
 
-        PB, PV = detrend(B[:, :3]), detrend(V[:, :3])
+        along = detrend(np.einsum("ij,ij->i", B[:, :3], V[:, 6:9]))
+        speed = detrend(np.linalg.norm(V[:, :3], axis=1))
         lam = self.extra_lag_prior
-        tau = (lam * self.extra_lag_s + float(np.sum(PV * PB))) / (float(np.sum(PV * PV)) + lam)
+        tau = (lam * self.extra_lag_s + float(speed @ along)) / (float(speed @ speed) + lam)
         self.extra_lag_s = float(np.clip(tau, -0.1, 0.25))
 
     def estimate(self, t_s: float) -> np.ndarray:
@@ -208,7 +236,7 @@ class PathPredictor:
             return np.zeros(6)
         t, B, V = self._window()
         if self.extra_lag:
-            B = B - self.extra_lag_s * V
+            B = B - self.extra_lag_s * V[:, :6]
         if len(t) < 3 or t[-1] - t[0] < 2.0 * self.frame_period_s:
             return B.mean(axis=0)
         tc = t.mean()

@@ -758,7 +758,14 @@ class FanucDpmRobot:
             "PATH_RUN",
             arg0=len(points),
             arg1=round(prof.dwell_s * 1000.0),
-            values=(float(prof.speed_mm_s), float(prof.accel_mm_s2), 0.0, 0.0, 0.0, 0.0),
+            values=(
+                float(prof.speed_mm_s),
+                float(prof.accel_mm_s2),
+                float(path.path.blend_mm),
+                0.0,
+                0.0,
+                0.0,
+            ),
         )
         t_recv = self.clock.now()
         if not st.has(P.State.PATH):

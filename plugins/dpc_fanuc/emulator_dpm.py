@@ -359,7 +359,7 @@ class DpmController:
         """PATH_RUN: rebuild the path of points 1..arg0 from the current pose and start
         it on the simulated robot after the dwell (arg1 ms) with modal DPM on."""
         n, dwell_ms = int(cmd.arg0), int(cmd.arg1)
-        speed, accel = float(cmd.values[0]), float(cmd.values[1])
+        speed, accel, blend = (float(v) for v in cmd.values[:3])
         rc = self.robot.config
         if not 1 <= n <= P.MAX_PATH_POINTS or any(
             i not in self._path_points for i in range(1, n + 1)
@@ -371,12 +371,16 @@ class DpmController:
             return (P.ErrorCode.LIMIT, 4)
         if not 0.0 < accel <= rc.path_max_accel_mm_s2:
             return (P.ErrorCode.LIMIT, 5)
+        if not 0.0 <= blend <= 1000.0:
+            return (P.ErrorCode.BAD_FIELD, 32)
         entries = [self._path_points[i] for i in range(1, n + 1)]
         if check_sequence([m for m, _ in entries]) is not None:
             return (P.ErrorCode.BAD_FIELD, 20)
         points = [PathPoint(P.PathMotion(m), pose) for m, pose in entries]
         try:
-            timed = timed_from_points(self.robot.pose(), points, speed, accel, dwell_ms / 1000.0)
+            timed = timed_from_points(
+                self.robot.pose(), points, speed, accel, dwell_ms / 1000.0, blend
+            )
         except ValueError as exc:
             self.events.append((time.monotonic(), f"path refused: {exc}"))
             return (P.ErrorCode.BAD_FIELD, 24)

@@ -125,10 +125,12 @@ def timed_from_points(
     speed_mm_s: float,
     accel_mm_s2: float,
     dwell_s: float,
+    blend_mm: float = 0.0,
 ) -> TimedPath:
     """The path the motion statements ``points`` run from ``start2uframe`` (the current
     tool pose), on the engine's schedule (dwell, raised-cosine ramps at ``accel_mm_s2``,
-    ``speed_mm_s``). ValueError saying which point when the sequence is invalid or the
+    ``speed_mm_s``; ``blend_mm``: the corner blending of a tangent orientation,
+    :class:`~dpc.pathfollow.geometry.PosePath`). ValueError saying which point when the sequence is invalid or the
     orientations are neither held nor along the path (the emulator's limit; a real
     controller interpolates any orientation)."""
     why = check_sequence([int(p.motion) for p in points])
@@ -159,7 +161,12 @@ def timed_from_points(
         if all(rotation_angle_deg(R0.T @ R) < ORIENTATION_TOLERANCE_DEG for R in rots)
         else "tangent"
     )
-    pose_path = PosePath(geometry, ToolOrientation(mode, R0[:, 2], R0[:, 0]), 0.0)
+    pose_path = PosePath(
+        geometry,
+        ToolOrientation(mode, R0[:, 2], R0[:, 0]),
+        0.0,
+        float(blend_mm) if mode == "tangent" else 0.0,
+    )
     # every point's orientation must be the rebuilt path's there
     ends = np.cumsum([0.0] + [s.length for s in segs])
     s_of: list[float] = []

@@ -101,7 +101,8 @@ class CommandType(IntEnum):
     """Path mode: run the stored points 1..arg0 from the current pose (which must be
     the path's start) as ``L``/``C`` motion statements inside ``Track DPM[2]`` (modal
     DPM, user frame), after a dwell of arg1 ms with the schedule on; values[0] = speed
-    (mm/s), values[1] = peak acceleration (mm/s²). Offsets are accepted from the
+    (mm/s), values[1] = peak acceleration (mm/s²), values[2] = the corner blending of a
+    tangent orientation (mm, :class:`dpc.pathfollow.geometry.PosePath`). Offsets are accepted from the
     answer on; the status's ``detail`` then carries the schedule time (ms)."""
     PATH_END = 16
     """Path mode: ``Track End``, modal DPM off. Refused while the path moves or
