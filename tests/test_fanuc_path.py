@@ -231,10 +231,10 @@ QUICK = (
     "devices.robot.config.emulator.robot.joint_speed_deg_s=400",
     "devices.robot.config.emulator.robot.jog_s=0.1",
     "devices.robot.config.emulator.robot.settle_s=0.05",
-    "steps.2.follow_path.speed_mm_s=50",
-    "steps.3.follow_path.speed_mm_s=50",
-    "steps.3.follow_path.segments.0.arc.sweep_deg=120",
+    "steps.2.follow_path.segments.0.line.end=[0, 50.8, 50.8]",
+    "steps.3.follow_path.segments.0.arc.sweep_deg=60",
 )
+"""The recipe at 20 mm/s, quicker: fast gross moves, a 50 mm line and a 60° arc."""
 
 
 @pytest.mark.realtime
