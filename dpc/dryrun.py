@@ -121,18 +121,10 @@ def _check_learned(job: Job, source: Source, result: DryRun) -> None:
 
 
 def _check_steps(job: Job, source: Source, result: DryRun) -> None:
-    from dpc.errors import RecipeError
-    from dpc.recipe.schema import step_kind
-
-    ctx = job.context
-    if ctx.devices.robot is None:
+    if job.context.devices.robot is None:
         return
-    for index, step in enumerate(ctx.steps):
-        check = getattr(step, "check_devices", None)
-        if check is None:
-            continue
-        try:
-            check(ctx)
-        except RecipeError as exc:
-            kind = step_kind(job.recipe.steps[index])
-            result.issues.append(source.issue(("steps", index, kind), exc.message, exc.hint))
+    job.check_steps(
+        lambda index, kind, exc: result.issues.append(
+            source.issue(("steps", index, kind), exc.message, exc.hint)
+        )
+    )

@@ -12,7 +12,7 @@ from __future__ import annotations
 import enum
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -231,7 +231,7 @@ class Job:
         try:
             self.manager.call_hook("dpc_job_started", job=ctx)
             self.build_devices()
-            self._check_steps()
+            self.check_steps()
             self._say_learned()
             for round_ in range(1, self.recipe.rounds + 1):
                 ctx.round = round_
@@ -281,20 +281,24 @@ class Job:
         ctx.step_records.append(StepRecord(index, kind, ctx.round, kept))
         call_hook("dpc_after_step", step=entry, index=index, job=ctx, result=result)
 
-    def _check_steps(self) -> None:
+    def check_steps(self, on_issue: Callable[[int, str, DpcError], None] | None = None) -> None:
         """Before the first step moves the robot: every step's checks against the built
         devices (:meth:`dpc.steps.StepBase.check_devices`, e.g. a path faster than the
-        robot's limit); a refusal is exit 2 naming the step."""
+        robot's limit). A refusal (exit 2) is raised naming the step, or handed to
+        ``on_issue(index, kind, error)`` (``dpc validate`` collects them all)."""
         ctx = self.context
         for index, step in enumerate(ctx.steps):
             check = getattr(step, "check_devices", None)
             if check is None:
                 continue
+            kind = step_kind(self.recipe.steps[index])
             try:
                 check(ctx)
             except DpcError as exc:
-                exc.add_context(f"steps[{index}] {step_kind(self.recipe.steps[index])}")
-                raise
+                if on_issue is None:
+                    exc.add_context(f"steps[{index}] {kind}")
+                    raise
+                on_issue(index, kind, exc)
 
     def _job_finished(self, outcome: JobOutcome) -> None:
         """Hook ``dpc_job_finished``, plugin by plugin: one that raises is a warning."""
