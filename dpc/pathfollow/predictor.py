@@ -27,7 +27,8 @@ tool is on the path, a few ms late) and feeding it back would ask for offsets th
 cannot follow without ringing.
 
 A cell slower than its response model (more dead time or servo lag) lags the path by
-another ``Δτ · ṙ(t)`` (``ṙ``: the commanded path velocity, known from the schedule):
+another ``Δτ · ṙ(t)`` (``ṙ``: the arm's velocity along the path as the model predicts
+it from the schedule — an arm Δτ slower is the model's arm Δτ later):
 the fit would take it for a disturbance along the path, fight it at constant speed
 and carry it past the end of a line when the path stops (the tool overshoots by up
 to ``Δτ · v``). With ``extra_lag`` the window fit has a third term, ``Δτ · ṙ(t)``
@@ -35,7 +36,8 @@ with one ``Δτ`` (s) for all axes, estimated online from the component of β al
 path against the commanded speed, where the speed changes (the ramps: at constant
 speed it cannot be told from a constant — nor, on an arc, from the turning tangent —
 and the estimate is kept: a ridge towards the previous one) and, like ``L``, excluded
-from the offsets.
+from the offsets — once beyond a deadband (10 ms) that a cell matching its model stays
+within.
 
 Input shaping against the structural mode: the first (large) correction at the start
 is a ZV-shaped ramp (:func:`dpc.response_model.shaped_increments`); the later ones are
@@ -80,8 +82,11 @@ class PathLag:
             prev = row
             lag[k] = pred.motion_at(t) - row
         self._lag = lag
-        self._vel = np.vstack([np.diff(rows, axis=0) / itp_s, np.zeros((1, 6))])
-        speed = np.linalg.norm(self._vel[:, :3], axis=1)
+        # the arm's velocity as the model predicts it (the command through the response:
+        # an arm Δτ slower is this arm Δτ later, off by Δτ times this velocity)
+        self._vel = np.vstack([np.diff(rows + lag, axis=0) / itp_s, np.zeros((1, 6))])
+        cmd_vel = np.diff(rows, axis=0) / itp_s
+        speed = np.linalg.norm(cmd_vel[:, :3], axis=1)
         moving = np.flatnonzero(speed > 1e-9)
         direction = np.zeros((len(speed), 3))
         if len(moving):  # where it stands, the direction it leaves or arrived in
@@ -92,12 +97,14 @@ class PathLag:
                 np.clip(np.searchsorted(moving, np.arange(len(speed)), "right") - 1, 0, None)
             ]
             idx = np.where(np.arange(len(speed)) > moving[-1], before, nearest)
-            direction = self._vel[idx, :3] / speed[idx, None]
-        self._dir = direction
+            direction = cmd_vel[idx, :3] / speed[idx, None]
+        self._dir = np.vstack([direction, direction[-1:]])
+        self._speed = np.concatenate([speed, [0.0]])
 
     def velocity(self, t_s: float) -> np.ndarray:
-        """The commanded path velocity ``ṙ`` (6: mm/s, deg/s) at clock time ``t_s``
-        (zero before the path and after its end)."""
+        """The arm's velocity along the path as the model predicts it (the commanded
+        velocity ``ṙ`` through the response; 6: mm/s, deg/s) at clock time ``t_s``
+        (zero before the path and once it has settled after its end)."""
         x = (t_s - self.t0_s) / self.itp_s - 0.5  # a difference of rows: mid-ITP
         if x <= -0.5 or x >= len(self._vel) - 1:
             return np.zeros(6)
@@ -108,9 +115,16 @@ class PathLag:
     def direction(self, t_s: float) -> np.ndarray:
         """The unit direction of the commanded motion at ``t_s`` (3; standing at the
         start or the end: the direction it leaves or arrived in)."""
+        return self._dir[self._index(t_s)].copy()
+
+    def commanded_speed(self, t_s: float) -> float:
+        """The commanded tool speed (mm/s) at ``t_s`` (0 before and after the path)."""
         x = (t_s - self.t0_s) / self.itp_s - 0.5
-        i = min(max(round(x), 0), len(self._dir) - 1)
-        return self._dir[i].copy()
+        return 0.0 if x <= -0.5 else float(self._speed[self._index(t_s)])
+
+    def _index(self, t_s: float) -> int:
+        x = (t_s - self.t0_s) / self.itp_s - 0.5
+        return min(max(round(x), 0), len(self._dir) - 1)
 
     def at(self, t_s: float) -> np.ndarray:
         """``L`` at clock time ``t_s`` (zero before the path; held after its end)."""
@@ -169,6 +183,16 @@ class PathPredictor:
         speed carries less than this, summed over its frames, moves the estimate little)."""
         self.extra_lag_s = 0.0
         """Δτ: the arm's lag beyond the model's, estimated (s; with ``extra_lag``)."""
+        self.extra_lag_deadband_s = 0.010
+        """Estimates within ± this are taken as 0 (the model right): on cells that match
+        their model the estimate stays within ±6 ms (ringing and the first correction
+        near the ramps), and a wrong small Δτ costs more on an arc than it gains."""
+
+    @property
+    def extra_lag_used_s(self) -> float:
+        """The Δτ taken out of the estimate (s): :attr:`extra_lag_s` beyond the deadband."""
+        d = self.extra_lag_s
+        return d if self.extra_lag and abs(d) >= self.extra_lag_deadband_s else 0.0
 
     @property
     def sent(self) -> np.ndarray:
@@ -190,9 +214,15 @@ class PathPredictor:
     def add(self, t_exposure_s: float, error: np.ndarray) -> np.ndarray:
         """Add a frame's error (desired − tool, 6) exposed at ``t_exposure_s``; returns its β."""
         b = self.disturbance(t_exposure_s, error)
-        v = np.zeros(9)
+        v = np.zeros(10)
         if self.extra_lag and self.lag is not None:
-            v = np.concatenate([self.lag.velocity(t_exposure_s), self.lag.direction(t_exposure_s)])
+            v = np.concatenate(
+                [
+                    self.lag.velocity(t_exposure_s),
+                    self.lag.direction(t_exposure_s),
+                    [self.lag.commanded_speed(t_exposure_s)],
+                ]
+            )
         self._obs.append((float(t_exposure_s), b, v))
         while self._obs and self._obs[0][0] < t_exposure_s - self.window_s:
             self._obs.popleft()
@@ -201,8 +231,8 @@ class PathPredictor:
         return b
 
     def _window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Exposure times, β (6) and the commanded velocity (6) with the direction of
-        motion (3) of the frames in the window."""
+        """Exposure times, β (6) and the model arm's velocity (6), the direction of
+        motion (3) and the commanded speed (1) of the frames in the window."""
         t = np.array([o[0] for o in self._obs])
         B = np.array([o[1] for o in self._obs])
         V = np.array([o[2] for o in self._obs])
@@ -211,9 +241,17 @@ class PathPredictor:
     def _update_extra_lag(self) -> None:
         """Δτ from the window: the least-squares ``Δτ`` of ``β·u ≈ a + b·t + Δτ·v`` (the
         component along the direction of motion ``u`` against the commanded speed
-        ``v``), with a ridge towards the previous estimate."""
+        ``v``), with a ridge towards the previous estimate; only while the window's
+        change of speed lies in its middle half."""
         t, B, V = self._window()
-        if len(t) < 3:
+        if len(t) < 8:
+            return
+        cmd = V[:, 9]
+        changing = np.flatnonzero(np.abs(np.diff(cmd)) > 1e-6 * max(1.0, float(cmd.max())))
+        edge = len(t) // 4
+        if not len(changing) or changing[0] < edge or changing[-1] + 1 > len(t) - 1 - edge:
+            # no change of speed, or one at the window's edge, where the line fit gives a
+            # frame or two all the leverage: keep the estimate
             return
         dt = t - t.mean()
         den = float(dt @ dt)
@@ -222,8 +260,9 @@ class PathPredictor:
             x = x - x.mean()
             return x - dt * (dt @ x) / den if den > 0 else x
 
-        along = detrend(np.einsum("ij,ij->i", B[:, :3], V[:, 6:9]))
-        speed = detrend(np.linalg.norm(V[:, :3], axis=1))
+        u = V[:, 6:9]
+        along = detrend(np.einsum("ij,ij->i", B[:, :3], u))
+        speed = detrend(np.einsum("ij,ij->i", V[:, :3], u))  # the model arm's, along u
         lam = self.extra_lag_prior
         tau = (lam * self.extra_lag_s + float(speed @ along)) / (float(speed @ speed) + lam)
         self.extra_lag_s = float(np.clip(tau, -0.1, 0.25))
@@ -235,8 +274,8 @@ class PathPredictor:
         if not self._obs:
             return np.zeros(6)
         t, B, V = self._window()
-        if self.extra_lag:
-            B = B - self.extra_lag_s * V[:, :6]
+        if self.extra_lag_used_s:
+            B = B - self.extra_lag_used_s * V[:, :6]
         if len(t) < 3 or t[-1] - t[0] < 2.0 * self.frame_period_s:
             return B.mean(axis=0)
         tc = t.mean()
@@ -254,6 +293,6 @@ class PathPredictor:
         e = self.estimate(t_s) - self.arm.motion_at(t_s)
         if self.lag is not None:
             e = e - self.lag.at(t_s)
-            if self.extra_lag:
-                e = e + self.extra_lag_s * self.lag.velocity(t_s)
+            if self.extra_lag_used_s:
+                e = e + self.extra_lag_used_s * self.lag.velocity(t_s)
         return e
