@@ -207,6 +207,12 @@ def run_follow_path(p: FollowPathParams, ctx: JobContext) -> PathResult:
     if p.approach_mm > 0:
         ctx.robot.move_tool(invert(back))
     outcome = loop.run(path2part, part2sensor)
+    if outcome.stale_plans:
+        ctx.warn(
+            f"path {p.id}: no tracker frame for longer than the latency and three frame "
+            f"periods {outcome.stale_plans} time(s): the offsets planned from the last one "
+            "were dropped (a stalled tracker or PC)"
+        )
     result = _result(p, path2part, outcome, ctx.round)
     if ctx.report is not None:
         ctx.report.add_path(result, outcome.samples)
