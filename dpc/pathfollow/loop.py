@@ -106,8 +106,8 @@ class PathOutcome:
     max_offset_mm: float = 0.0
     max_offset_deg: float = 0.0
     stale_plans: int = 0
-    """How often the rest of a frame's offsets was dropped: no new frame for longer than
-    the tracker's latency and three frame periods."""
+    """How often the offsets planned waited for a frame: none for longer than the
+    tracker's latency and three frame periods."""
 
 
 class PathAbort(Exception):
@@ -322,19 +322,21 @@ class PathLoop:
         fresh = False  # a frame arrived since the path started
         # the oldest data offsets are still streamed from: its latency and three frames
         stale_s = self.tracker_response.latency_s + 3.0 * frame_period
+        was_stale = False
         next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
         end_s = t0 + timed.duration_s + s.settle_s
         while clock.now() < end_s:
-            if plan and fresh and clock.now() >= next_itp - 1e-9:
-                if newest is not None and clock.now() - newest > stale_s:
-                    # the frames stopped coming (a stalled tracker or PC): no offsets
-                    # from data this old; the next frame plans afresh from the gap
-                    plan.clear()
-                    out.stale_plans += 1
-                else:
-                    self._send(pred, plan.popleft(), newest)
+            # the frames stopped coming (a stalled tracker or PC): no offsets from data
+            # this old — the plan waits for the next frame, which plans the gap afresh
+            stale = newest is not None and clock.now() - newest > stale_s
+            if stale and plan and not was_stale:
+                out.stale_plans += 1
+            was_stale = stale
+            streaming = bool(plan) and fresh and not stale
+            if streaming and clock.now() >= next_itp - 1e-9:
+                self._send(pred, plan.popleft(), newest)
                 next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
-            frame = gate.next(until_s=min(next_itp if plan and fresh else end_s, end_s))
+            frame = gate.next(until_s=min(next_itp if streaming else end_s, end_s))
             if frame is None:
                 continue
             newest, fresh = frame.timestamp, True

@@ -211,7 +211,7 @@ def run_follow_path(p: FollowPathParams, ctx: JobContext) -> PathResult:
         ctx.warn(
             f"path {p.id}: no tracker frame for longer than the latency and three frame "
             f"periods {outcome.stale_plans} time(s): the offsets planned from the last one "
-            "were dropped (a stalled tracker or PC)"
+            "waited for the next (a stalled tracker or PC)"
         )
     result = _result(p, path2part, outcome, ctx.round)
     if ctx.report is not None:
