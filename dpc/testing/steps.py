@@ -73,11 +73,13 @@ def check_step_type(
     ck.require(
         isinstance(plan, list)
         and all(
-            isinstance(p, Planned) and (p.kind == "servo" or (p.kind == "hole" and p.id in ids))
+            isinstance(p, Planned)
+            and (p.kind in ("servo", "path") or (p.kind == "hole" and p.id in ids))
             for p in plan
         ),
         "step.plan",
-        f"plan({ids}) is {plan!r}: expected Planned('hole', <hole id>) or Planned('servo', label)",
+        f"plan({ids}) is {plan!r}: expected Planned('hole', <hole id>), Planned('servo', label) "
+        "or Planned('path', id)",
     )
     bad = list(bad_params)
     if not bad:
