@@ -29,7 +29,7 @@ from dpc.pathfollow.loop import PathLoop, PathOutcome, PathSettings
 from dpc.pathfollow.params import FollowPathParams, build_path
 from dpc.report.paths import PathResult, summarize_path
 from dpc.spatial import invert, make_transform
-from dpc.steps.base import StepBase, StepIssue
+from dpc.steps.base import Planned, StepBase, StepIssue
 from dpc.steps.context import JobContext
 
 if TYPE_CHECKING:
@@ -142,6 +142,15 @@ class FollowPath(StepBase):
             issues.append(StepIssue(f"path {self.params.id!r}: {exc}", at=("segments",)))
         return issues
 
+    def check_devices(self, ctx: JobContext) -> None:
+        """Before anything moves: the robot follows paths at this speed and acceleration
+        (:func:`check_robot`), the part is tracked and the path builds on it."""
+        check_static(self.params, ctx)
+
+    def plan(self, hole_ids: Sequence[str]) -> list[Planned]:
+        """One path per run (the summary's "paths followed k/n")."""
+        return [Planned("path", self.params.id)]
+
     def run(self, ctx: JobContext) -> dict[str, Any]:
         return run_follow_path(self.params, ctx).to_json()
 
@@ -169,6 +178,7 @@ def run_follow_path(p: FollowPathParams, ctx: JobContext) -> PathResult:
         window_s=float(p.window_s),
         gain=float(p.gain),
         correct=bool(p.correct),
+        extra_lag=bool(p.extra_lag),
     )
     uframe2sensor = ctx.need_uframe()
     assert ctx.response is not None
@@ -197,6 +207,12 @@ def run_follow_path(p: FollowPathParams, ctx: JobContext) -> PathResult:
     if p.approach_mm > 0:
         ctx.robot.move_tool(invert(back))
     outcome = loop.run(path2part, part2sensor)
+    if outcome.stale_plans:
+        ctx.warn(
+            f"path {p.id}: no tracker frame for longer than the latency and three frame "
+            f"periods {outcome.stale_plans} time(s): the offsets planned from the last one "
+            "waited for the next (a stalled tracker or PC)"
+        )
     result = _result(p, path2part, outcome, ctx.round)
     if ctx.report is not None:
         ctx.report.add_path(result, outcome.samples)
