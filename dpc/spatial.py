@@ -125,9 +125,44 @@ def rotation_angle_deg(R: np.ndarray) -> float:
     return math.degrees(math.atan2(s, c))
 
 
+_NEAR_ORTHOGONAL = 1e-6
+"""``nearest_rotation`` takes its Newton–Schulz step when every entry of ``MᵀM − I``
+is within this: the step's error is ≈ 1.5·(this/2)² ≈ 4e-13 (rad), below what any
+caller resolves; the mean of tracker rotations (σ ≈ 5e-5 rad) is ≈ 1e-9 from
+orthogonal."""
+
+
 def nearest_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation nearest (Frobenius) to a 3×3 matrix, by SVD with ``det = +1``."""
-    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
+    """The rotation nearest (Frobenius) to a 3×3 matrix, by SVD with ``det = +1``.
+
+    A nearly orthogonal ``M`` with ``det > 0`` (a mean of close rotations: a filter's
+    running sum, once per tracker frame) takes one Newton–Schulz step of the polar
+    decomposition instead, ``M·(3I − MᵀM)/2`` — the same rotation to ≈ 1e-12 at a
+    fraction of an SVD's cost."""
+    M = np.asarray(M, dtype=float)
+    rows = M.tolist()
+    (a, b, c), (d, e, f), (h, i, j) = rows
+    # the Gram matrix MᵀM (symmetric), on Python floats: cheaper than numpy at 3×3
+    g00, g11, g22 = a * a + d * d + h * h, b * b + e * e + i * i, c * c + f * f + j * j
+    g01, g02, g12 = a * b + d * e + h * i, a * c + d * f + h * j, b * c + e * f + i * j
+    eps = _NEAR_ORTHOGONAL
+    if (
+        max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12)) <= eps
+        and a * (e * j - f * i) - b * (d * j - f * h) + c * (d * i - e * h) > 0
+    ):
+        k00, k11, k22 = 1.5 - 0.5 * g00, 1.5 - 0.5 * g11, 1.5 - 0.5 * g22
+        k01, k02, k12 = -0.5 * g01, -0.5 * g02, -0.5 * g12
+        return np.array(
+            [
+                [
+                    x * k00 + y * k01 + z * k02,
+                    x * k01 + y * k11 + z * k12,
+                    x * k02 + y * k12 + z * k22,
+                ]
+                for x, y, z in rows
+            ]
+        )
+    U, _, Vt = np.linalg.svd(M)
     R = U @ Vt
     if np.linalg.det(R) < 0:
         U[:, 2] = -U[:, 2]
@@ -240,15 +275,16 @@ def matrix_to_wpr(R: np.ndarray) -> tuple[float, float, float]:
     At P = ±90° (gimbal lock) only W∓R is defined; like the thesis (eq. 3.35) R is
     set to 0 and W carries the whole rotation about the X/Z axis.
     """
-    r31 = float(np.clip(R[2, 0], -1.0, 1.0))
-    cp = math.hypot(R[0, 0], R[1, 0])
+    (r11, r12, _), (r21, r22, _), (r31, r32, r33) = np.asarray(R, dtype=float)[:3, :3].tolist()
+    r31 = min(max(r31, -1.0), 1.0)
+    cp = math.hypot(r11, r21)
     if cp < _GIMBAL_EPS:
         p = -math.copysign(math.pi / 2, r31)
-        w = -math.copysign(1.0, r31) * math.atan2(R[0, 1], R[1, 1])
+        w = -math.copysign(1.0, r31) * math.atan2(r12, r22)
         return math.degrees(w), math.degrees(p), 0.0
     p = math.atan2(-r31, cp)
-    r = math.atan2(R[1, 0], R[0, 0])
-    w = math.atan2(R[2, 1], R[2, 2])
+    r = math.atan2(r21, r11)
+    w = math.atan2(r32, r33)
     return math.degrees(w), math.degrees(p), math.degrees(r)
 
 
@@ -295,11 +331,10 @@ def uframe_error(
     ``R_corr = R_des · R_curᵀ`` with both rotations expressed in uframe, as Fanuc W,P,R;
     pre-multiplying the current orientation by it gives the desired one.
     """
-    R_s2u = uframe2sensor[:3, :3].T
-    dp = R_s2u @ (desired2sensor[:3, 3] - tool2sensor[:3, 3])
-    R_cur = R_s2u @ tool2sensor[:3, :3]
-    R_des = R_s2u @ desired2sensor[:3, :3]
-    w, p, r = matrix_to_wpr(R_des @ R_cur.T)
+    R_u = uframe2sensor[:3, :3]
+    dp = (desired2sensor[:3, 3] - tool2sensor[:3, 3]) @ R_u  # = R_uᵀ·(p_des − p_cur)
+    # (R_uᵀ·R_des)·(R_uᵀ·R_cur)ᵀ = R_uᵀ·(R_des·R_curᵀ)·R_u
+    w, p, r = matrix_to_wpr(R_u.T @ (desired2sensor[:3, :3] @ tool2sensor[:3, :3].T) @ R_u)
     return PoseError(float(dp[0]), float(dp[1]), float(dp[2]), w, p, r)
 
 

@@ -471,6 +471,33 @@ def test_mean_rotation_of_close_rotations_matches_scipy() -> None:
 
 
 @fast
+@given(
+    rotations(),
+    st.sampled_from([0.0, 1e-6, 5e-5, 1e-3, 0.3]),
+    st.integers(1, 60),
+    st.integers(0, 2**31),
+)
+def test_nearest_rotation_of_a_mean_is_the_svd_one(
+    R0: np.ndarray, sigma_rad: float, n: int, seed: int
+) -> None:
+    # the mean of n rotations near R0 (a filter's window of tracker frames, σ ≈ 5e-5
+    # rad, takes the Newton–Schulz step; a wide spread takes the SVD)
+    rng = np.random.default_rng(seed)
+    Rs = Rotation.from_matrix(R0) * Rotation.from_rotvec(rng.normal(0.0, sigma_rad, (n, 3)))
+    M = Rs.as_matrix().mean(axis=0)
+    U, _, Vt = np.linalg.svd(M)
+    svd = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    np.testing.assert_allclose(spatial.nearest_rotation(M), svd, atol=1e-11)
+
+
+def test_nearest_rotation_of_a_reflection_has_det_one() -> None:
+    F = np.diag([1.0, 1.0, -1.0]) @ Rotation.from_rotvec([0.1, 0.2, 0.3]).as_matrix()
+    R = spatial.nearest_rotation(F)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+@fast
 @given(transforms(), st.integers(3, 12), st.integers(0, 2**31))
 def test_kabsch_recovers_and_matches_scipy(T: np.ndarray, n: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
