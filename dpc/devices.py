@@ -166,6 +166,20 @@ class GroundTruth(Protocol):
         ...
 
 
+@runtime_checkable
+class ExposureTruth(Protocol):
+    """Optional capability of simulated trackers besides :class:`GroundTruth`: the true
+    poses at a delivered frame's exposure — the ground truth of what that frame
+    measured, for reports only (a mean over frames is compared with the mean of the
+    truths at the same instants, not with the truth at some later instant)."""
+
+    def true_poses_at(self, timestamp_s: float) -> dict[str, np.ndarray] | None:
+        """True ``model2sensor`` (mm) of every model at the exposure of the frame
+        stamped ``timestamp_s`` (s, the tracker's clock); None when that frame is not
+        (or no longer) known."""
+        ...
+
+
 @dataclass(frozen=True)
 class JogTarget:
     """Where an operator is asked to jog the tool during teaching.

@@ -10,7 +10,7 @@ Units: mm and degrees; poses are 4×4 transforms named ``a2b``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,7 +19,7 @@ import numpy as np
 
 from dpc.clock import Clock
 from dpc.correction import FrameGate, GateTimeout, Target
-from dpc.devices import Controller, DeviceContext, GroundTruth, Robot, Tracker
+from dpc.devices import Controller, DeviceContext, ExposureTruth, GroundTruth, Robot, Tracker
 from dpc.errors import AbortError, DeviceError, RecipeError
 from dpc.part import PartSpec
 from dpc.report.progress import Progress
@@ -216,10 +216,14 @@ class JobContext:
 
     # -- measuring ---------------------------------------------------------------------
 
-    def measure(self, models: list[str], samples: int) -> dict[str, np.ndarray]:
+    def measure(
+        self, models: list[str], samples: int, stamps: list[float] | None = None
+    ) -> dict[str, np.ndarray]:
         """Mean ``model2sensor`` (mm) of each model over ``samples`` frames exposed after
         this call (none from a move that just ended) in which all of them are visible
-        and finite. AbortError when tracking is lost for ``safety.tracking_timeout_s``."""
+        and finite; their exposure times (s) are appended to ``stamps`` if given (for
+        :meth:`truth_at`). AbortError when tracking is lost for
+        ``safety.tracking_timeout_s``."""
         timeout = self.recipe.safety.tracking_timeout_s
         got: list[dict[str, np.ndarray]] = []
         # frames exposed while the robot was still moving are not used
@@ -231,6 +235,8 @@ class JobContext:
                 raise AbortError(f"while measuring {', '.join(models)}: {exc.reason}") from None
             assert frame is not None
             got.append({m: frame.pose(m) for m in models})
+            if stamps is not None:
+                stamps.append(float(frame.timestamp))
         return {m: mean_pose([g[m] for g in got]) for m in models}
 
     def truth(self) -> dict[str, np.ndarray] | None:
@@ -238,6 +244,21 @@ class JobContext:
         otherwise) — for reports, never for control."""
         tracker = self.devices.tracker
         return tracker.true_poses() if isinstance(tracker, GroundTruth) else None
+
+    def truth_at(self, stamps: Sequence[float]) -> list[dict[str, np.ndarray]] | None:
+        """The true ``model2sensor`` of every model at the exposure of each frame stamped
+        in ``stamps`` (s) — the ground truth of what those frames measured (a simulated
+        tracker only; None otherwise). A tracker that knows only the truth now
+        (:class:`dpc.devices.GroundTruth` without :class:`dpc.devices.ExposureTruth`), or
+        no longer knows a frame, gives the truth now for it. For reports, never for
+        control."""
+        now = self.truth()
+        if now is None:
+            return None
+        tracker = self.devices.tracker
+        if not isinstance(tracker, ExposureTruth):
+            return [now for _ in stamps]
+        return [tracker.true_poses_at(t) or now for t in stamps]
 
     # -- the report ----------------------------------------------------------------------
 

@@ -15,7 +15,7 @@ from dpc.errors import RecipeError
 from dpc.part import PartSpec
 from dpc.quantities import Number, plausible
 from dpc.recipe.schema import HoleSelection, Recipe, Samples, Strict
-from dpc.spatial import xyzwpr_from_pose
+from dpc.spatial import mean_pose, xyzwpr_from_pose
 from dpc.steps.base import Step, StepIssue, TargetStep
 from dpc.steps.context import JobContext
 
@@ -65,12 +65,17 @@ class TeachApproach(TargetStep):
                     standoff_mm=p.standoff_mm,
                 )
             )
-            m = ctx.measure([tool, part_model], p.samples)
+            stamps: list[float] = []
+            m = ctx.measure([tool, part_model], p.samples, stamps=stamps)
             approach2part = frames.approach_from_measurement(m[tool], m[part_model])
-            truth = ctx.truth()
+            # its ground truth: the true tool-in-part pose over the same exposures (the part
+            # may drift under the still tool meanwhile), not the truth at the window's end
+            truths = ctx.truth_at(stamps)
             true_a2p = None
-            if truth is not None and tool in truth and part_model in truth:
-                true_a2p = frames.approach_from_measurement(truth[tool], truth[part_model])
+            if truths and all(tool in t and part_model in t for t in truths):
+                true_a2p = mean_pose(
+                    [frames.approach_from_measurement(t[tool], t[part_model]) for t in truths]
+                )
             ctx.targets[hole_id] = PartRelativeTarget(approach2part, part_model, true_a2p)
             out[hole_id] = {"approach2part": xyzwpr_from_pose(approach2part).round(4).tolist()}
         ctx.teach("approach", out)

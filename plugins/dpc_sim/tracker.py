@@ -26,6 +26,10 @@ from .part_motion import PartMotion, PartMotionConfig
 
 XYZWPR = tuple[Number, Number, Number, Number, Number, Number]
 
+_TRUTHS_KEPT = 2048
+"""Exposures whose true poses the tracker keeps for :meth:`SimTracker.true_poses_at`
+(70 s at 29 Hz: longer than any teach window)."""
+
 
 class SimTrackerConfig(TrackerDynamicsConfig):
     """Simulated tracker (defaults: a Creaform C-Track as measured in thesis §3.4)."""
@@ -84,7 +88,7 @@ class SimTrackerConfig(TrackerDynamicsConfig):
 
 class SimTracker:
     """Simulated tracker; satisfies :class:`dpc.devices.Tracker`, ``Prober``,
-    ``GroundTruth`` and ``ModelCatalog``. ``config`` has its model names resolved
+    ``GroundTruth``, ``ExposureTruth`` and ``ModelCatalog``. ``config`` has its model names resolved
     (:func:`resolve_model_names`)."""
 
     def __init__(
@@ -99,6 +103,7 @@ class SimTracker:
         self._rng = rng
         self._noise = CorrelatedNoise(rng, self.response.noise_correlation)
         self._frames: deque[Measurement] = deque(maxlen=64)
+        self._truths: dict[float, dict[str, np.ndarray]] = {}  # exposure time → truth
         self._next_index = 0
         self._t0 = clock.now()
         self._occluded: dict[str, int] = {}
@@ -168,6 +173,11 @@ class SimTracker:
         """True ``model2sensor`` of the tool and the part now (mm)."""
         return self._true_poses()
 
+    def true_poses_at(self, timestamp_s: float) -> dict[str, np.ndarray] | None:
+        """True ``model2sensor`` (mm) of the tool and the part at the exposure of the
+        frame stamped ``timestamp_s`` (the last ``_TRUTHS_KEPT`` frames); None if unknown."""
+        return self._truths.get(timestamp_s)
+
     # -- Prober --------------------------------------------------------------------
 
     def probe(self, feature: str, count: int) -> np.ndarray:
@@ -231,6 +241,9 @@ class SimTracker:
             poses[c.tool_model] = np.full((4, 4), np.nan)
         frame = Measurement(timestamp=t, poses=poses, received=t + self.latency_s)
         self._frames.append(frame)
+        self._truths[t] = truth
+        if len(self._truths) > _TRUTHS_KEPT:
+            del self._truths[next(iter(self._truths))]
 
     def _true_poses(self) -> dict[str, np.ndarray]:
         sensor2world_inv = invert(self.world.sensor2world)
