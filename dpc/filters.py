@@ -88,10 +88,11 @@ def _check_kind(kind: str) -> None:
 def _fast_mean(stack: np.ndarray) -> np.ndarray:
     """Same result as :func:`dpc.spatial.mean_pose` (unweighted), cheaper: the chordal
     L2 rotation mean is the rotation nearest (Frobenius) to the arithmetic mean of
-    the rotation matrices, found by SVD — the minimiser scipy's quaternion method
-    finds too."""
-    S = stack.sum(axis=0)
-    return make_transform(nearest_rotation(S[:3, :3]), S[:3, 3] / len(stack))
+    the rotation matrices (:func:`dpc.spatial.nearest_rotation`: of the mean, not the
+    sum, so that close rotations take its Newton–Schulz step) — the minimiser scipy's
+    quaternion method finds too."""
+    M = stack.sum(axis=0) / len(stack)
+    return make_transform(nearest_rotation(M[:3, :3]), M[:3, 3])
 
 
 class PoseWindow:

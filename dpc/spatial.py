@@ -179,7 +179,13 @@ def mean_rotation(
     Rs = np.asarray(rotations, dtype=float)
     if Rs.ndim != 3 or Rs.shape[1:] != (3, 3) or len(Rs) == 0:
         raise ValueError(f"mean_rotation: expected a non-empty (N, 3, 3) stack, got {Rs.shape}")
-    S = Rs.sum(axis=0) if weights is None else np.einsum("n,nij->ij", np.asarray(weights), Rs)
+    if weights is None:
+        S = Rs.sum(axis=0) / len(Rs)
+    else:
+        w = np.asarray(weights, dtype=float)
+        total = float(w.sum())
+        # the mean, not the sum, so that close rotations take the Newton–Schulz step
+        S = np.einsum("n,nij->ij", w, Rs) / (total if total > 0 else 1.0)
     return nearest_rotation(S)
 
 
