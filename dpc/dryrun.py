@@ -10,9 +10,13 @@ connection, no emulator, nothing moves) and ask them what they can tell:
   belong to this recipe;
 - the learned corrections must fit the safety envelope (``safety.max_total_mm`` /
   ``max_total_deg``): a learned start beyond it would be refused at run time;
-- the robot must follow paths (modal corrections) at every ``follow_path`` step's speed
-  and acceleration (:func:`dpc.steps.follow_path.check_robot`; the path itself is
-  checked against the part when the recipe loads).
+- a tracker that can tell whether it sees the robot's tool at all
+  (:class:`dpc.devices.RobotPairing`: the ``sim`` tracker sees only a robot in its
+  simulated cell) must see it;
+- every step's own checks against the devices (``check_devices``, the same ``dpc run``
+  makes before the first step moves): e.g. the robot must follow paths (modal
+  corrections) at every ``follow_path`` step's speed and acceleration
+  (:func:`dpc.steps.follow_path.check_robot`).
 
 Every problem is collected (:attr:`DryRun.issues`, with file, line and key path)
 and raised together; notes and warnings are returned for the caller to print.
@@ -24,7 +28,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dpc.devices import ModelCatalog
+from dpc.devices import ModelCatalog, RobotPairing
 from dpc.errors import DpcError
 from dpc.job import Job
 from dpc.manager import PluginManager
@@ -60,8 +64,9 @@ def dry_run(loaded: LoadedRecipe, manager: PluginManager, *, fresh: bool = False
             )
         try:
             _check_models(job, source, result)
+            _check_pairing(job, source, result)
             _check_learned(job, source, result)
-            _check_paths(job, source, result)
+            _check_steps(job, source, result)
         finally:
             job.close_devices()
     if recipe.models.part is not None and recipe.models.part != loaded.part.name:
@@ -108,6 +113,25 @@ def _check_models(job: Job, source: Source, result: DryRun) -> None:
             )
 
 
+def _check_pairing(job: Job, source: Source, result: DryRun) -> None:
+    tracker, robot = job.tracker, job.robot
+    if not isinstance(tracker, RobotPairing) or robot is None:
+        return
+    devices = job.recipe.devices
+    try:
+        problem = tracker.pairing_problem(robot, devices.robot.plugin)
+    except Exception as exc:  # a plugin's capability that breaks is its bug: say whose
+        result.warnings.append(
+            f"tracker {devices.tracker.plugin!r}: pairing_problem() failed: "
+            f"{type(exc).__name__}: {exc}"
+        )
+        return
+    if problem is not None:
+        result.issues.append(
+            source.issue(("devices", "robot", "plugin"), problem.message, problem.hint)
+        )
+
+
 def _check_learned(job: Job, source: Source, result: DryRun) -> None:
     lines, problems = learned_preview(job.context)
     result.notes.extend(f"learned poses: {line}" for line in lines)
@@ -119,19 +143,11 @@ def _check_learned(job: Job, source: Source, result: DryRun) -> None:
     )
 
 
-def _check_paths(job: Job, source: Source, result: DryRun) -> None:
-    from dpc.errors import RecipeError
-    from dpc.steps.follow_path import FollowPath, check_robot
-
-    ctx = job.context
-    if ctx.devices.robot is None:
+def _check_steps(job: Job, source: Source, result: DryRun) -> None:
+    if job.context.devices.robot is None:
         return
-    for index, step in enumerate(ctx.steps):
-        if not isinstance(step, FollowPath):
-            continue
-        try:
-            check_robot(step.params, ctx.robot)
-        except RecipeError as exc:
-            result.issues.append(
-                source.issue(("steps", index, "follow_path"), exc.message, exc.hint)
-            )
+    job.check_steps(
+        lambda index, kind, exc: result.issues.append(
+            source.issue(("steps", index, kind), exc.message, exc.hint)
+        )
+    )

@@ -12,7 +12,7 @@ from __future__ import annotations
 import enum
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -231,6 +231,7 @@ class Job:
         try:
             self.manager.call_hook("dpc_job_started", job=ctx)
             self.build_devices()
+            self.check_steps()
             self._say_learned()
             for round_ in range(1, self.recipe.rounds + 1):
                 ctx.round = round_
@@ -252,9 +253,10 @@ class Job:
             raise
         finally:
             self.close_devices()
-        if status == JobStatus.COMPLETED and any(
-            h.status not in (HoleStatus.INSERTED, HoleStatus.REACHED) for h in ctx.results
-        ):
+        if status == JobStatus.COMPLETED and (
+            any(h.status not in (HoleStatus.INSERTED, HoleStatus.REACHED) for h in ctx.results)
+            or any(p.status != "followed" for p in ctx.report.paths)
+        ):  # a hole not inserted, a path that deviated: the job ran, its goal not achieved
             status, exit_code = JobStatus.COMPLETED_WITH_FAILURES, 6
         paths = self._finish(status, error, wall0)
         outcome = JobOutcome(status, error, self.out_dir, paths, list(ctx.results), exit_code)
@@ -278,6 +280,25 @@ class Job:
         kept = dict(result) if isinstance(result, Mapping) else None
         ctx.step_records.append(StepRecord(index, kind, ctx.round, kept))
         call_hook("dpc_after_step", step=entry, index=index, job=ctx, result=result)
+
+    def check_steps(self, on_issue: Callable[[int, str, DpcError], None] | None = None) -> None:
+        """Before the first step moves the robot: every step's checks against the built
+        devices (:meth:`dpc.steps.StepBase.check_devices`, e.g. a path faster than the
+        robot's limit). A refusal (exit 2) is raised naming the step, or handed to
+        ``on_issue(index, kind, error)`` (``dpc validate`` collects them all)."""
+        ctx = self.context
+        for index, step in enumerate(ctx.steps):
+            check = getattr(step, "check_devices", None)
+            if check is None:
+                continue
+            kind = step_kind(self.recipe.steps[index])
+            try:
+                check(ctx)
+            except DpcError as exc:
+                if on_issue is None:
+                    exc.add_context(f"steps[{index}] {kind}")
+                    raise
+                on_issue(index, kind, exc)
 
     def _job_finished(self, outcome: JobOutcome) -> None:
         """Hook ``dpc_job_finished``, plugin by plugin: one that raises is a warning."""

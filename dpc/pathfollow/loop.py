@@ -71,6 +71,7 @@ class PathSettings:
     correct: bool = True
     shaping: str = "zv"
     gain: float = 0.3
+    extra_lag: bool = True
 
 
 @dataclass
@@ -104,6 +105,9 @@ class PathOutcome:
     initial_error: PoseError | None = None
     max_offset_mm: float = 0.0
     max_offset_deg: float = 0.0
+    stale_plans: int = 0
+    """How often the offsets planned waited for a frame: none for longer than the
+    tracker's latency and three frame periods."""
 
 
 class PathAbort(Exception):
@@ -223,6 +227,17 @@ class PathLoop:
         sensor2uframe = invert(uframe2sensor)
         itp = float(self.robot.itp_s)
         limits = self.follower.path_limits()
+        # the arm's predicted lag along the path (its schedule without the dwell: the
+        # dwell only delays it). Computed now, before the tracker data the first
+        # correction comes from is taken: on a real-time robot it takes ~0.1 s
+        lag = PathLag(
+            self.robot_response,
+            itp,
+            0.0,
+            _path_rows(
+                self.timed_path(path2part.transformed(sensor2uframe @ part2sensor), 0.0), itp
+            ),
+        )
         truth_dev = isinstance(self.tracker, GroundTruth)
         unc_truth = isinstance(self.robot, PathGroundTruth)
 
@@ -267,26 +282,36 @@ class PathLoop:
                 0.95 * limits.max_deg_per_itp,
             )
         r = self.robot_response
-        dwell = len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05 if s.correct else 0.1
+        frame_period = 1.0 / float(getattr(self.tracker, "rate_hz", 29.0) or 29.0)
+        # the first correction starts with the first frame after the path started (a
+        # real-time robot takes round trips to start it: the start frames are old by
+        # then, and offsets computed from old frames are refused)
+        first_frame = frame_period + self.tracker_response.latency_s
+        dwell = (
+            first_frame + len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05
+            if s.correct
+            else 0.1
+        )
+        dwell = math.ceil(dwell / itp - 1e-9) * itp  # whole ITPs: the lag's grid is the robot's
         timed = self.timed_path(path2uframe, dwell)
 
         # 2. run it
         t0 = self.follower.start_path(timed)
+        lag.t0_s = float(t0) + dwell
         self._t0 = t0
         out.started_s, out.duration_s = t0, timed.duration_s
         profile = timed.profile
-        rows = _path_rows(timed, itp)
-        lag = PathLag(self.robot_response, itp, t0, rows)
         pred = PathPredictor(
             self.robot_response,
             self.tracker_response,
             itp,
             clock.now(),
             lag,
-            frame_period_s=1.0 / float(getattr(self.tracker, "rate_hz", 29.0) or 29.0),
+            frame_period_s=frame_period,
             window_s=s.window_s,
             max_mm_per_itp=limits.max_mm_per_itp,
             max_deg_per_itp=limits.max_deg_per_itp,
+            extra_lag=s.extra_lag,
         )
         for t_e, tl in zip(stamps, tools, strict=True):
             pred.add(
@@ -294,17 +319,27 @@ class PathLoop:
             )
         plan: deque[np.ndarray] = deque(pieces)
         newest: float | None = stamps[-1] if stamps else None  # the frame behind the offsets
+        fresh = False  # a frame arrived since the path started
+        # the oldest data offsets are still streamed from: its latency and three frames
+        stale_s = self.tracker_response.latency_s + 3.0 * frame_period
+        was_stale = False
         next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
         end_s = t0 + timed.duration_s + s.settle_s
         while clock.now() < end_s:
-            if plan and clock.now() >= next_itp - 1e-9:
-                piece = plan.popleft()
-                self._send(pred, piece, newest)
+            # the frames stopped coming (a stalled tracker or PC): no offsets from data
+            # this old — the plan waits for the next frame, which plans the gap afresh
+            stale = newest is not None and clock.now() - newest > stale_s
+            if stale and plan and not was_stale:
+                out.stale_plans += 1
+            was_stale = stale
+            streaming = bool(plan) and fresh and not stale
+            if streaming and clock.now() >= next_itp - 1e-9:
+                self._send(pred, plan.popleft(), newest)
                 next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
-            frame = gate.next(until_s=min(next_itp if plan else end_s, end_s))
+            frame = gate.next(until_s=min(next_itp if streaming else end_s, end_s))
             if frame is None:
                 continue
-            newest = frame.timestamp
+            newest, fresh = frame.timestamp, True
             parts.append(frame.pose(part))
             part_now = mean_pose(list(parts)) if len(parts) > 1 else parts[0]
             t_sched = frame.timestamp - t0
@@ -392,9 +427,12 @@ class PathLoop:
         t2p = sensor2part @ truth[tool]
         sample.true_s_mm, sample.true_mm, sample.true_deg = _deviation(path2part, t2p, s_m)
         if unc_truth:
-            unc2sensor = truth[tool] @ self.robot.uncorrected2tool()  # type: ignore[attr-defined]
+            try:
+                unc2tool = self.robot.uncorrected2tool()  # type: ignore[attr-defined]
+            except DpcError:  # the path already stopped (e.g. by the controller): no truth
+                return sample, true_err
             sample.unc_s_mm, sample.unc_mm, sample.unc_deg = _deviation(
-                path2part, sensor2part @ unc2sensor, s_m
+                path2part, sensor2part @ truth[tool] @ unc2tool, s_m
             )
         return sample, true_err
 

@@ -38,7 +38,8 @@ class StepIssue:
 @dataclass(frozen=True)
 class Planned:
     """A result a step records each time it runs: ``kind`` ``"hole"`` (a hole it
-    corrects onto and inserts into) or ``"servo"`` (a servo run), and its id/label."""
+    corrects onto and inserts into), ``"servo"`` (a servo run) or ``"path"`` (a path
+    it follows), and its id/label."""
 
     kind: str
     id: str
@@ -125,6 +126,13 @@ class StepBase(ABC):
 
     def check(self, recipe: Recipe, part: PartSpec, before: Sequence[Step]) -> list[StepIssue]:
         return []
+
+    def check_devices(self, ctx: JobContext) -> None:
+        """Optional (called when a step has it): what this step can tell against the
+        built devices before anything moves — ``dpc run`` calls it for every step before
+        the first one runs, ``dpc validate`` on the devices built in check mode. Raise
+        :class:`dpc.errors.RecipeError` (exit 2) saying why; the default checks nothing."""
+        return None
 
     @abstractmethod
     def run(self, ctx: JobContext) -> object:
