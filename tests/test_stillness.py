@@ -163,7 +163,8 @@ def test_bad_still_values_are_recipe_errors():
 def test_a_quick_jog_on_the_nominal_arm_is_taught_once_still(tmp_path, still):
     """The sim cell on nominal, an operator jogging in 0.3 s: the arm still rings by
     tenths of a millimetre when the jog ends. Waiting for it, the taught approach is
-    where the tool came to rest; without, the loop converges onto a pose it never had."""
+    where the jog put the tool (the part's approach pose, where the tool comes to rest);
+    without, it is the mean of a ringing arm, a pose the tool never rests in."""
     overrides = [
         "devices.robot.config.jog_s=0.3",
         "steps.2.teach_approach.holes=[H1]",
@@ -175,13 +176,16 @@ def test_a_quick_jog_on_the_nominal_arm_is_taught_once_still(tmp_path, still):
     outcome = Job(loaded, tmp_path, plots=False, manager=installed()).run()
     assert outcome.status == "completed", outcome.error
     report = json.loads((tmp_path / "report.json").read_text())
-    hole = report["rounds"][0]["holes"][0]
-    true_mm = max(abs(hole["final_error_true"][a]) for a in "xyz")
     approach = report["meta"]["teach"]["approach"]["H1"]
+    taught = np.array(approach["approach2part"][:3])
+    at_rest = loaded.part.approach2part("H1", 5.0)[:3, 3]  # where the jog put the true tool
+    off_mm = float(np.max(np.abs(taught - at_rest)))
+    hole = report["rounds"][0]["holes"][0]
     if still:
-        assert true_mm <= 0.03
+        assert off_mm <= 0.03
+        assert max(abs(hole["final_error_true"][a]) for a in "xyz") <= 0.03
         assert approach["still_after_s"] > 60 / RATE_HZ + 0.3  # beyond its 60 samples
         assert all(s > 0 for s in report["meta"]["teach"]["uframe"]["still_after_s"])
     else:
-        assert true_mm > 0.05
+        assert off_mm > 0.05
         assert "still_after_s" not in approach

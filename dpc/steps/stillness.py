@@ -129,12 +129,14 @@ def window_motion(watched2ref: Sequence[np.ndarray]) -> Motion:
 @dataclass(frozen=True)
 class StillMeasurement:
     """The mean ``model2sensor`` of each model over the still window (mm), how long the
-    arm took to come to rest (s, from the call) and the window's :class:`Motion`."""
+    arm took to come to rest (s, from the call), the window's :class:`Motion` and the
+    exposure times of its frames (s; for :meth:`dpc.steps.context.JobContext.truth_at`)."""
 
     poses: dict[str, np.ndarray]
     waited_s: float
     frames_skipped: int
     motion: Motion
+    stamps: tuple[float, ...] = ()
 
 
 def measure_still(
@@ -160,6 +162,7 @@ def measure_still(
     start = clock.now()
     gate = FrameGate(ctx.tracker, clock, need, ctx.recipe.safety.tracking_timeout_s, None, start)
     frames: deque[dict[str, np.ndarray]] = deque(maxlen=n)
+    stamps: deque[float] = deque(maxlen=n)
     watched: deque[np.ndarray] = deque(maxlen=n)  # pose_features of each frame
     R_first: np.ndarray | None = None
     seen = 0
@@ -173,6 +176,7 @@ def measure_still(
         seen += 1
         poses = {m: frame.pose(m) for m in need}
         frames.append(poses)
+        stamps.append(float(frame.timestamp))
         pose = poses[watch]
         pose = pose if relative_to is None else invert(poses[relative_to]) @ pose
         if R_first is None:
@@ -187,6 +191,7 @@ def measure_still(
                     waited,
                     seen - n,
                     motion,
+                    tuple(stamps),
                 )
         if clock.now() - start > spec.timeout_s:
             where = f"relative to {relative_to}" if relative_to else "in the sensor frame"
