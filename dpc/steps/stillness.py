@@ -10,9 +10,10 @@ same: it slides a window over the tracker frames and takes the first window in w
 the measured pose neither spreads nor drifts more than the tracker's noise allows
 (:class:`StillSpec`), with a timeout and a clear error if the arm never comes to rest.
 
-The pose watched is the tool in the part's frame when a part is given (a part that
-drifts slowly, or a sensor that creeps, does not count as motion), else the tool in the
-sensor frame. Units: mm, degrees, seconds.
+The teach steps watch the tool in the tracker's measurement frame (the sensor's, or a
+dynamic reference's): the arm's rest, which a part moving under the tool does not
+delay. ``relative_to`` watches it in another model's frame instead. Units: mm,
+degrees, seconds.
 """
 
 from __future__ import annotations

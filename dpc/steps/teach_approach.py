@@ -32,7 +32,7 @@ class TeachApproachParams(Strict):
     samples: Samples = Field(20, ge=1, description="frames averaged for the taught pose")
     still: StillSpec | None = Field(
         default_factory=StillSpec,
-        description="average only once the tool is still relative to the part, judged from the "
+        description="average only once the tool is still in the tracker's frame, judged from the "
         "frames (the arm lags and rings after a jog); null: the first frames after the jog",
     )
 
@@ -80,8 +80,7 @@ class TeachApproach(TargetStep):
                     [tool, part_model],
                     p.samples,
                     p.still,
-                    watch=tool,
-                    relative_to=part_model,
+                    watch=tool,  # the arm's rest: a part moving under the tool does not delay it
                     what=f"teach_approach {hole_id}",
                 )
                 m, stamps = rest.poses, list(rest.stamps)
