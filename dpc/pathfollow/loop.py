@@ -269,14 +269,16 @@ class PathLoop:
         r = self.robot_response
         dwell = len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05 if s.correct else 0.1
         timed = self.timed_path(path2uframe, dwell)
+        # the arm's lag along the path, before the robot starts (in real time this takes
+        # a while; on the ITP grid it does not depend on when the path starts)
+        lag = PathLag(self.robot_response, itp, 0.0, _path_rows(timed, itp))
 
         # 2. run it
         t0 = self.follower.start_path(timed)
+        lag.t0_s = t0
         self._t0 = t0
         out.started_s, out.duration_s = t0, timed.duration_s
         profile = timed.profile
-        rows = _path_rows(timed, itp)
-        lag = PathLag(self.robot_response, itp, t0, rows)
         pred = PathPredictor(
             self.robot_response,
             self.tracker_response,

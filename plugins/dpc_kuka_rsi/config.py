@@ -13,6 +13,7 @@ from dpc_robotlink.config import (
     Mm,
     StreamRobotConfig,
 )
+from dpc_robotlink.path_config import PathRobotFields
 from pydantic import Field, model_validator
 
 from dpc.quantities import Count
@@ -58,7 +59,7 @@ class RsiEmulatorConfig(ArmEmulatorConfig):
     faults: list[RsiFaultSpec] = Field(default_factory=list, description="faults to inject (tests)")
 
 
-class KukaRsiConfig(StreamRobotConfig):
+class KukaRsiConfig(StreamRobotConfig, PathRobotFields):
     """The ``kuka_rsi`` robot: a KR C4/C5 running the dpc KRL program (``controller/``):
     gross moves and the tool over the command channel (EKI, TCP), corrections over RSI
     (UDP, the PC answers every IPO cycle)."""

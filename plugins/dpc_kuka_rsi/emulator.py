@@ -16,7 +16,8 @@ What runs, in real time:
   correction faster than the arm may follow (``max_mm_per_cycle``) stops the robot.
   ``<Stop>1</Stop>`` ends ``RSI_MOVECORR`` (dpc's STOP object in the RSI context);
 - the **KRL program** (:class:`dpc_robotlink.server.ProgramServer`): moves, the tool,
-  jogs, ``RSI_ON``/``RSI_MOVECORR`` on TRACK_START and their end on TRACK_STOP.
+  jogs, ``RSI_ON``/``RSI_MOVECORR`` on TRACK_START and their end on TRACK_STOP, and a
+  path's ``LIN``/``CIRC`` with RSI on (:mod:`dpc_kuka_rsi.emulator_path`).
 
 The arm is the simulated M-20iA with the cell's kinematic errors and dynamics (its
 ITP is the RSI cycle); the emulator adds the network, RSI's rules and faults.
@@ -43,6 +44,7 @@ from dpc.records import Correction
 from dpc.spatial import matrix_to_wpr, wpr_to_matrix
 from dpc_kuka_rsi import protocol as R
 from dpc_kuka_rsi.config import RsiEmulatorConfig, RsiFaultSpec
+from dpc_kuka_rsi.emulator_path import RsiPathMode
 
 log = logging.getLogger("dpc.kuka.emulator")
 
@@ -50,7 +52,7 @@ RSI_TIMEOUT_TEXT = "Signal flow (running): Object ETHERNET1 returns error RSITim
 """What the pendant shows when the late-packet limit is exceeded (as operators report it)."""
 
 
-class KukaRsiEmulator(StreamEmulator):
+class KukaRsiEmulator(RsiPathMode, StreamEmulator):
     """The emulated controller (see the module docstring); ``start()`` / ``stop()``."""
 
     NAME = "kuka-rsi"

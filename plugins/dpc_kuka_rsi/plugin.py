@@ -19,7 +19,7 @@ log = logging.getLogger("dpc.kuka")
 def _make_robot(config: KukaRsiConfig, context: Any) -> Any:
     from dpc_robotlink.streaming import make_streaming_robot
 
-    from .client import KukaRsiRobot
+    from .path import EmulatedKukaRsiPathRobot, KukaRsiPathRobot
 
     def start(robot: Any) -> Any:
         from .emulator import start_in_process
@@ -32,7 +32,8 @@ def _make_robot(config: KukaRsiConfig, context: Any) -> Any:
             correction_frame=config.correction_frame,
         )
 
-    return make_streaming_robot(KukaRsiRobot, config, context, start)
+    client = KukaRsiPathRobot if config.emulator is None else EmulatedKukaRsiPathRobot
+    return make_streaming_robot(client, config, context, start)
 
 
 @hookimpl

@@ -46,7 +46,15 @@ class ArmEmulatorConfig(StrictModel):
     def robot_config(self) -> dict[str, Any]:
         """The simulated arm's config: a 4 ms ITP, per-ITP limits above the controller's own."""
         extra = {} if self.dynamics is None else {"dynamics": self.dynamics}
-        base = {"itp_s": 0.004, "max_mm_per_itp": 1.0, "max_deg_per_itp": 0.25}
+        # the controller's own limits (POSCORR, \MaxPosDeviation) bound a path's corrections,
+        # not the sim robot's DPM schedule
+        base = {
+            "itp_s": 0.004,
+            "max_mm_per_itp": 1.0,
+            "max_deg_per_itp": 0.25,
+            "dpm_max_total_mm": 1000.0,
+            "dpm_max_total_deg": 90.0,
+        }
         return {**base, **self.robot, **extra}
 
     @model_validator(mode="after")

@@ -15,7 +15,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -206,18 +206,20 @@ class StreamEmulator(ABC):
                 return "STOPPED", self.stopped
             return ("TRACKING" if self.active else "IDLE"), "-"
 
-    def _begin_mode(self, what: str) -> None:
-        """Enter the correction mode (under the lock): the arm tracks, counters reset."""
+    def _begin_mode(self, what: str, start: Callable[[], Any] | None = None) -> Any:
+        """Enter the correction mode (under the lock): the arm tracks (or ``start()``
+        starts what the arm runs instead: a path), counters reset; what it returned."""
         if self.active:
             raise DeviceError(f"{what} already active")
         if self.robot.tracking:  # the last mode ended without TRACK_STOP
             self.robot.stop_tracking(force=True)
-        self.robot.start_tracking()
+        started = (start or self.robot.start_tracking)()
         self.stopped = None
         self.active = True
         self._cycle = 0
         self._dropped = False
         self._event(what)
+        return started
 
     def _end_mode(self, what: str, *, finish: bool = False) -> None:
         """Leave the correction mode (under the lock). ``finish``: the arm goes on with

@@ -33,6 +33,14 @@ COMMANDS = (
     "TRACK_STOP",  # leave it → OK when left
     "STATUS",  # → OK state message…  (state: IDLE, TRACKING, BUSY, STOPPED)
     "BYE",
+    # paths (dpc_robotlink.path_wire): reach checks, a path's motions, its run and end
+    "REACH",  # X Y Z A B C → OK when the controller can reach the pose
+    "PATH_BEGIN",  # X Y Z A B C: a new path from this (the current) pose
+    "PATH_LIN",  # X Y Z A B C: a linear motion to this pose
+    "PATH_CIRC",  # aux X Y Z A B C, end X Y Z A B C, angle: a circular motion
+    "PATH_RUN",  # speed accel dwell CONST|PATH → OK lead_s when the motions started
+    "PATH_STREAM",  # mm/s deg/s mm: the PC streams the path's poses (EGM pose mode)
+    "PATH_END",  # [FORCE]: leave the path mode (FORCE: stop on the path now)
 )
 ERRORS = {
     1: "SYNTAX",

@@ -73,6 +73,8 @@ class ProgramServer:
         self.requests = 0
         self.bad_lines = 0
         self.last_activity = time.monotonic()
+        self.extra: dict[str, Callable[[tuple[str, ...]], tuple[Any, ...]]] = {}
+        """More commands of the emulated program (name → handler of the arguments)."""
 
     def start(self) -> ProgramServer:
         srv = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET)
@@ -202,6 +204,10 @@ class ProgramServer:
             self.hooks.start()
         elif cmd == "TRACK_STOP":
             self.hooks.stop()
+        elif cmd in self.extra:
+            return tuple(self.extra[cmd](a))
+        else:
+            raise DeviceError(f"{cmd}: not offered by this program")
         return ()
 
 

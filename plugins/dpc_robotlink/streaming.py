@@ -264,23 +264,29 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
     def start_tracking(self) -> None:
         """TRACK_START, then wait for the first datagram of the stream."""
         self._check_idle("start_tracking")
+        self._start_stream("TRACK_START")
+
+    def _start_stream(self, command: str, *args: Any) -> tuple[tuple[str, ...], float]:
+        """Send ``command`` (which starts the stream: TRACK_START, a path's start), then
+        wait for the first datagram; (the reply's fields, the clock time it came)."""
         with self._state:
             self._failure = None
             self._clear_queue()
             self._begin_tracking()
             self._last_rx = self.clock.now()
         t0 = self.clock.now()
-        self.link.call("TRACK_START", timeout_s=self.config.track_timeout_s)
+        fields = self.link.call(command, *args, timeout_s=self.config.track_timeout_s)
+        replied = self.clock.now()
         deadline = t0 + self.config.track_timeout_s
         while True:
             with self._state:
                 if self._last_rx > t0 and self._tracking_ready():
                     self._tracking = True
-                    return
+                    return fields, replied
             if self.clock.now() > deadline:
                 raise DeviceError(
                     f"{self.NAME}: no {self.STREAM} datagram within {self.config.track_timeout_s:g} s "
-                    "of TRACK_START",
+                    f"of {command}",
                     hint=f"the controller must send to this PC at {self.stream_address[0]}:"
                     f"{self.stream_address[1]}",
                 )
