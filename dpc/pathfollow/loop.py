@@ -226,6 +226,14 @@ class PathLoop:
         truth_dev = isinstance(self.tracker, GroundTruth)
         unc_truth = isinstance(self.robot, PathGroundTruth)
 
+        # the arm's lag along the path (without the dwell; shifted by it below): before
+        # measuring, since in real time it takes a while (on the ITP grid it does not
+        # depend on when the path starts)
+        path2uframe = path2part.transformed(sensor2uframe @ part2sensor)
+        lag = PathLag(
+            self.robot_response, itp, 0.0, _path_rows(self.timed_path(path2uframe, 0.0), itp)
+        )
+
         # 1. at rest at the start: the error there, from tool and part together
         gate = FrameGate(
             self.tracker, clock, [tool, part], s.tracking_timeout_s, not_before_s=clock.now()
@@ -252,7 +260,6 @@ class PathLoop:
                     f"{s.still_mm:g} mm): the arm still rings or the tracker is noisy"
                 )
         part_now = mean_pose(list(parts))
-        path2uframe = path2part.transformed(sensor2uframe @ part2sensor)
         start_tool = mean_pose(list(tools))
         e0 = uframe_error(start_tool, part_now @ path2part.poses(0.0), uframe2sensor)
         out.initial_error = e0
@@ -268,14 +275,12 @@ class PathLoop:
             )
         r = self.robot_response
         dwell = len(pieces) * itp + r.dead_time_s + 3.0 * r.servo_lag_s + 0.05 if s.correct else 0.1
+        dwell = math.ceil(dwell / itp - 1e-9) * itp  # whole ITPs: the lag shifts by it
         timed = self.timed_path(path2uframe, dwell)
-        # the arm's lag along the path, before the robot starts (in real time this takes
-        # a while; on the ITP grid it does not depend on when the path starts)
-        lag = PathLag(self.robot_response, itp, 0.0, _path_rows(timed, itp))
 
         # 2. run it
         t0 = self.follower.start_path(timed)
-        lag.t0_s = t0
+        lag.t0_s = t0 + dwell
         self._t0 = t0
         out.started_s, out.duration_s = t0, timed.duration_s
         profile = timed.profile

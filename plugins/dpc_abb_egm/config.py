@@ -17,6 +17,7 @@ from dpc_robotlink.config import (
 from pydantic import Field, model_validator
 
 from dpc.quantities import Count, Number, plausible
+from dpc_abb_egm.path_config import EgmPathFields
 
 MmS = Annotated[Number, plausible(0.1, 10_000.0, "mm/s")]
 
@@ -75,7 +76,7 @@ class EgmEmulatorConfig(ArmEmulatorConfig):
     faults: list[EgmFaultSpec] = Field(default_factory=list, description="faults to inject (tests)")
 
 
-class AbbEgmConfig(StreamRobotConfig):
+class AbbEgmConfig(StreamRobotConfig, EgmPathFields):
     """The ``abb_egm`` robot: an ABB IRC5/OmniCore running the dpc RAPID module
     (``controller/``): gross moves and the tool over the command channel (a RAPID socket
     server, TCP), pose guidance over EGM (UDP, protobuf, the PC answers each message)."""

@@ -18,7 +18,8 @@ What runs, in real time:
   ``\\CommTimeout`` ends EGM;
 - the **RAPID module** (:class:`dpc_robotlink.server.ProgramServer`): moves, the tool,
   jogs, EGM on TRACK_START (``EGMActPose``, ``EGMRunPose … \\NoWaitCond``) and
-  ``EGMStop`` on TRACK_STOP.
+  ``EGMStop`` on TRACK_STOP, and EGM following a path the sensor streams
+  (:mod:`dpc_abb_egm.emulator_path`).
 
 Faults: drop, stall, garbage, a seqno going back, a robot stop (motors off, MCI error),
 a message from another address. Sources: ABB's *Externally Guided Motion* application
@@ -43,11 +44,12 @@ from dpc.records import Correction
 from dpc.spatial import angle_axis, correction_between, matrix_from_angle_axis
 from dpc_abb_egm import messages as M
 from dpc_abb_egm.config import EgmEmulatorConfig, EgmFaultSpec
+from dpc_abb_egm.emulator_path import EgmPathMode
 
 log = logging.getLogger("dpc.abb.emulator")
 
 
-class AbbEgmEmulator(StreamEmulator):
+class AbbEgmEmulator(EgmPathMode, StreamEmulator):
     """The emulated controller (see the module docstring); ``start()`` / ``stop()``."""
 
     NAME = "abb-egm"

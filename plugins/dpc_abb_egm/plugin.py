@@ -17,14 +17,14 @@ from .config import AbbEgmConfig
 def _make_robot(config: AbbEgmConfig, context: Any) -> Any:
     from dpc_robotlink.streaming import make_streaming_robot
 
-    from .client import AbbEgmRobot
+    from .path import AbbEgmPathRobot
 
     def start(robot: Any) -> Any:
         from .emulator import start_in_process
 
         return start_in_process(config.emulator, context, sensor=robot.egm_address)
 
-    return make_streaming_robot(AbbEgmRobot, config, context, start)
+    return make_streaming_robot(AbbEgmPathRobot, config, context, start)
 
 
 @hookimpl

@@ -39,11 +39,13 @@ START_DEG = 0.1
 class LinkedPath:
     """A path the robot runs: its schedule starts at ``t0_s`` (job clock; ``inf`` until
     the controller said when), ``hold_s`` the schedule time it holds at after a stop,
-    ``lin_mm`` / ``R`` the corrections accepted so far."""
+    ``lead_s`` how far ahead of the schedule the PC commands it (a filter's lag fed
+    forward), ``lin_mm`` / ``R`` the corrections accepted so far."""
 
     timed: TimedPath
     t0_s: float = math.inf
     hold_s: float | None = None
+    lead_s: float = 0.0
     lin_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     R: np.ndarray = field(default_factory=lambda: np.eye(3))
 
@@ -55,7 +57,7 @@ class LinkedPath:
         """The schedule's time (s) the robot is commanded at, at job clock ``now``."""
         if self.hold_s is not None:
             return self.hold_s
-        return min(max(now - self.t0_s, 0.0), self.timed.duration_s)
+        return min(max(now + self.lead_s - self.t0_s, 0.0), self.timed.duration_s)
 
 
 class LinkedPathFollower:
