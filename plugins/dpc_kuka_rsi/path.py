@@ -56,7 +56,12 @@ class EmulatedKukaRsiPathRobot(KukaRsiPathRobot):
 
     def uncorrected2tool(self) -> np.ndarray:
         """What the emulated arm's tool would do without the path's corrections, in the
-        frame of its true tool now (the sim robot's shadow response)."""
+        frame of its true tool now (the sim robot's shadow response); once the arm
+        stopped the path (a robot stop the stream has not told yet) the tool itself:
+        ground truth never ends a path, the robot's own failure does."""
         if self.emulator is None:
             raise DeviceError(f"{self.NAME}: no emulator, no ground truth")
-        return self.emulator.robot.uncorrected2tool()
+        try:
+            return self.emulator.robot.uncorrected2tool()
+        except DeviceError:
+            return np.eye(4)

@@ -1,0 +1,190 @@
+"""follow_path over the ``kuka_rsi`` and ``abb_egm`` loopback emulators: the path over
+the command channel (fast: the emulator rebuilds the engine's path), ``dpc validate``
+accepting both robots for paths and refusing a path beyond their limits, a short path
+corrected in real time on each (true deviation from the sim tracker's ground truth), and
+a fault mid-path: the robot stops on the path, the job ends with exit 5, the reason and
+the log kept — wall-clock tests are marked ``realtime``."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import assert_no_traceback
+from dpc_robotlink.path_wire import PathAssembler, circle_through, path_requests
+from rt_robots import ROOT, manager_with, read_log, run
+
+from dpc.errors import DeviceError
+from dpc.pathfollow.geometry import (
+    Arc,
+    Line,
+    PathGeometry,
+    PosePath,
+    SpeedProfile,
+    TimedPath,
+    ToolOrientation,
+)
+from dpc.plugin import hookimpl
+from dpc.spatial import make_transform
+
+RECIPES = {r: ROOT / "recipes" / f"follow_path_{r}.yaml" for r in ("kuka_rsi", "abb_egm")}
+
+
+def _assemble(timed: TimedPath) -> TimedPath:
+    asm = PathAssembler()
+    handlers = asm.commands()
+    requests = path_requests(timed)
+    for command, args in requests[:-1]:
+        handlers[command](args)
+    return asm.timed(requests[-1][1])
+
+
+@pytest.mark.parametrize("mode", ["held", "tangent"])
+def test_the_emulator_rebuilds_the_engines_path_from_the_motion_statements(mode):
+    frame = make_transform(translation_mm=(400.0, -50.0, 120.0))
+    line = Line(np.array([0.0, 0.0, 0.0]), np.array([60.0, 0.0, 0.0]))
+    arc = Arc(np.array([60.0, 25.0, 0.0]), np.array([0, 0, -1.0]), 25.0, 90.0, 180.0, [1, 0, 0])
+    circle = Arc(np.array([0.0, 0.0, 0.0]), [0, 0, 1.0], 40.0, 30.0, 360.0, [1, 0, 0])
+    for segments in ((line, arc), (circle,)):
+        path = PosePath(
+            PathGeometry(segments), ToolOrientation(mode, [0, 0, -1.0], [1, 0, 0]), 5.0
+        ).transformed(frame)
+        timed = TimedPath(path, SpeedProfile(path.length, 20.0, 2000.0, 0.3))
+        again = _assemble(timed)
+        assert again.duration_s == pytest.approx(timed.duration_s, abs=1e-6)
+        t = np.linspace(0.0, timed.duration_s, 301)
+        a, b = timed.poses(t), again.poses(t)
+        assert np.max(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)) < 1e-4
+        assert np.max(np.abs(a[:, :3, :3] - b[:, :3, :3])) < 1e-6
+
+
+def test_bad_motion_statements_are_refused_with_the_reason():
+    asm = PathAssembler()
+    with pytest.raises(DeviceError, match="before PATH_BEGIN"):
+        asm.lin(("1", "2", "3", "0", "0", "0"))
+    with pytest.raises(DeviceError, match="without a path"):
+        asm.timed(("20", "2000", "0.1", "CONST"))
+    asm.begin(("0", "0", "0", "0", "0", "180"))
+    with pytest.raises(DeviceError, match="coincide"):
+        asm.lin(("0", "0", "0", "0", "0", "180"))
+    with pytest.raises(DeviceError, match="on a line"):
+        asm.circ(("1", "0", "0", "0", "0", "180", "2", "0", "0", "0", "0", "180", "90"))
+    with pytest.raises(ValueError, match="circular angle"):
+        circle_through(np.zeros(3), np.array([1.0, 1, 0]), np.array([2.0, 0, 0]), 400.0)
+
+
+def test_validate_accepts_both_robots_for_paths_and_refuses_a_speed_beyond_their_limit(cli):
+    for path in RECIPES.values():
+        res = cli("validate", path)
+        assert res.code == 0, (path, res.err)
+        res = cli("validate", path, "--set", "steps[2].follow_path.speed_mm_s=400")
+        assert res.code == 2 and "above the robot's path limit" in res.err, res.err
+        assert_no_traceback(res.err)
+
+
+# ----------------------------------------------------------------- in real time
+
+
+def _quick(robot: str, tmp_path: Path, length_mm: float = 40.0) -> Path:
+    """The robot's path recipe with the user frame and TCP given (no teaching) and one
+    short line at 20 mm/s."""
+    from dpc_sim.robot import SimRobotConfig
+    from dpc_sim.world import default_sensor2world
+
+    from dpc.spatial import invert, pose_from_xyzwpr, xyzwpr_from_pose
+
+    data = yaml.safe_load(RECIPES[robot].read_text())
+    cfg = SimRobotConfig()
+    uframe2sensor = invert(default_sensor2world()) @ pose_from_xyzwpr(cfg.uframe2world)
+    data["uframe"] = [round(float(v), 6) for v in xyzwpr_from_pose(uframe2sensor)]
+    data["tcp"] = list(cfg.true_tcp)
+    data["part"] = str(ROOT / "recipes" / "parts" / "thesis_cube.yaml")
+    edge = data["steps"][2]["follow_path"]
+    edge["segments"] = [{"line": {"start": [-20, 50.8, 50.8], "end": [length_mm - 20, 50.8, 50.8]}}]
+    data["steps"] = [{"follow_path": edge}]
+    path = tmp_path / f"quick_{robot}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("robot", ["kuka_rsi", "abb_egm"])
+def test_a_path_is_corrected_while_moving_over_the_emulator(tmp_path, robot):
+    out = tmp_path / "run"
+    job = run(_quick(robot, tmp_path), out)
+    assert (job.outcome.status, job.outcome.exit_code) == ("completed", 0), job.outcome.error
+    report = json.loads((out / "report.json").read_text())
+    (entry,) = report["rounds"][0]["paths"]
+    assert entry["status"] == "followed", entry
+    # corrected within a tenth by ground truth (the sim tracker's true poses); the arm
+    # alone is 1–3 mm off (kinematic errors)
+    assert entry["deviation_true_mm"]["rms"] < 0.1
+    assert entry["deviation_true_mm"]["max"] < 0.25
+    assert entry["orientation_true_deg"]["rms"] < 0.05
+    if robot == "kuka_rsi":  # the emulated arm runs the path itself: its shadow is the truth
+        assert entry["uncorrected_true_mm"]["rms"] > 0.5
+    else:  # EGM pose mode: the arm follows the stream, there is no uncorrected run
+        assert entry["uncorrected_true_mm"] is None
+    rows = [r for r in read_log(out) if r["hole"] == "top_edge"]
+    assert len(rows) > 15 and {r["state"] for r in rows} >= {"correct"}
+    emu = job.robot.emulator
+    assert emu.cycles > 0 and not emu.stopped
+
+
+class FaultMidPath:
+    """Arms an emulator fault at the ``at``-th correcting frame along the path."""
+
+    def __init__(self, kind: str, at: int = 25) -> None:
+        self.kind, self.at = kind, at
+        self.count = 0
+        self.armed_at: float | None = None
+
+    @hookimpl
+    def dpc_on_cycle(self, cycle, job) -> None:
+        if cycle.state != "correct":
+            return
+        self.count += 1
+        if self.count == self.at:
+            job.robot.emulator.inject(self.kind, after=1, message="Emergency stop")
+            self.armed_at = time.monotonic()
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize(
+    ("robot", "kind", "reason"),
+    [
+        ("kuka_rsi", "stop", "Emergency stop"),
+        ("kuka_rsi", "drop", "no RSI datagram"),
+        ("abb_egm", "stop", "motors off"),
+        ("abb_egm", "drop", "no EGM datagram"),
+    ],
+)
+def test_a_fault_mid_path_stops_the_robot_on_the_path_with_the_reason(
+    tmp_path, robot, kind, reason
+):
+    plugin = FaultMidPath(kind)
+    out = tmp_path / "run"
+    job = run(_quick(robot, tmp_path, length_mm=60.0), out, manager=manager_with(plugin))
+    outcome = job.outcome
+    assert plugin.armed_at is not None
+    assert outcome.exit_code == 5, outcome.error
+    assert reason in outcome.error
+    report = json.loads((out / "report.json").read_text())
+    (entry,) = report["rounds"][0]["paths"]
+    assert entry["status"] == "aborted" and reason in entry["reason"]
+    assert (out / entry["data"]).is_file()
+    rows = [r for r in read_log(out) if r["hole"] == "top_edge"]
+    assert len(rows) > plugin.at and rows[-1]["state"] == "aborted"
+    emu = job.robot.emulator
+    (fired,) = emu.fault_times()
+    # the controller stopped the path (BRAKE / EGMStop at once, or its own stop)
+    stops = [e for _, e in emu.events if "path stopped" in e or "robot stopped" in e]
+    assert stops, list(emu.events)
+    if robot == "kuka_rsi":  # no RKorr applied after the fault (and 2 cycles)
+        assert not [t for t, _ in emu.corrections if t > fired + 2 * emu.cycle_s]
+    else:  # no sensor message taken after it
+        assert emu.messages_in_after(fired + 2 * emu.cycle_s) == 0
