@@ -10,6 +10,8 @@ MODULE DPC_EGM
     ! dpc_wobj (the dpc user frame): TRACK_START runs EGMActPose + EGMRunPose \NoWaitCond,
     ! so this task keeps serving commands while EGM runs; TRACK_STOP runs EGMStop.
     ! Poses on the channel: X Y Z (mm) A B C (deg) = OrientZYX(A, B, C) of the TCP in dpc_wobj.
+    ! follow_path: REACH (CalcJointT of a pose), PATH_STREAM (EGM pose mode with the path's
+    ! limits: the PC streams the path's poses and corrections), PATH_END [FORCE] (EGMStop).
 
     PERS wobjdata dpc_wobj := [FALSE, TRUE, "", [[800, -300, -400], [1, 0, 0, 0]], [[0, 0, 0], [1, 0, 0, 0]]];
     PERS tooldata dpc_tool := [TRUE, [[0, 0, 200], [1, 0, 0, 0]], [5, [0, 0, 100], [1, 0, 0, 0], 0, 0, 0]];
@@ -58,6 +60,7 @@ MODULE DPC_EGM
     PROC Execute(num seq, string cmd)
         VAR num v{6};
         VAR robtarget target;
+        VAR jointtarget jt;
         VAR string word;
         TEST cmd
         CASE "HELLO":
@@ -111,6 +114,47 @@ MODULE DPC_EGM
                 \PosCorrGain:=1 \NoWaitCond;
             tracking := TRUE;
             Reply seq, "OK";
+        CASE "REACH":
+            ! follow_path's reach check: the joints of the pose, or a motion error (ERR 4)
+            IF NOT NextPose(v) RETURN;
+            target := CRobT(\Tool:=dpc_tool \WObj:=dpc_wobj);
+            target.trans := [v{1}, v{2}, v{3}];
+            target.rot := OrientZYX(v{4}, v{5}, v{6});
+            jt := CalcJointT(target, dpc_tool \WObj:=dpc_wobj);
+            Reply seq, "OK";
+        CASE "PATH_STREAM":
+            ! follow_path: the PC streams the path's poses plus its corrections (EGM pose
+            ! mode, not EGMActMove/EGMMoveL path correction: see the plugin's README). The
+            ! arguments: \MaxSpeedDeviation (the path's speed plus the correction's rate,
+            ! mm/s), the orientation rate (deg/s; the emulator's, RAPID has one argument)
+            ! and \MaxPosDeviation (the path's extent from its start, mm).
+            IF NOT NextNum(v{1}) RETURN;
+            IF NOT NextNum(v{2}) RETURN;
+            IF NOT NextNum(v{3}) RETURN;
+            SkipLine;
+            EGMReset egm_id;
+            EGMGetId egm_id;
+            egm_state := EGMGetState(egm_id);
+            IF egm_state <= EGM_STATE_CONNECTED THEN
+                EGMSetupUC ROB_1, egm_id, "default", "UCdevice" \Pose \CommTimeout:=1;
+            ENDIF
+            EGMActPose egm_id \Tool:=dpc_tool \WObj:=dpc_wobj, egm_corr_frame, EGM_FRAME_WOBJ,
+                egm_sens_frame, EGM_FRAME_WOBJ
+                \x:=egm_lin \y:=egm_lin \z:=egm_lin \rx:=egm_rot \ry:=egm_rot \rz:=egm_rot
+                \LpFilter:=20 \SampleRate:=4 \MaxPosDeviation:=v{3} \MaxSpeedDeviation:=v{1};
+            EGMRunPose egm_id, EGM_STOP_HOLD \x \y \z \Rx \Ry \Rz \CondTime:=1E6 \RampInTime:=0.05
+                \PosCorrGain:=1 \NoWaitCond;
+            tracking := TRUE;
+            Reply seq, "OK";
+        CASE "PATH_END":
+            ! the path's end (the PC waited for it), or FORCE: stop on the path now; both
+            ! hold where EGM is (the PC froze its target before a FORCE)
+            SkipLine;
+            IF tracking THEN
+                EGMStop egm_id, EGM_STOP_HOLD;
+                tracking := FALSE;
+            ENDIF
+            Reply seq, "OK";
         CASE "TRACK_STOP":
             SkipLine;
             IF tracking THEN
@@ -133,8 +177,8 @@ MODULE DPC_EGM
             Reply seq, "ERR 2 unknown command";
         ENDTEST
     ERROR
-        ! a motion error (unreachable, joint limit): refuse, keep serving
-        Reply seq, "ERR 4 motion error " + NumToStr(ERRNO, 0);
+        ! a motion error (unreachable, joint limit; CalcJointT of REACH): refuse, keep serving
+        Reply seq, "ERR 4 out of reach or motion error " + NumToStr(ERRNO, 0);
         SkipLine;
         TRYNEXT;
     ENDPROC
