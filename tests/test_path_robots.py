@@ -103,6 +103,9 @@ def _quick(robot: str, tmp_path: Path, length_mm: float = 40.0) -> Path:
     data["uframe"] = [round(float(v), 6) for v in xyzwpr_from_pose(uframe2sensor)]
     data["tcp"] = list(cfg.true_tcp)
     data["part"] = str(ROOT / "recipes" / "parts" / "thesis_cube.yaml")
+    # the emulator shares this process (and its GIL) with the job, and the test suite the
+    # machine with everything else: room for scheduling gaps
+    data["devices"]["robot"]["config"] |= {"max_silence_s": 0.5, "max_tracker_age_s": 0.6}
     edge = data["steps"][2]["follow_path"]
     edge["segments"] = [{"line": {"start": [-20, 50.8, 50.8], "end": [length_mm - 20, 50.8, 50.8]}}]
     data["steps"] = [{"follow_path": edge}]
