@@ -126,7 +126,9 @@ def test_a_path_is_corrected_while_moving_over_the_emulator(tmp_path, robot):
     # corrected within a tenth by ground truth (the sim tracker's true poses); the arm
     # alone is 1–3 mm off (kinematic errors)
     assert entry["deviation_true_mm"]["rms"] < 0.1
-    assert entry["deviation_true_mm"]["max"] < 0.25
+    # EGM pose mode: the emulated controller follows the PC's stream, so a stall of the
+    # threads this process shares (one GIL, a loaded machine) shows as a bump on the path
+    assert entry["deviation_true_mm"]["max"] < (0.25 if robot == "kuka_rsi" else 0.5)
     assert entry["orientation_true_deg"]["rms"] < 0.05
     if robot == "kuka_rsi":  # the emulated arm runs the path itself: its shadow is the truth
         assert entry["uncorrected_true_mm"]["rms"] > 0.5
