@@ -103,7 +103,7 @@ class AbbEgmPathRobot(LinkedPathFollower, AbbEgmRobot):
         with self._state:
             self._offsets = _Offsets()
             run.lead_s = float(self.config.path_lead_s)
-        _, replied = self._start_stream("PATH_STREAM", speed, turn, extent)
+        _, _, replied = self._start_stream("PATH_STREAM", speed, turn, extent)
         return math.ceil(max(replied, self.clock.now()) / self.itp_s) * self.itp_s
 
     # -- the stream's targets (under the state lock) --------------------------------------

@@ -20,6 +20,8 @@ engine's schedule exactly.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from dpc_robotlink import protocol as P
 from dpc_robotlink.path_client import LinkedPath, LinkedPathFollower
@@ -42,12 +44,17 @@ class KukaRsiPathRobot(LinkedPathFollower, KukaRsiRobot):
         for command, args in requests[:-1]:
             self.link.call(command, *args)
         command, args = requests[-1]
-        fields, replied = self._start_stream(command, *args)
+        fields, sent, replied = self._start_stream(command, *args)
         try:
-            lead = P.number(fields[0]) if fields else 0.0
+            lead = max(0.0, P.number(fields[0])) if fields else 0.0
         except P.LinkProtocolError as exc:
             raise DeviceError(f"{self.NAME}: PATH_RUN's reply: {exc}") from None
-        return replied + max(0.0, lead)
+        # the controller started the motions `lead` before its schedule, some time between
+        # the request and its reply: soon after the request (it acts at once, the way
+        # back to this busy process is the slow part), on the IPO grid
+        itp = self.itp_s
+        t0 = math.ceil((sent + lead) / itp - 1e-6) * itp
+        return t0 if t0 <= replied + lead + 1e-9 else replied + lead
 
 
 class EmulatedKukaRsiPathRobot(KukaRsiPathRobot):

@@ -133,8 +133,10 @@ class LinkedPathFollower:
                 self._path_run = None
             raise
         # on the job clock's ITP grid, as the sim robot's (the engine's lag model of the
-        # path is laid on that grid); the controller's own IPO grid is within an ITP
-        t0 = round(t0 / self.itp_s) * self.itp_s
+        # path is laid on that grid): the grid point at or before it — the reply took its
+        # way here after the controller started (an in-process emulator's arm shares the
+        # job clock and its grid); a real controller's IPO grid is within an ITP
+        t0 = math.floor(t0 / self.itp_s + 1e-6) * self.itp_s
         with self._state:
             run.t0_s = t0
         return t0

@@ -266,9 +266,10 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
         self._check_idle("start_tracking")
         self._start_stream("TRACK_START")
 
-    def _start_stream(self, command: str, *args: Any) -> tuple[tuple[str, ...], float]:
+    def _start_stream(self, command: str, *args: Any) -> tuple[tuple[str, ...], float, float]:
         """Send ``command`` (which starts the stream: TRACK_START, a path's start), then
-        wait for the first datagram; (the reply's fields, the clock time it came)."""
+        wait for the first datagram; (the reply's fields, the clock times the command
+        went and its reply came)."""
         with self._state:
             self._failure = None
             self._clear_queue()
@@ -282,7 +283,7 @@ class StreamingArm(LinkedArm, metaclass=ABCMeta):
             with self._state:
                 if self._last_rx > t0 and self._tracking_ready():
                     self._tracking = True
-                    return fields, replied
+                    return fields, t0, replied
             if self.clock.now() > deadline:
                 raise DeviceError(
                     f"{self.NAME}: no {self.STREAM} datagram within {self.config.track_timeout_s:g} s "

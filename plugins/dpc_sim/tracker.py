@@ -136,21 +136,26 @@ class SimTracker:
                 frame = fresh[-1]
                 self._last_returned = frame.received
                 return frame
-            t_next = self._next_delivery()
+            if not self._event_driven:
+                # real time: expose each frame when its time comes while a read waits, also
+                # while earlier ones are in flight (the pipeline: 29 Hz with 50 ms latency),
+                # never ahead of a read (a frame exposed early would show the robot before
+                # the caller's move); one whose time passed with no read waiting is lost
+                index = max(self._next_index, int(np.ceil((now - self._t0) * self.rate_hz)))
+                t_exposure = self._exposure_time(index)
+                in_flight = [f.received for f in self._frames if f.received > now]
+                t_received = min(in_flight, default=np.inf)
+                if t_exposure < t_received and t_exposure <= deadline:
+                    self._next_index = index
+                    self.clock.sleep_until(t_exposure)
+                    self._expose()
+                    continue
+                t_next = t_received
+            else:
+                t_next = self._next_delivery()
             if t_next > deadline:
                 self.clock.sleep_until(deadline)
                 raise TrackingLost(f"simulated tracker: no frame within {timeout_s:.3f} s")
-            in_flight = any(f.received > now for f in self._frames)
-            if not self._event_driven and not in_flight:
-                # real time: expose the next frame when its time comes, never ahead of a
-                # read (a frame exposed early would show the robot before the caller's move)
-                index = max(
-                    self._next_index, int(np.ceil((self.clock.now() - self._t0) * self.rate_hz))
-                )
-                self._next_index = index
-                self.clock.sleep_until(self._exposure_time(index))
-                self._expose()
-                continue
             self.clock.sleep_until(t_next)
 
     def close(self) -> None:
