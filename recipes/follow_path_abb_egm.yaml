@@ -36,8 +36,8 @@ devices:
       path_max_total_mm: 10
       path_max_total_deg: 2.5
       max_silence_s: 0.25         # the emulator shares this process (and its GIL) with the job
-      max_tracker_age_s: 0.4      # the path's first correction comes from frames at rest, before the
-                                  # path starts; the sim tracker in real time delivers ~10 frames/s
+      max_tracker_age_s: 0.4      # the path's first correction comes from frames taken at rest before
+                                  # the path's start (its commands take a while on a loaded machine)
       emulator:                   # EGMActPose's numbers in controller/DPC_EGM.mod
         dynamics: nominal         # 16 ms dead time, 33 ms servo lag, 10 Hz mode, 0.02 mm backlash
         lp_filter_hz: 20          # \LpFilter
