@@ -16,6 +16,8 @@ import pytest
 import yaml
 from conftest import assert_no_traceback
 from dpc_robotlink.path_wire import PathAssembler, circle_through, path_requests
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from rt_robots import ROOT, manager_with, read_log, run
 
 from dpc.errors import DeviceError
@@ -193,3 +195,30 @@ def test_a_fault_mid_path_stops_the_robot_on_the_path_with_the_reason(
         assert not [t for t, _ in emu.corrections if t > fired + 2 * emu.cycle_s]
     else:  # no sensor message taken after it
         assert emu.messages_in_after(fired + 2 * emu.cycle_s) == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    center=st.lists(st.floats(-500, 500), min_size=3, max_size=3),
+    normal=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+        lambda v: np.linalg.norm(v) > 0.1
+    ),
+    radius=st.floats(1.0, 400.0),
+    start=st.floats(-180.0, 180.0),
+    sweep=st.floats(5.0, 360.0),
+)
+def test_the_circle_through_three_points_is_the_arc_they_came_from(
+    center, normal, radius, start, sweep
+):
+    n, ref = np.array(normal) / np.linalg.norm(normal), np.array([1.0, 0.3, 0.2])
+    assume(np.linalg.norm(np.cross(n, ref / np.linalg.norm(ref))) > 1e-3)
+    arc = Arc(np.array(center), n, radius, start, sweep, ref)
+    L = arc.length
+    p0, p1, p2 = (
+        np.asarray(arc.point(np.array([u])), dtype=float).reshape(3)
+        for u in (0.0, L / 3, 2 * L / 3)
+    )
+    again = circle_through(p0, p1, p2, sweep)
+    assert again.length == pytest.approx(L, rel=1e-6)
+    u = np.linspace(0.0, L, 17)
+    np.testing.assert_allclose(again.point(u), arc.point(u), atol=1e-6 * max(1.0, radius))
