@@ -222,3 +222,113 @@ def test_the_circle_through_three_points_is_the_arc_they_came_from(
     assert again.length == pytest.approx(L, rel=1e-6)
     u = np.linspace(0.0, L, 17)
     np.testing.assert_allclose(again.point(u), arc.point(u), atol=1e-6 * max(1.0, radius))
+
+
+# ------------------------------------- the standalone emulators (`dpc emulate …`), no tracker
+
+FAST = {"jog_s": 0.1, "settle_s": 0.02, "speed_mm_s": 2000, "joint_speed_deg_s": 400}
+
+
+@pytest.fixture(params=["kuka_rsi", "abb_egm"])
+def linked(request):
+    """A path client and a standalone emulator of its controller on loopback, connected."""
+    from dpc.clock import RealClock
+
+    if request.param == "kuka_rsi":
+        from dpc_kuka_rsi.config import KukaRsiConfig, RsiEmulatorConfig
+        from dpc_kuka_rsi.emulator import make_standalone
+        from dpc_kuka_rsi.path import KukaRsiPathRobot as client
+
+        cfg, emu_cfg = (
+            KukaRsiConfig(realtime=False, max_silence_s=0.3),
+            RsiEmulatorConfig(robot=FAST),
+        )
+    else:
+        from dpc_abb_egm.config import AbbEgmConfig, EgmEmulatorConfig
+        from dpc_abb_egm.emulator import make_standalone
+        from dpc_abb_egm.path import AbbEgmPathRobot as client
+
+        cfg, emu_cfg = (
+            AbbEgmConfig(realtime=False, max_silence_s=0.3),
+            EgmEmulatorConfig(robot=FAST),
+        )
+    robot = client(
+        cfg,
+        RealClock(),
+        command=("127.0.0.1", 0),
+        stream=("127.0.0.1", 0),
+        robot_address="127.0.0.1",
+    )
+    emu = make_standalone(emu_cfg, sensor_port=robot.stream_address[1])
+    emu.start()
+    robot.link.port = emu.command_port
+    robot.connect()
+    yield robot, emu
+    robot.close()
+    emu.stop()
+
+
+def _line_from_here(robot, length_mm: float, speed: float) -> TimedPath:
+    here = robot.pose()
+    start = here[:3, 3]
+    R = here[:3, :3]
+    geometry = PathGeometry((Line(start, start + np.array([length_mm, 0.0, 0.0])),))
+    path = PosePath(geometry, ToolOrientation("held", R[:, 2], R[:, 0]), 0.0)
+    return TimedPath(path, SpeedProfile(length_mm, speed, 2000.0, 0.05))
+
+
+@pytest.mark.realtime
+def test_a_path_with_an_offset_ends_where_path_and_offset_say(linked):
+    from dpc.records import Correction
+
+    robot, _ = linked
+    timed = _line_from_here(robot, 20.0, 50.0)
+    robot.check_path(timed, timed.poses(np.linspace(0.0, timed.duration_s, 5)))
+    t0 = robot.start_path(timed)
+    assert abs(t0 - robot.clock.now()) < 0.5
+    robot.apply(Correction(y=0.3, z=-0.2), measured_at_s=robot.clock.now())
+    with pytest.raises(DeviceError, match="still runs"):
+        robot.end_path()
+    while robot.path_running():
+        time.sleep(0.01)
+    deadline = time.monotonic() + 2.0
+    while any(abs(v) > 1e-9 for v in robot.pending()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.1)  # the controller's filter / the arm's queue
+    robot.end_path()
+    end = robot.pose()
+    want = timed.pose(timed.duration_s)[:3, 3] + np.array([0.0, 0.3, -0.2])
+    np.testing.assert_allclose(end[:3, 3], want, atol=5e-3)
+
+
+@pytest.mark.realtime
+def test_a_forced_end_stops_short_and_a_far_pose_is_out_of_reach(linked):
+    robot, _ = linked
+    far = make_transform(translation_mm=(5000.0, 0.0, 0.0)) @ robot.pose()
+    timed = _line_from_here(robot, 40.0, 20.0)
+    with pytest.raises(DeviceError, match="out of reach"):
+        robot.check_path(timed, np.stack([robot.pose(), far]))
+    start = robot.pose()
+    robot.start_path(timed)
+    time.sleep(0.6)
+    robot.end_path(force=True)
+    time.sleep(0.2)
+    travelled = float(robot.pose()[0, 3] - start[0, 3])
+    assert 2.0 < travelled < 35.0  # stopped on the way, not at the end (40 mm)
+    assert not robot.path_running()
+    robot.move_to(start)  # and the robot takes commands again
+
+
+def test_an_error_reply_with_a_hint_stays_one_line():
+    from dpc_robotlink import protocol as P
+
+    line = P.encode_reply(
+        7, False, ["out of reach: J5 beyond its limit\nhint: move the part"], code=4
+    )
+    assert line.count(b"\n") == 1
+    reply = P.decode_reply(line.rstrip(b"\n"))
+    assert (reply.seq, reply.ok, reply.code) == (
+        7,
+        False,
+        4,
+    ) and "hint: move the part" in reply.text

@@ -142,7 +142,8 @@ def encode_reply(seq: int, ok: bool, fields: Sequence[object] = (), code: int = 
     parts = [str(int(seq)), "OK" if ok else "ERR"]
     if not ok:
         parts.append(str(int(code)))
-    parts += [_fmt(f) for f in fields] if ok else [str(f) for f in fields]
+    # an error's text on one line (a message with a hint spans two)
+    parts += [_fmt(f) for f in fields] if ok else [" ".join(str(f).split()) for f in fields]
     line = " ".join(parts)
     data = (line + "\n").encode("ascii", errors="replace")
     return data[: MAX_LINE - 1].rstrip(b"\n") + b"\n"
