@@ -332,3 +332,25 @@ def test_an_error_reply_with_a_hint_stays_one_line():
         False,
         4,
     ) and "hint: move the part" in reply.text
+
+
+def test_a_blended_tangent_path_is_rebuilt_with_its_blend():
+    import dataclasses
+
+    if "blend_mm" not in {f.name for f in dataclasses.fields(PosePath)}:
+        pytest.skip("this engine's paths have no corner blending")
+    line = Line(np.array([0.0, 0.0, 0.0]), np.array([60.0, 0.0, 0.0]))
+    arc = Arc(np.array([60.0, 25.0, 0.0]), np.array([0, 0, 1.0]), 25.0, -90.0, 90.0, [1, 0, 0])
+    path = PosePath(
+        PathGeometry((line, arc)),
+        ToolOrientation("tangent", [0, 0, -1.0], [1, 0, 0]),
+        5.0,
+        blend_mm=10.0,  # type: ignore[call-arg]
+    )
+    timed = TimedPath(path, SpeedProfile(path.length, 20.0, 2000.0, 0.3))
+    assert path_requests(timed)[-1][1][-1] == "10.000000"
+    again = _assemble(timed)
+    t = np.linspace(0.0, timed.duration_s, 301)
+    a, b = timed.poses(t), again.poses(t)
+    assert np.max(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)) < 1e-4
+    assert np.max(np.abs(a[:, :3, :3] - b[:, :3, :3])) < 1e-6

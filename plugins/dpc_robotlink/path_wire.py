@@ -14,11 +14,13 @@ The requests, in order (poses ``X Y Z A B C`` of the TCP in the user frame, mm, 
   CA angle``; RAPID ``MoveC`` splits it at most every 180°). ``aux`` and ``end`` are the
   points at a third and two thirds of the arc, so a full circle (which ends where it
   starts) is defined too;
-- ``PATH_RUN speed accel dwell CONST|PATH``: run them at ``speed`` (mm/s) with a peak
-  acceleration ``accel`` (mm/s²) after a ``dwell`` (s) at the start, the orientation
+- ``PATH_RUN speed accel dwell CONST|PATH [blend]``: run them at ``speed`` (mm/s) with a
+  peak acceleration ``accel`` (mm/s²) after a ``dwell`` (s) at the start, the orientation
   constant (``CONST``: held) or turning with the path about the tool axis (``PATH``:
-  tangent; KRL ``$ORI_TYPE = #CONSTANT`` / ``$CIRC_TYPE = #PATH``). The reply's field is
-  the time (s) from the reply to the schedule's start.
+  tangent; KRL ``$ORI_TYPE = #CONSTANT`` / ``$CIRC_TYPE = #PATH``), ``blend`` the corner
+  blending of a turning tool (mm of arc length, when the engine's path has it; the
+  emulator's — a controller blends its own way). The reply's field is the time (s) from
+  the reply to the schedule's start.
 
 Numbers go with six decimals (1 nm, 1 µ°), so the emulator's path is the engine's to
 far below the tracker's noise.
@@ -89,7 +91,9 @@ def path_requests(timed: TimedPath) -> list[tuple[str, tuple[str, ...]]]:
             out.append(("PATH_CIRC", words))
     prof = timed.profile
     run = (_num(prof.speed_mm_s), _num(prof.accel_mm_s2), _num(prof.dwell_s))
-    out.append(("PATH_RUN", (*run, MODES[path.orientation.mode])))
+    blend = float(getattr(path, "blend_mm", 0.0))
+    more = (_num(blend),) if blend > 0.0 and path.orientation.mode == "tangent" else ()
+    out.append(("PATH_RUN", (*run, MODES[path.orientation.mode], *more)))
     return out
 
 
@@ -161,18 +165,20 @@ class PathAssembler:
 
     def timed(self, args: tuple[str, ...]) -> TimedPath:
         """The path of the statements so far on ``PATH_RUN``'s schedule."""
-        if len(args) != 4 or args[3] not in MODES.values():
-            raise P.LinkProtocolError("PATH_RUN speed accel dwell CONST|PATH")
+        if len(args) not in (4, 5) or args[3] not in MODES.values():
+            raise P.LinkProtocolError("PATH_RUN speed accel dwell CONST|PATH [blend]")
         if self._start is None or not self._segments:
             raise DeviceError("PATH_RUN without a path (PATH_BEGIN and its motions first)")
         speed, accel, dwell = (P.number(a) for a in args[:3])
         mode = next(k for k, v in MODES.items() if v == args[3])
+        blend = {"blend_mm": P.number(args[4])} if len(args) == 5 else {}
         R = self._start[:3, :3]
         try:
             geometry = PathGeometry(tuple(self._segments))
-            path = PosePath(geometry, ToolOrientation(mode, R[:, 2], R[:, 0]), 0.0)
+            orientation = ToolOrientation(mode, R[:, 2], R[:, 0])
+            path = PosePath(geometry, orientation, 0.0, **blend)
             return TimedPath(path, SpeedProfile(geometry.length, speed, accel, dwell))
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:
             raise DeviceError(f"PATH_RUN: {exc}") from None
 
 
