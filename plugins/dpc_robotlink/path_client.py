@@ -129,7 +129,12 @@ class LinkedPathFollower:
         try:
             t0 = self._run_path(run)
         except BaseException:
+            # the controller may have started the path (no datagram came, say): stop it
+            if self.link.open:
+                with contextlib.suppress(DeviceError):
+                    self.link.call("PATH_END", "FORCE", timeout_s=self.config.track_timeout_s)
             with self._state:
+                self._tracking = False
                 self._path_run = None
             raise
         # on the job clock's ITP grid, as the sim robot's (the engine's lag model of the
