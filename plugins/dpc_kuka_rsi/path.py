@@ -63,12 +63,9 @@ class EmulatedKukaRsiPathRobot(KukaRsiPathRobot):
 
     def uncorrected2tool(self) -> np.ndarray:
         """What the emulated arm's tool would do without the path's corrections, in the
-        frame of its true tool now (the sim robot's shadow response); once the arm
-        stopped the path (a robot stop the stream has not told yet) the tool itself:
-        ground truth never ends a path, the robot's own failure does."""
+        frame of its true tool now (the sim robot's shadow response); DeviceError once
+        the arm stopped the path (a robot stop the stream has not told yet: the path
+        loop then leaves that sample's uncorrected figure empty)."""
         if self.emulator is None:
             raise DeviceError(f"{self.NAME}: no emulator, no ground truth")
-        try:
-            return self.emulator.robot.uncorrected2tool()
-        except DeviceError:
-            return np.eye(4)
+        return self.emulator.robot.uncorrected2tool()
