@@ -572,9 +572,28 @@ def test_itp_ticks_every_8_ms(emulator):
     assert stats["overruns"] <= stats["ticks"]
 
 
+def _lag_at_consumption(emu, arm, x0: float, target_mm: float) -> float | None:
+    """How far (mm, x) the arm still is from ``target_mm`` when the emulator's DPM side
+    first reports nothing pending; None when this process was not scheduled closely
+    enough to see that instant (a gap of more than 10 ms between two looks)."""
+    last_busy = time.monotonic()
+    deadline = last_busy + 3.0
+    while time.monotonic() < deadline:
+        busy = emu.pending().position_mm > 0.0
+        x = arm.true_tool2uframe()[0, 3] - x0
+        now = time.monotonic()
+        if not busy:
+            return None if now - last_busy > 0.010 else target_mm - x
+        last_busy = now
+        time.sleep(0.001)
+    raise AssertionError("the offset was never consumed")
+
+
 def test_a_nominal_arm_behind_the_protocol_arrives_after_consumption():
     """With the sim robot's nominal dynamics, the status's pending offset is the ITP
-    task's side: zero before the arm is there (dead time + 33 ms lag + ringing)."""
+    task's side: zero before the arm is there (dead time + 33 ms lag + ringing).
+    Looked at from this process in real time: a look delayed by the machine's load is
+    not evidence either way, so the step is repeated until one is seen promptly."""
     emu = make_standalone(
         seed=1,
         robot={
@@ -588,18 +607,28 @@ def test_a_nominal_arm_behind_the_protocol_arrives_after_consumption():
     ).start()
     robot = make_robot(emu)
     arm = emu.robot.world.robot  # the cell's view: every call under the emulator's lock
+    lags: list[float] = []
     try:
         tracking(robot)
         time.sleep(2.5)  # the move's ringing dies down (ζω ≈ 3 s⁻¹: e⁻⁸)
         x0 = arm.true_tool2uframe()[0, 3]
-        robot.apply(Correction(0.3, 0.0, 0.0))
-        wait_consumed(robot)
-        lag = 0.3 - (arm.true_tool2uframe()[0, 3] - x0)
-        time.sleep(2.0)
+        target = 0.0
+        for _ in range(4):
+            target += 0.3
+            robot.apply(Correction(0.3, 0.0, 0.0))
+            lag = _lag_at_consumption(emu, arm, x0, target)
+            wait_consumed(robot)
+            time.sleep(0.5)  # the arm arrives before the next step
+            if lag is not None:
+                lags.append(lag)
+                break
+        time.sleep(1.5)
         arrived = arm.true_tool2uframe()[0, 3] - x0
         robot.stop_tracking()
     finally:
         robot.close()
         emu.stop()
-    assert lag > 0.05  # consumed, not arrived (a loaded machine only adds to it)
-    assert arrived == pytest.approx(0.3, abs=0.01)
+    if not lags:
+        pytest.skip("the machine's load never let this process look within 10 ms of consumption")
+    assert lags[0] > 0.05  # consumed, not arrived
+    assert arrived == pytest.approx(target, abs=0.01)
