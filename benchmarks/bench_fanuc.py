@@ -77,11 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the figures to this file")
     args = ap.parse_args(argv)
 
-    from dpc_fanuc.cli import set_realtime
     from dpc_fanuc.client import FanucDpmRobot
     from dpc_fanuc.config import FanucDpmConfig
 
     from dpc.clock import RealClock
+    from dpc.emulate import set_realtime
     from dpc.records import Correction
     from dpc.spatial import pose_from_xyzwpr
 

@@ -15,9 +15,25 @@ runs first creates the group, the others join it::
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Any
 
-__all__ = ["emulate_subparsers"]
+__all__ = ["emulate_subparsers", "set_realtime"]
+
+
+def set_realtime(priority: int = 20) -> str:
+    """Real-time scheduling for this emulator process (its threads inherit it):
+    SCHED_FIFO ``priority`` if permitted, else nice −10, else nothing. Says what it got."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO priority {priority}"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10"
+    except OSError:
+        return "normal (no permission for real-time scheduling)"
 
 
 def emulate_subparsers(subparsers: Any) -> Any:

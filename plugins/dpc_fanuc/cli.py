@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import re
 import sys
 import time
@@ -14,6 +13,7 @@ from typing import Any
 
 import yaml
 
+from dpc.emulate import set_realtime
 from dpc.errors import ConfigError
 
 _FAULT = re.compile(r"^(?P<kind>[a-z_]+)(?:@(?P<after>\d+))?(?::(?P<duration>[0-9.]+))?$")
@@ -46,21 +46,6 @@ def _robot_options(items: list[str]) -> dict[str, Any]:
             raise ConfigError(f"--robot {item!r}: expected KEY=VALUE")
         out[key.strip()] = yaml.safe_load(value)
     return out
-
-
-def set_realtime(priority: int = 20) -> str:
-    """Real-time scheduling for this process (its threads inherit it): SCHED_FIFO if
-    permitted, else nice −10, else nothing. Says what it got."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        return f"SCHED_FIFO priority {priority}"
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(-10)
-        return "nice -10"
-    except OSError:
-        return "normal (no permission for real-time scheduling)"
 
 
 def run_emulator(args: argparse.Namespace) -> int:

@@ -7,6 +7,7 @@ import argparse
 import re
 from typing import Any
 
+from dpc.emulate import set_realtime
 from dpc.errors import ConfigError
 from dpc.net import port_number
 
@@ -117,24 +118,6 @@ def check_loopback(host: str) -> None:
         )
 
 
-def realtime(enabled: bool) -> str:
-    """Real-time scheduling of this process when asked and permitted; says what it got."""
-    import os
-
-    if not enabled:
-        return "normal"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
-        return "SCHED_FIFO priority 20"
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(-10)
-        return "nice -10"
-    except OSError:
-        return "normal (no permission for real-time scheduling)"
-
-
 def emulator_config(
     config_type: Any, args: argparse.Namespace, spec_type: Any, **fields: Any
 ) -> Any:
@@ -195,7 +178,7 @@ def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr
     )
-    print(f"scheduling: {realtime(args.realtime)}", file=sys.stderr)
+    print(f"scheduling: {set_realtime() if args.realtime else 'normal'}", file=sys.stderr)
     emulator.start()
     print(
         f"{label} emulator: commands on {emulator.host}:{emulator.command_port}, stream to "
