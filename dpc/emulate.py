@@ -16,9 +16,25 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+import time
 from typing import Any
 
-__all__ = ["emulate_subparsers", "set_realtime"]
+__all__ = ["emulate_subparsers", "serve_until_stopped", "set_realtime"]
+
+
+def serve_until_stopped(emulator: Any) -> float:
+    """Wait until a started emulator stops by itself (its ``wait(timeout_s)`` returns
+    True) or Ctrl-C, then stop it; returns how long it ran (s, wall clock)."""
+    t0 = time.monotonic()
+    try:
+        while not emulator.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+    finally:
+        emulator.stop()
+    return time.monotonic() - t0
 
 
 def set_realtime(priority: int = 20) -> str:

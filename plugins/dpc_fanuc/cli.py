@@ -8,12 +8,11 @@ import json
 import logging
 import re
 import sys
-import time
 from typing import Any
 
 import yaml
 
-from dpc.emulate import set_realtime
+from dpc.emulate import serve_until_stopped, set_realtime
 from dpc.errors import ConfigError
 
 _FAULT = re.compile(r"^(?P<kind>[a-z_]+)(?:@(?P<after>\d+))?(?::(?P<duration>[0-9.]+))?$")
@@ -90,14 +89,7 @@ def run_emulator(args: argparse.Namespace) -> int:
         "Ctrl-C stops it",
         flush=True,
     )
-    t0 = time.monotonic()
-    try:
-        while not emulator.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-    finally:
-        emulator.stop()
+    ran_s = serve_until_stopped(emulator)
     stats = emulator.itp_stats()
     if args.stats_json:
         payload = {
@@ -111,7 +103,7 @@ def run_emulator(args: argparse.Namespace) -> int:
             json.dump(payload, f, indent=2)
     if "jitter_p99_ms" in stats:
         print(
-            f"ran {time.monotonic() - t0:.1f} s, {emulator.connections} connection(s); ITP period "
+            f"ran {ran_s:.1f} s, {emulator.connections} connection(s); ITP period "
             f"{stats['period_mean_ms']:.3f} ms mean, jitter p99 {stats['jitter_p99_ms']:.3f} ms"
         )
     return 0

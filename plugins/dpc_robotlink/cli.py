@@ -7,7 +7,7 @@ import argparse
 import re
 from typing import Any
 
-from dpc.emulate import set_realtime
+from dpc.emulate import serve_until_stopped, set_realtime
 from dpc.errors import ConfigError
 from dpc.net import port_number
 
@@ -173,7 +173,6 @@ def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
     import json
     import logging
     import sys
-    import time
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr
@@ -186,14 +185,7 @@ def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
         f"{emulator.stream_address[0]}:{emulator.stream_address[1]}; Ctrl-C stops it",
         flush=True,
     )
-    t0 = time.monotonic()
-    try:
-        while not emulator.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-    finally:
-        emulator.stop()
+    ran_s = serve_until_stopped(emulator)
     stats = emulator.cycle_stats()
     if args.stats_json:
         payload = {
@@ -205,5 +197,5 @@ def serve(emulator: Any, args: argparse.Namespace, label: str) -> int:
         }
         with open(args.stats_json, "w", encoding="utf-8") as f:
             json.dump(payload, f, indent=2)
-    print(f"ran {time.monotonic() - t0:.1f} s; {int(stats['cycles'])} cycles; {json.dumps(stats)}")
+    print(f"ran {ran_s:.1f} s; {int(stats['cycles'])} cycles; {json.dumps(stats)}")
     return 0
