@@ -273,6 +273,6 @@ def test_fanuc_emulator_takes_the_robot_dynamics():
     # it gets the rest
     emu = make_standalone(robot={"dynamics": "nominal"})
     assert emu.robot.response.dead_time_s == pytest.approx(0.0, abs=1e-12)
-    assert emu.robot.response.servo_lag_s == 0.033 and emu.robot._offsets is not None
+    assert emu.robot.response.servo_lag_s == pytest.approx(0.033) and emu.robot._offsets is not None
     pessimistic = make_standalone(robot={"dynamics": "pessimistic"})
     assert pessimistic.robot.response.dead_time_s == pytest.approx(0.040 - 2 * 0.008)

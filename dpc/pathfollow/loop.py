@@ -27,6 +27,7 @@ every frame up to the stop has been reported.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
 from collections.abc import Callable
@@ -46,6 +47,8 @@ from dpc.report.results import CycleRecord
 from dpc.response import RobotResponse, TrackerResponse
 from dpc.response_model import shaped_increments
 from dpc.spatial import invert, mean_pose, rotation_angle_deg, rotvec_from_matrix, uframe_error
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -217,8 +220,8 @@ class PathLoop:
     def _safe_stop(self) -> None:
         try:
             self.follower.end_path(force=True)
-        except DpcError:
-            pass
+        except DpcError as exc:  # the stop goes on: the robot's own stop holds it
+            _log.warning("safe stop: the robot refused ending the path: %s", exc)
 
     def _run(self, path2part: PosePath, part2sensor: np.ndarray, out: PathOutcome) -> None:
         s, clock = self.s, self.clock
