@@ -136,3 +136,39 @@ def test_a_cell_slower_than_its_model_has_its_extra_lag_estimated_and_left_alone
     assert max(abs(x) for x in seen[True]) < 0.05
     if extra_s:
         assert max(abs(x) for x in seen[False]) > 0.5
+
+
+def _residual_ringing_mm(profile, mode_hz: float, damping: float) -> float:
+    """Peak of a structural mode (x'' + 2ζω x' + ω² x = −s''(t)) after the schedule's
+    end, driven by the schedule's acceleration (mm)."""
+    from scipy.signal import lsim
+
+    w = 2.0 * math.pi * mode_hz
+    t = np.arange(0.0, profile.duration_s + 1.0, 1e-4)
+    s = np.asarray(profile.s(t), dtype=float)
+    accel = np.gradient(np.gradient(s, t), t)
+    _, x, _ = lsim(([-1.0], [1.0, 2.0 * damping * w, w * w]), accel, t)
+    return float(np.max(np.abs(x[t > profile.duration_s])))
+
+
+@pytest.mark.parametrize(("mode_hz", "speed"), [(10.0, 20.0), (8.0, 50.0), (15.0, 10.0)])
+def test_mode_safe_ramps_stop_the_path_without_ringing(mode_hz, speed):
+    from dpc.pathfollow.geometry import SpeedProfile
+    from dpc.pathfollow.loop import mode_safe_accel
+
+    response = RobotResponse(mode_hz=mode_hz, mode_damping=0.05)
+    accel = mode_safe_accel(500.0, speed, response)
+    assert accel < 500.0
+    quick = _residual_ringing_mm(SpeedProfile(60.0, speed, 500.0), mode_hz, 0.05)
+    safe = _residual_ringing_mm(SpeedProfile(60.0, speed, accel), mode_hz, 0.05)
+    # exactly nulled without damping; ζ = 0.05 leaves a little (most at 50 mm/s, where
+    # the 500 mm/s² ramp is 1.26 periods long already)
+    assert safe < 0.25 * quick and safe < 0.03, (quick, safe)
+
+
+def test_mode_safe_ramps_leave_a_cell_without_a_mode_alone():
+    from dpc.pathfollow.loop import mode_safe_accel
+
+    assert mode_safe_accel(500.0, 20.0, RobotResponse()) == 500.0
+    slow = mode_safe_accel(50.0, 20.0, RobotResponse(mode_hz=10.0, mode_damping=0.05))
+    assert slow == 50.0  # already gentler than the mode needs

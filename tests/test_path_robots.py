@@ -110,6 +110,13 @@ def _quick(robot: str, tmp_path: Path, length_mm: float = 40.0) -> Path:
     data["devices"]["robot"]["config"] |= {"max_silence_s": 0.5, "max_tracker_age_s": 0.6}
     edge = data["steps"][2]["follow_path"]
     edge["segments"] = [{"line": {"start": [-20, 50.8, 50.8], "end": [length_mm - 20, 50.8, 50.8]}}]
+    if robot == "abb_egm":
+        # EGM pose mode: the emulated controller follows the PC's stream, so the stream's
+        # timing on this shared process shows along the path, and at its stop (where an
+        # along-path lag becomes a distance to the path's end): measured 5-frame maxima
+        # 0.057–0.096 mm on a quiet machine (the recipe's tolerance is 0.1 mm). The test
+        # judges the truth below; the job's own verdict gets room for a loaded machine.
+        edge["tolerance_mm"] = 0.15
     data["steps"] = [{"follow_path": edge}]
     path = tmp_path / f"quick_{robot}.yaml"
     path.write_text(yaml.safe_dump(data))

@@ -128,6 +128,22 @@ def _deviation(path: PosePath, tool2part: np.ndarray, hint_s: float) -> tuple[fl
     return s, d, rotation_angle_deg(R_path.T @ tool2part[:3, :3])
 
 
+def mode_safe_accel(accel_mm_s2: float, speed_mm_s: float, response: RobotResponse) -> float:
+    """The peak acceleration (mm/s²) of the path's speed ramps, lowered so that each ramp
+    leaves the arm's structural mode at rest.
+
+    A raised-cosine speed ramp of duration T accelerates as a half sine, whose spectrum
+    is ∝ cos(π f T) / (1 − (2 f T)²): its first zero is at f·T = 3/2. A ramp of at least
+    1.5 mode periods (T = π v / (2 a), so a ≤ π v f / 3) ends without ringing, where the
+    recipe's 500 mm/s² at 20 mm/s (T = 63 ms) leaves ≈ 2/3 of a step's ringing at 10 Hz:
+    ≈ 0.14 mm at the path's end on the nominal cell. No mode (``mode_hz`` 0): unchanged.
+    """
+    if response.mode_hz <= 0.0:
+        return accel_mm_s2
+    damped_hz = response.mode_hz * math.sqrt(max(1.0 - response.mode_damping**2, 0.0))
+    return min(accel_mm_s2, math.pi * speed_mm_s * damped_hz / 3.0)
+
+
 class PathLoop:
     """Runs one path (see the module docstring). ``path2part`` is the path in the part
     frame; ``on_cycle`` receives a :class:`CycleRecord` per frame (``label`` as its hole)."""
@@ -163,8 +179,10 @@ class PathLoop:
     # -- the pieces --------------------------------------------------------------------
 
     def timed_path(self, path2uframe: PosePath, dwell_s: float) -> TimedPath:
-        """The path in the user frame on the recipe's schedule after a dwell."""
-        profile = SpeedProfile(path2uframe.length, self.s.speed_mm_s, self.s.accel_mm_s2, dwell_s)
+        """The path in the user frame on the recipe's schedule after a dwell, its speed
+        ramps no shorter than :func:`mode_safe_accel` allows."""
+        accel = mode_safe_accel(self.s.accel_mm_s2, self.s.speed_mm_s, self.robot_response)
+        profile = SpeedProfile(path2uframe.length, self.s.speed_mm_s, accel, dwell_s)
         return TimedPath(path2uframe, profile)
 
     def _record(

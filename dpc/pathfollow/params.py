@@ -153,7 +153,9 @@ class FollowPathParams(StrictModel):
         gt=0, description="tool speed along the path (mm/s)"
     )
     accel_mm_s2: Annotated[Number, plausible(1.0, 50_000.0, "")] = Field(
-        500.0, gt=0, description="peak acceleration of the speed ramps at the ends (mm/s²)"
+        500.0,
+        gt=0,
+        description="peak acceleration of the speed ramps at the ends (mm/s²); lowered so that a ramp lasts at least 1.5 periods of the response model's structural mode (no ringing at the stop)",
     )
     standoff_mm: Annotated[Number, plausible(None, 1000.0, "mm")] = Field(
         5.0, ge=0, description="the tool point this far back from the path along the tool axis (mm)"
