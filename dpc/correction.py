@@ -460,6 +460,8 @@ class _Run:
     t0: float
     cycle: int = 0
     goal_cycles: int = 0
+    trimmed: bool = False
+    """The final trim (``estimator.final_trim``) was sent."""
 
 
 class CorrectionLoop:
@@ -595,11 +597,30 @@ class CorrectionLoop:
                 inside = self._point_in_tol(est.error) if act.streamed else est.in_tol
                 if result.time_to_tolerance_s is None and inside:
                     result.time_to_tolerance_s = t_rel
-                if (
+                decided = (
                     duration_s is None
                     and est.in_tol
                     and (est.in_goal or run.goal_cycles >= s.tolerance.max_goal_cycles)
-                ):
+                )
+                trim = self._final_trim(est, run, act) if decided else None
+                if trim == "wait":
+                    decided = False
+                elif trim == "send":
+                    run.trimmed = True
+                    c1 = time.thread_time()
+                    corr = act.correction(est, now)
+                    # an axis whose trim would reverse into the lost motion is left as it is
+                    assert isinstance(estimator, KalmanEstimator)
+                    corr = np.where(estimator.lost_to_play(corr), 0.0, corr)
+                    result.compute_s.append(compute + time.thread_time() - c1)
+                    if np.any(corr):
+                        act.send(corr)
+                        result.cycles += 1
+                        self._emit(
+                            run, "correct", err, true_err, Correction.from_array(corr), est.samples
+                        )
+                        continue
+                if decided:
                     result.time_to_goal_s = t_rel
                     result.status = "converged"
                     result.compute_s.append(compute)
@@ -631,6 +652,23 @@ class CorrectionLoop:
         return result
 
     # -- helpers ----------------------------------------------------------------------
+
+    def _final_trim(self, est: Estimate, run: _Run, act: Actuator) -> str | None:
+        """At an insertion decision (kalman): ``"send"`` the final trim when a settled
+        error above ``final_trim`` × the goal is left on some axis and none was sent yet,
+        ``"wait"`` while a sent trim is still in transit above that, else None (decide).
+        The trim uses no new frames: it moves the tool onto the estimate's zero, so what
+        is left is the estimate's error, not that plus up to the goal."""
+        frac = self.settings.estimator.final_trim
+        if not act.streamed or not frac or est.in_transit is None:
+            return None
+        assert isinstance(act.estimator, KalmanEstimator)
+        limit = frac * act.estimator.goal * act.estimator.mask
+        if act.busy or (run.trimmed and bool((est.in_transit * act.estimator.mask > limit).any())):
+            return "wait"
+        if not run.trimmed and bool((np.abs(est.settled) > limit).any()):
+            return "send"
+        return None
 
     def _point_in_tol(self, err: np.ndarray) -> bool:
         """The filtered estimate inside the tolerance (the thesis's response time)."""

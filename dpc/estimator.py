@@ -266,8 +266,10 @@ class KalmanEstimator:
         return math.log(top) / (self.mode_z * self.mode_w) if top > 1.0 else 0.0
 
     def ringing_sigma(self) -> np.ndarray:
-        """1σ of the ringing's displacement state (6)."""
-        return np.sqrt(np.maximum(self.P[:, 3, 3], 0.0))
+        """1σ (6: mm, deg) of the estimated tail's ringing phasor (:meth:`ringing`): the
+        root of E|δc|² for the phasor's error δc, from the covariance of the whole tail
+        state [s, q, q̇] — the phase is as uncertain as q̇, not only q."""
+        return self.tail.phasor_sigma(self.P[:, 2:, 2:])
 
     # -- inputs ---------------------------------------------------------------------
 
@@ -288,6 +290,22 @@ class KalmanEstimator:
             self.since_reversal = grown
         self.last_sign = np.where(sign != 0, sign, self.last_sign)
         self.predictor.command(t_s, off)
+
+    def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
+        """Per axis (6, bool): an offset that reverses the last commanded direction of a
+        linear axis by less than the lost motion (``backlash_mm``), which it could not
+        move the arm out of (rotations have none)."""
+        off = np.asarray(offset, dtype=float)
+        lost = np.zeros(6, dtype=bool)
+        if self.backlash_mm > 0:
+            sign = np.sign(off[:3])
+            lost[:3] = (
+                (sign != 0)
+                & (self.last_sign != 0)
+                & (sign != self.last_sign)
+                & (np.abs(off[:3]) < self.backlash_mm)
+            )
+        return lost
 
     def restart(self, t_s: float) -> None:
         """Nothing to do: every frame stays useful after a correction."""
@@ -498,6 +516,17 @@ class _TailModel:
                 self._cache[key] = F
         return F
 
+    def phasor_sigma(self, P: np.ndarray) -> np.ndarray:
+        """1σ of :meth:`phasor` at dt = 0 for tail covariances ``P`` (6, 3, 3):
+        √(g P gᴴ) with the phasor's gain g (complex, 3), per axis."""
+        j = self.mode_index
+        if j is None:
+            return np.zeros(len(P))
+        g = np.zeros(3, dtype=complex)
+        g[self._idx] = 2.0 * self._HV[j] * self._Vinv[j]
+        var = np.einsum("i,aij,j->a", g, P, g.conj()).real
+        return np.sqrt(np.maximum(var, 0.0))
+
     def phasor(self, x: np.ndarray, dt: float) -> np.ndarray:
         """The mode's part of the tail ``x`` (6, 3) ``dt`` seconds later, as phasors (6)."""
         j = self.mode_index
@@ -573,6 +602,22 @@ class WindowEstimator:
         if self.near and f.fine_window and not self.fine:
             self.fine = True
             self.tool_w = make_window(f.kind, f.fine_window)
+
+    def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
+        """Per axis (6, bool): an offset that reverses the last commanded direction of a
+        linear axis by less than the lost motion (``backlash_mm``), which it could not
+        move the arm out of (rotations have none)."""
+        off = np.asarray(offset, dtype=float)
+        lost = np.zeros(6, dtype=bool)
+        if self.backlash_mm > 0:
+            sign = np.sign(off[:3])
+            lost[:3] = (
+                (sign != 0)
+                & (self.last_sign != 0)
+                & (sign != self.last_sign)
+                & (np.abs(off[:3]) < self.backlash_mm)
+            )
+        return lost
 
     def restart(self, t_s: float) -> None:
         """The robot consumed the offsets at ``t_s``: frames before are not used

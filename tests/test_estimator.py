@@ -262,6 +262,75 @@ def test_a_correction_lands_short_of_the_target_by_the_ringing_left() -> None:
         assert act._aim(estimate) == pytest.approx(want)
 
 
+def test_a_trim_that_reverses_into_the_play_is_known_lost() -> None:
+    est = _kalman_on(ROBOT_PRESETS["pessimistic"])  # 0.04 mm of play
+    est.commanded(0.0, np.array([1.0, -0.5, 0, 0, 0, 0]))
+    lost = est.lost_to_play(np.array([-0.01, -0.01, 0.01, 0.01, 0, 0]))
+    # x reverses by less than the play; y continues; z had no motion yet; w has no play
+    assert lost.tolist() == [True, False, False, False, False, False]
+    assert not est.lost_to_play(np.array([-0.05, 0, 0, 0, 0, 0])).any()  # beyond the play
+    assert not _kalman_on(ROBOT_PRESETS["ideal"]).lost_to_play(-np.ones(6)).any()
+
+
+def test_ringing_sigma_is_the_phasors_spread_also_from_the_velocity() -> None:
+    """The phasor's 1σ is √E|δc|² over the whole tail state: a tail known in q but not
+    in q̇ has an uncertain phase (the displacement's σ alone said 0)."""
+    est = _kalman_on(ROBOT_PRESETS["pessimistic"])
+    est.last_t = 0.0
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(3, 3)) * np.array([0.02, 0.05, 3.0])
+    est.P[0, 2:, 2:] = A @ A.T
+    est.P[1, 2:, 2:] = np.diag([0.0, 0.0, 4.0])
+    est.P[2, 2:, 2:] = 0.0
+    draws = rng.multivariate_normal(np.zeros(3), est.P[0, 2:, 2:], size=20000)
+    x = np.zeros((6, 5))
+    spread = []
+    for d in draws[:4000]:
+        x[0, 2:] = d
+        est.x = x
+        spread.append(est.tail.phasor(x[:, 2:], 0.0)[0])
+    want = math.sqrt(np.mean(np.abs(np.array(spread)) ** 2))
+    sig = est.ringing_sigma()
+    assert sig[0] == pytest.approx(want, rel=0.1)
+    assert sig[1] > 0.0  # velocity only
+    assert sig[2] == 0.0
+
+
+def test_the_decision_trims_the_settled_error_once_then_waits_for_it() -> None:
+    from dpc.correction import CorrectionLoop, _Run
+
+    est = _kalman_on(ROBOT_PRESETS["nominal"])
+    est.goal = np.array([0.01] * 3 + [0.01] * 3)
+    settings = LoopSettings(
+        "tool", None, FilterSpec(), WaitSpec(), Tolerance(), Safety(), estimator=EstimatorSpec()
+    )
+    loop = CorrectionLoop(None, None, None, np.eye(4), settings, SimClock())  # type: ignore[arg-type]
+    act = Actuator(None, None, SimClock(), settings, est)  # type: ignore[arg-type]
+    run = _Run(1, "H1", 0.0)
+
+    def at(settled: list[float], transit: float):
+        e = est_of(np.array(settled), np.zeros(6))
+        e.in_transit = np.full(6, transit)
+        return e
+
+    assert loop._final_trim(at([0.001, 0, 0, 0, 0, 0], 0.0), run, act) is None  # on zero
+    assert loop._final_trim(at([0.006, 0, 0, 0, 0, 0], 0.0), run, act) == "send"
+    run.trimmed = True
+    assert loop._final_trim(at([0.0, 0, 0, 0, 0, 0], 0.004), run, act) == "wait"
+    assert loop._final_trim(at([0.006, 0, 0, 0, 0, 0], 0.001), run, act) is None  # once
+    off = LoopSettings(
+        "tool",
+        None,
+        FilterSpec(),
+        WaitSpec(),
+        Tolerance(),
+        Safety(),
+        estimator=EstimatorSpec(final_trim=None),
+    )
+    loop_off = CorrectionLoop(None, None, None, np.eye(4), off, SimClock())  # type: ignore[arg-type]
+    assert loop_off._final_trim(at([0.006, 0, 0, 0, 0, 0], 0.0), _Run(1, "H1", 0.0), act) is None
+
+
 def est_of(settled: np.ndarray, ringing: np.ndarray):
     from dpc.estimator import Estimate
 

@@ -168,6 +168,7 @@ def test_a_quick_jog_on_the_nominal_arm_is_taught_once_still(tmp_path, still):
     overrides = [
         "devices.robot.config.jog_s=0.3",
         "steps.2.teach_approach.holes=[H1]",
+        "steps.2.teach_approach.samples=60",  # the figures below are for 60 frames
         "steps.3.insert.holes=[H1]",
     ]
     if not still:

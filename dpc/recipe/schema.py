@@ -221,6 +221,16 @@ class EstimatorSpec(Strict):
         description="insert only once the settled error is known to this 1σ (mm): the final accuracy",
     )
     settle_sigma_deg: float = Field(0.01, gt=0, description="as settle_sigma_mm, for w, p, r (deg)")
+    final_trim: float | None = Field(
+        0.2,
+        ge=0,
+        lt=1,
+        description="at the insertion decision, a settled error still above this fraction of the goal "
+        "on any axis is trimmed once (streamed, without waiting for it to be significant: the same "
+        "frames, so the same knowledge, and the tool ends on the estimate's zero instead of anywhere "
+        "inside the goal), and the decision waits until the motion in transit is below that fraction "
+        "of the goal (kalman); null: insert at once",
+    )
     step_sigmas: float = Field(
         2.0,
         ge=0,
