@@ -372,15 +372,7 @@ class Actuator:
             # cancel only the ringing seen clearly: shrink a phasor near its noise
             amp = np.maximum(np.abs(ring), 1e-12)
             ring = ring * np.clip(1.0 - (2.0 * sig / amp) ** 2, 0.0, 1.0)
-            pieces = cancelling_increments(
-                self.s.robot_response,
-                self.robot.itp_s,
-                now,
-                corr,
-                -ring * est.mask,  # the error rings opposite to the arm
-                es.max_mm_per_itp,
-                es.max_deg_per_itp,
-            )
+            pieces = self._cancelling(corr, ring, now)
         else:
             pieces = shaped_increments(
                 self.s.robot_response,
@@ -393,6 +385,41 @@ class Actuator:
         self.queue = list(pieces)
         self.next_due = now
         self.service()
+
+    def _cancelling(self, corr: np.ndarray, ring: np.ndarray, now: float) -> np.ndarray:
+        """The pieces of a cancelling move (:func:`cancelling_increments`). The ramps that
+        cancel a ringing move an axis back and forth while they run; where the predicted
+        error would then swing past zero by more than a quarter of the tolerance, that
+        axis cancels half as much (then a quarter, then nothing: a vibration-free move
+        that leaves the ringing to decay), so the cancelling does not carry the tool
+        across the target the tail alone would not have crossed."""
+        es = self.s.estimator
+        est = self.estimator
+        assert isinstance(est, KalmanEstimator)
+        itp = self.robot.itp_s
+        limit = 0.25 * est.tol
+        f = np.ones(6)
+        best: tuple[float, np.ndarray] | None = None
+        for _ in range(4):
+            pieces = cancelling_increments(
+                self.s.robot_response,
+                itp,
+                now,
+                corr,
+                -ring * f * est.mask,  # the error rings opposite to the arm
+                es.max_mm_per_itp,
+                es.max_deg_per_itp,
+            )
+            excess = est.predicted_crossing(pieces, now, itp) - limit
+            worst = float(excess.max())
+            if best is None or worst < best[0]:
+                best = (worst, pieces)
+            over = excess > 0
+            if not over.any() or not (f[over] > 0).any():
+                break
+            f = np.where(over, np.where(f > 0.3, 0.5 * f, 0.0), f)
+        assert best is not None
+        return best[1]
 
     def service(self) -> None:
         """Send the piece that is due: one per ITP at most — late (a real-time read that

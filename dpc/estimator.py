@@ -239,6 +239,7 @@ class KalmanEstimator:
         self.tool_sum = np.zeros((4, 4))
         self.tool_n = 0
         self.tool_mean: np.ndarray | None = None
+        self._b_delta = np.zeros(6)  # b + the desired pose's shift, at the last estimate
 
     def _tail_at(self, t_s: float) -> np.ndarray:
         """The tail's state [s, q, q̇] (6, 3) propagated from the last frame to ``t_s``."""
@@ -290,6 +291,28 @@ class KalmanEstimator:
             self.since_reversal = grown
         self.last_sign = np.where(sign != 0, sign, self.last_sign)
         self.predictor.command(t_s, off)
+
+    def predicted_crossing(self, pieces: np.ndarray, t_s: float, itp_s: float) -> np.ndarray:
+        """Per axis (6: mm, deg), how far the predicted error would swing past zero against
+        its sign at ``t_s`` if ``pieces`` (per-ITP offsets from ``t_s``) were sent: the
+        error b − m(t) + tail(t) through the response model (the offsets' motion and the
+        gross move's tail), over the pieces, the dead time and 1.5 periods of the mode (per ITP);
+        0 for an axis inside the tolerance at ``t_s``."""
+        pred = self.predictor.fork()
+        for k, piece in enumerate(np.asarray(pieces, dtype=float)):
+            pred.command(t_s + k * itp_s, piece * self.mask)
+        period = 2.0 * math.pi / self.mode_w if self.mode_w > 0 else 0.0
+        span = len(pieces) * itp_s + pred.response.dead_time_s + 1.5 * period
+        span += 3.0 * self.tail.tau
+        worst = np.zeros(6)
+        sign = None
+        for t in t_s + np.arange(0.0, span + 1e-9, itp_s):
+            tail = self._tail_at(float(t))
+            e = (self._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * self.mask
+            if sign is None:
+                sign = np.where(np.abs(e) > self.tol, np.sign(e), 0.0)
+            worst = np.maximum(worst, -e * sign)
+        return worst
 
     def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
         """Per axis (6, bool): an offset that reverses the last commanded direction of a
@@ -414,6 +437,7 @@ class KalmanEstimator:
         g_deg = sp.gain_sigma * math.sqrt(r[3] * r[3] + r[4] * r[4] + r[5] * r[5])
         gain_var = np.array([g_mm, g_mm, g_mm, g_deg, g_deg, g_deg]) ** 2
         mask = self.mask
+        self._b_delta = b + delta
         settled = (b - pred.sent + delta) * mask
         sig_s = np.sqrt(var_b + gain_var + part_var) * mask
         tail_now = self._tail_at(now_s)
@@ -602,6 +626,28 @@ class WindowEstimator:
         if self.near and f.fine_window and not self.fine:
             self.fine = True
             self.tool_w = make_window(f.kind, f.fine_window)
+
+    def predicted_crossing(self, pieces: np.ndarray, t_s: float, itp_s: float) -> np.ndarray:
+        """Per axis (6: mm, deg), how far the predicted error would swing past zero against
+        its sign at ``t_s`` if ``pieces`` (per-ITP offsets from ``t_s``) were sent: the
+        error b − m(t) + tail(t) through the response model (the offsets' motion and the
+        gross move's tail), over the pieces, the dead time and 1.5 periods of the mode (per ITP);
+        0 for an axis inside the tolerance at ``t_s``."""
+        pred = self.predictor.fork()
+        for k, piece in enumerate(np.asarray(pieces, dtype=float)):
+            pred.command(t_s + k * itp_s, piece * self.mask)
+        period = 2.0 * math.pi / self.mode_w if self.mode_w > 0 else 0.0
+        span = len(pieces) * itp_s + pred.response.dead_time_s + 1.5 * period
+        span += 3.0 * self.tail.tau
+        worst = np.zeros(6)
+        sign = None
+        for t in t_s + np.arange(0.0, span + 1e-9, itp_s):
+            tail = self._tail_at(float(t))
+            e = (self._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * self.mask
+            if sign is None:
+                sign = np.where(np.abs(e) > self.tol, np.sign(e), 0.0)
+            worst = np.maximum(worst, -e * sign)
+        return worst
 
     def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
         """Per axis (6, bool): an offset that reverses the last commanded direction of a

@@ -26,6 +26,7 @@ next one starts so that the pieces superpose linearly.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 
@@ -176,6 +177,17 @@ class ArmPredictor:
         self._k0 = self._k
         self._arm = [np.zeros(6)]
         self._executed = [np.zeros(6)]
+
+    def fork(self) -> ArmPredictor:
+        """An independent copy at the same state (for a what-if: commands sent to it do
+        not reach this one); it keeps the recent past only (queries from a second before
+        the newest ITP on)."""
+        out = copy.copy(self)
+        keep = max(2, math.ceil((self._dead + 1.0) / self.itp_s) + 2)
+        out._arm = self._arm[-keep:]
+        out._executed = self._executed[-keep:]
+        out._k0 = self._k - len(out._arm) + 1
+        return out
 
     def command(self, t_s: float, offset: np.ndarray) -> None:
         """An offset (6: mm, deg) sent at ``t_s``: executed from the next ITP on."""
