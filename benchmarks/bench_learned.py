@@ -85,7 +85,9 @@ def run_one(args: tuple[str, int, float]) -> dict[str, Any]:
 
     name, overrides = SCENARIOS[scenario]
     with tempfile.TemporaryDirectory() as tmp:
-        sets = [*overrides, f"controller.config.file={tmp}/learned.json", "rounds=2"]
+        # the learned poses in the run folder: a file a recipe names must lie in the
+        # recipe's folder or the run folder
+        sets = [*overrides, f"controller.config.file={tmp}/run/learned.json", "rounds=2"]
         if scenario == "drift":
             sets.append(
                 f"devices.robot.config.joint_drift_deg_per_h=[0,{drift},{-drift},0,{drift},0]"
