@@ -64,5 +64,7 @@ steps:
       point: [150, 150, 250]
       orientations: [[180, 0, 0], [170, 0, 0], [180, 10, 0], [190, -5, 30], [175, -10, -30]]
       max_rms_mm: 4.0        # the flange poses come from the uncalibrated nominal kinematics
-  - teach_approach: {holes: all, standoff_mm: 5, samples: 180}   # the taught pose's noise is a floor of the final error
+  # 180 frames (6.2 s): the taught pose's noise is a floor of every hole's final error;
+  # a still window of 180 valid frames takes longer when the tracker loses frames
+  - teach_approach: {holes: all, standoff_mm: 5, samples: 180, still: {timeout_s: 20}}
   - insert: {holes: all, depth_mm: 20, control: pose}
