@@ -627,44 +627,6 @@ class WindowEstimator:
             self.fine = True
             self.tool_w = make_window(f.kind, f.fine_window)
 
-    def predicted_crossing(self, pieces: np.ndarray, t_s: float, itp_s: float) -> np.ndarray:
-        """Per axis (6: mm, deg), how far the predicted error would swing past zero against
-        its sign at ``t_s`` if ``pieces`` (per-ITP offsets from ``t_s``) were sent: the
-        error b − m(t) + tail(t) through the response model (the offsets' motion and the
-        gross move's tail), over the pieces, the dead time and 1.5 periods of the mode (per ITP);
-        0 for an axis inside the tolerance at ``t_s``."""
-        pred = self.predictor.fork()
-        for k, piece in enumerate(np.asarray(pieces, dtype=float)):
-            pred.command(t_s + k * itp_s, piece * self.mask)
-        period = 2.0 * math.pi / self.mode_w if self.mode_w > 0 else 0.0
-        span = len(pieces) * itp_s + pred.response.dead_time_s + 1.5 * period
-        span += 3.0 * self.tail.tau
-        worst = np.zeros(6)
-        sign = None
-        for t in t_s + np.arange(0.0, span + 1e-9, itp_s):
-            tail = self._tail_at(float(t))
-            e = (self._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * self.mask
-            if sign is None:
-                sign = np.where(np.abs(e) > self.tol, np.sign(e), 0.0)
-            worst = np.maximum(worst, -e * sign)
-        return worst
-
-    def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
-        """Per axis (6, bool): an offset that reverses the last commanded direction of a
-        linear axis by less than the lost motion (``backlash_mm``), which it could not
-        move the arm out of (rotations have none)."""
-        off = np.asarray(offset, dtype=float)
-        lost = np.zeros(6, dtype=bool)
-        if self.backlash_mm > 0:
-            sign = np.sign(off[:3])
-            lost[:3] = (
-                (sign != 0)
-                & (self.last_sign != 0)
-                & (sign != self.last_sign)
-                & (np.abs(off[:3]) < self.backlash_mm)
-            )
-        return lost
-
     def restart(self, t_s: float) -> None:
         """The robot consumed the offsets at ``t_s``: frames before are not used
         (``until_consumed``), then ``settle_frames`` are discarded."""
