@@ -274,16 +274,21 @@ def _parser(
 
     new = sub.add_parser(
         "new-plugin",
-        help="write a ready plugin project (entry point, config schema, device, conformance tests)",
-        description="Write a plugin project providing one device: pip install -e it and `dpc "
-        "plugins` lists it; its tests run dpc's conformance suite (docs/plugin-testing.md).",
+        help="write a ready plugin project (entry point, config schema, device or recipe step, "
+        "conformance tests)",
+        description="Write a plugin project providing one device or one recipe step: pip "
+        "install -e it and `dpc plugins` lists it; its tests run dpc's conformance suite "
+        "(docs/plugin-testing.md) — a step's also run the recipe it ships in the simulated cell "
+        "(docs/plugins/writing-a-step.md).",
     )
-    new.add_argument("name", help="package, entry-point and device name, e.g. acme_tracker")
+    new.add_argument(
+        "name", help="package, entry-point and device (or step) name, e.g. acme_tracker"
+    )
     new.add_argument(
         "--kind",
         required=True,
-        choices=("tracker", "robot", "controller", "registrar"),
-        help="the kind of device the plugin provides",
+        choices=("tracker", "robot", "controller", "registrar", "step"),
+        help="what the plugin provides: a kind of device, or a recipe step",
     )
     new.add_argument(
         "--dir",
@@ -641,7 +646,8 @@ def _cmd_new_plugin(args: argparse.Namespace) -> int:
     if taken:
         raise ScaffoldError(
             f"a {args.kind} named {args.name!r} is already installed (`dpc plugins`)",
-            hint="device names are unique across plugins: pick another name",
+            hint=f"{'step' if args.kind == 'step' else 'device'} names are unique across "
+            "plugins: pick another name",
         )
     made = new_plugin(args.name, args.kind, args.directory)
     print(f"wrote {args.kind} plugin {made.name} in {made.root}:")
@@ -651,6 +657,9 @@ def _cmd_new_plugin(args: argparse.Namespace) -> int:
         f"next: pip install -e {made.root}  &&  dpc plugins  &&  pytest {made.root}"
         "   (the conformance suite, docs/plugin-testing.md)"
     )
+    recipes = [rel for rel in made.files if rel.startswith("recipes/")]
+    for rel in recipes:
+        print(f"then: dpc run {made.root / rel}   (the README's recipe, in the simulated cell)")
     return 0
 
 

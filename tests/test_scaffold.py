@@ -72,6 +72,33 @@ def test_bad_names_are_refused_and_nothing_is_written(cli, tmp_path, name, messa
 def test_a_registered_device_name_is_refused(cli, tmp_path):
     result = cli("new-plugin", "pid", "--kind", "controller", "--dir", tmp_path / "x")
     assert result.code == 2 and "already installed" in result.err
+    result = cli("new-plugin", "insert", "--kind", "step", "--dir", tmp_path / "x")
+    assert result.code == 2 and "a step named 'insert' is already installed" in result.err
+    assert "step names are unique" in result.err and not (tmp_path / "x").exists()
+
+
+def test_a_step_project_ships_a_recipe_of_the_simulated_cell(cli, tmp_path):
+    """``--kind step``: registered by hook ``dpc_steps`` with a ``StepType`` (as dpc's own
+    steps are), and a recipe that uses the step, named by the README and the output."""
+    target = tmp_path / "acme_step"
+    result = cli("new-plugin", "acme_step", "--kind", "step", "--dir", target)
+    assert result.code == 0, result.err
+    recipe = "recipes/acme_step_cube.yaml"
+    assert f"dpc run {target / recipe}" in result.out
+    assert f"dpc run {recipe}" in (target / "README.md").read_text()
+    plugin = (target / "acme_step/plugin.py").read_text()
+    assert "def dpc_steps() -> list[StepType]:" in plugin and "factory=make_step" in plugin
+    assert "class AcmeStep(StepBase):" in (target / "acme_step/step.py").read_text()
+    assert "check_step_type" in (target / "tests/test_acme_step.py").read_text()
+    import yaml
+
+    steps = yaml.safe_load((target / recipe).read_text())["steps"]
+    assert [next(iter(s)) for s in steps] == [
+        "teach_uframe",
+        "acme_step",
+        "teach_approach",
+        "insert",
+    ]
 
 
 def test_never_overwrites(cli, tmp_path):
@@ -130,7 +157,8 @@ def test_the_generated_code_is_lint_clean(tmp_path, kind):
 def test_from_new_plugin_to_listed_and_conforming(cli, tmp_path):
     """The issue's target: for every kind, ``dpc new-plugin`` then ``pip install`` (into
     a fresh venv that sees dpc), and the plugin is listed by that venv's ``dpc plugins``
-    and passes its generated tests (the conformance suite) — no edits in between."""
+    and passes its generated tests (the conformance suite; a step's also run the ``dpc
+    run`` line of its README in the simulated cell) — no edits in between."""
     projects = {}
     for kind in KINDS:
         name = f"acme_{kind}"
@@ -144,7 +172,7 @@ def test_from_new_plugin_to_listed_and_conforming(cli, tmp_path):
 
     runs = {
         kind: subprocess.Popen(
-            [str(bin_dir / "pytest"), "-q", "-rs", "-p", "no:cacheprovider"],
+            [str(bin_dir / "pytest"), "-q", "-rsp", "-p", "no:cacheprovider"],
             cwd=root,
             env=test_env,
             stdout=subprocess.PIPE,
@@ -168,3 +196,6 @@ def test_from_new_plugin_to_listed_and_conforming(cli, tmp_path):
     for kind, proc in runs.items():
         assert proc.returncode == 0, f"{kind}:\n{outputs[kind]}"
         assert " passed" in outputs[kind] and "skipped" not in outputs[kind], outputs[kind]
+    # the step's generated tests ran its README's `dpc run` line end to end
+    ran = "PASSED tests/test_acme_step.py::test_the_readme_recipe_runs_in_the_simulated_cell"
+    assert ran in outputs["step"], outputs["step"]

@@ -1,16 +1,20 @@
 """``dpc new-plugin``: write a ready plugin project.
 
-:func:`new_plugin` writes, for a NAME and a kind (tracker, robot, controller,
-registrar), a project that installs with ``pip install -e`` and is then listed by
-``dpc plugins``: ``pyproject.toml`` with the ``dpc`` entry point (setuptools), the
-plugin module (``@hookimpl``), a pydantic config schema with descriptions, a small
-working device, a README, and tests that run dpc's conformance suite
-(:mod:`dpc.testing`) on it. It never overwrites: an existing non-empty target
-folder is an error.
+:func:`new_plugin` writes, for a NAME and a kind (a device: tracker, robot,
+controller, registrar; or a recipe step), a project that installs with ``pip
+install -e`` and is then listed by ``dpc plugins``: ``pyproject.toml`` with the
+``dpc`` entry point (setuptools), the plugin module (``@hookimpl``), a pydantic
+config (or step params) schema with descriptions, a small working device (or step),
+a README, and tests that run dpc's conformance suite (:mod:`dpc.testing`) on it — a
+step's tests also run the recipe it ships (``recipes/NAME_cube.yaml``) in dpc's
+simulated cell. It never overwrites: an existing non-empty target folder is an
+error.
 
 The files are package data under ``dpc/scaffold/templates/``: ``common/`` (the
 project files every kind shares) and one folder per kind (``config.py``,
-``device.py``, ``test_device.py``, ``recipe.md.in``). The Python templates are
+``device.py``, ``test_device.py``, ``recipe.md.in``; a kind's own ``plugin.py`` or
+``README.md.in`` replaces the common one, and ``recipe.yaml.in`` becomes the
+project's ``recipes/NAME_cube.yaml``). The Python templates are
 valid Python that ruff lints (``templates/ruff.toml`` sorts imports as the generated
 project will); their placeholders are identifiers replaced by name, ``__plugin__``
 (the package, entry point and device name), ``__Plugin__`` (its CamelCase class
@@ -31,8 +35,8 @@ from pathlib import Path
 
 from dpc.errors import DpcError
 
-KINDS = ("tracker", "robot", "controller", "registrar")
-"""The kinds of device a generated plugin can provide."""
+KINDS = ("tracker", "robot", "controller", "registrar", "step")
+"""What a generated plugin can provide: a kind of device, or a recipe step."""
 
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
@@ -64,6 +68,13 @@ _KIND_NAMES: dict[str, dict[str, str]] = {
         "record": "RegistrarType",
         "hook": "dpc_registrars",
         "protocol": "Registrar",
+    },
+    "step": {
+        "summary": "measures the robot's absolute error at commanded poses",
+        "description": "move to commanded poses; report the robot's absolute error (mm, deg)",
+        "record": "StepType",
+        "hook": "dpc_steps",
+        "protocol": "Step",
     },
 }
 """Per kind: what the device does (after "it"), its one-line description, and the
@@ -113,9 +124,18 @@ def _camel(name: str) -> str:
     return "".join(part[:1].upper() + part[1:] for part in name.split("_") if part)
 
 
+def _templates():
+    return resources.files("dpc.scaffold") / "templates"
+
+
 def _template(rel: str) -> str:
     """The text of template ``rel`` (below ``dpc/scaffold/templates``)."""
-    return (resources.files("dpc.scaffold") / "templates" / rel).read_text(encoding="utf-8")
+    return (_templates() / rel).read_text(encoding="utf-8")
+
+
+def _own_or_common(kind: str, name: str) -> str:
+    """Template ``kind/name`` when the kind has its own, else ``common/name``."""
+    return f"{kind}/{name}" if (_templates() / kind / name).is_file() else f"common/{name}"
 
 
 def _fill(text: str, values: dict[str, str]) -> str:
@@ -136,20 +156,23 @@ def render(name: str, kind: str) -> dict[str, str]:
         **_KIND_NAMES[kind],
     }
     values["recipe_use"] = _fill(_template(f"{kind}/recipe.md.in"), values)
-    return {
+    files = {
         "pyproject.toml": _fill(_template("common/pyproject.toml.in"), values),
-        "README.md": _fill(_template("common/README.md.in"), values),
+        "README.md": _fill(_template(_own_or_common(kind, "README.md.in")), values),
         f"{name}/__init__.py": _fill(_template("common/package_init.py"), values),
-        f"{name}/plugin.py": _fill(_template("common/plugin.py"), values),
+        f"{name}/plugin.py": _fill(_template(_own_or_common(kind, "plugin.py")), values),
         f"{name}/config.py": _fill(_template(f"{kind}/config.py"), values),
         f"{name}/{kind}.py": _fill(_template(f"{kind}/device.py"), values),
         f"tests/test_{name}.py": _fill(_template(f"{kind}/test_device.py"), values),
     }
+    if (_templates() / kind / "recipe.yaml.in").is_file():
+        files[f"recipes/{name}_cube.yaml"] = _fill(_template(f"{kind}/recipe.yaml.in"), values)
+    return files
 
 
 def new_plugin(name: str, kind: str, directory: str | Path | None = None) -> Scaffold:
-    """Write the project of plugin ``name`` providing one ``kind`` device (also named
-    ``name``) into ``directory`` (default ``./name``), which must not exist or be
+    """Write the project of plugin ``name`` providing one ``kind`` device or step (also
+    named ``name``) into ``directory`` (default ``./name``), which must not exist or be
     empty. Raises :class:`ScaffoldError` (exit code 2) before writing anything."""
     check_name(name)
     files = render(name, kind)
