@@ -133,6 +133,8 @@ def test_help_stays_fast_and_lists_the_command():
     imported = {line.split("|")[-1].strip() for line in proc.stderr.splitlines()}
     heavy = {"dpc.scaffold", "dpc.testing", "scipy", "pinocchio", "open3d", "cv2", "matplotlib"}
     assert not heavy & imported
+    # the built-in commands' modules load only when that command runs
+    assert {m for m in imported if m.startswith("dpc.commands.")} == {"dpc.commands.common"}
     proc = subprocess.run(
         [sys.executable, "-X", "importtime", "-m", "dpc.cli", "new-plugin", "--help"],
         capture_output=True,
@@ -142,6 +144,8 @@ def test_help_stays_fast_and_lists_the_command():
     imported = {line.split("|")[-1].strip() for line in proc.stderr.splitlines()}
     assert proc.returncode == 0
     assert not {"dpc.scaffold", "dpc.testing", "numpy", "pydantic", "dpc_sim"} & imported
+    commands = {m for m in imported if m.startswith("dpc.commands.")}
+    assert commands == {"dpc.commands.common", "dpc.commands.new_plugin"}
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -10,8 +10,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from dpc.emulate import emulate_subparsers
 from dpc.errors import ConfigError, DeviceError, TrackingLost, UsageError
 from dpc.net import is_loopback, port_number
@@ -284,6 +282,8 @@ def build_standalone_emulator(
 
 
 def cmd_emulate_ctrack(args: argparse.Namespace) -> int:
+    import yaml  # here, not at the top: `dpc --help` imports this module
+
     from .config import EmulatorConfig, ReferenceModelConfig
 
     data = _config_data(args.config, args.overrides)

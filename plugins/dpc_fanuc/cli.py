@@ -10,8 +10,6 @@ import re
 import sys
 from typing import Any
 
-import yaml
-
 from dpc.emulate import serve_until_stopped, set_realtime
 from dpc.errors import ConfigError
 
@@ -38,6 +36,8 @@ def parse_fault(text: str) -> Any:
 
 
 def _robot_options(items: list[str]) -> dict[str, Any]:
+    import yaml  # here, not at the top: `dpc --help` imports this module
+
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -61,6 +61,8 @@ def run_emulator(args: argparse.Namespace) -> int:
     faults = [parse_fault(f) for f in args.fault]
     robot = _robot_options(args.robot)
     if args.dynamics is not None:
+        import yaml
+
         robot["dynamics"] = yaml.safe_load(args.dynamics)
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr
