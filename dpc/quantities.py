@@ -34,9 +34,15 @@ TURN_DEG = 360.0
 
 
 class StrictModel(BaseModel):
-    """Base of dpc's schema models: unknown keys, NaN and infinity are errors."""
+    """Base of dpc's schema models: unknown keys, NaN and infinity are errors.
 
-    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
+    ``defer_build``: a model's validator is built when it first validates (or gives
+    its JSON Schema), not when its module is imported — ``dpc --help`` and ``dpc
+    plugins`` import every plugin's config models and validate none of them."""
+
+    model_config = ConfigDict(
+        extra="forbid", validate_default=True, allow_inf_nan=False, defer_build=True
+    )
 
 
 def _fmt(x: float) -> str:

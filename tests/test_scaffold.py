@@ -4,6 +4,7 @@ the conformance suite, with one command plus ``pip install`` and no edits."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -146,6 +147,27 @@ def test_help_stays_fast_and_lists_the_command():
     assert not {"dpc.scaffold", "dpc.testing", "numpy", "pydantic", "dpc_sim"} & imported
     commands = {m for m in imported if m.startswith("dpc.commands.")}
     assert commands == {"dpc.commands.common", "dpc.commands.new_plugin"}
+
+
+def test_the_generated_tests_stop_with_the_fix_when_not_installed(tmp_path):
+    """``pytest`` in a project that was not ``pip install``-ed: one line saying what to
+    do, not a page of failures of a plugin dpc cannot find (its conftest.py)."""
+    made = new_plugin("acme_uninstalled", "controller", tmp_path / "p")
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+        capture_output=True,
+        text=True,
+        cwd=made.root,
+        env={
+            **{k: v for k, v in os.environ.items() if not k.startswith("PYTEST_")},
+            "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1",
+        },
+        timeout=120,
+    )
+    assert proc.returncode == 4, proc.stdout + proc.stderr  # pytest's usage error
+    assert "acme-uninstalled is not installed in this environment" in proc.stderr
+    assert "run `pip install -e .` in this folder first" in proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
 
 
 @pytest.mark.parametrize("kind", KINDS)

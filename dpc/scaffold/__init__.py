@@ -11,7 +11,8 @@ simulated cell. It never overwrites: an existing non-empty target folder is an
 error.
 
 The files are package data under ``dpc/scaffold/templates/``: ``common/`` (the
-project files every kind shares) and one folder per kind (``config.py``,
+project files every kind shares, among them ``tests/conftest.py``, which stops the
+tests with the fix when the project is not installed) and one folder per kind (``config.py``,
 ``device.py``, ``test_device.py``, ``recipe.md.in``; a kind's own ``plugin.py`` or
 ``README.md.in`` replaces the common one, and ``recipe.yaml.in`` becomes the
 project's ``recipes/NAME_cube.yaml``). The Python templates are
@@ -164,6 +165,7 @@ def render(name: str, kind: str) -> dict[str, str]:
         f"{name}/config.py": _fill(_template(f"{kind}/config.py"), values),
         f"{name}/{kind}.py": _fill(_template(f"{kind}/device.py"), values),
         f"tests/test_{name}.py": _fill(_template(f"{kind}/test_device.py"), values),
+        "tests/conftest.py": _fill(_template("common/conftest.py"), values),
     }
     if (_templates() / kind / "recipe.yaml.in").is_file():
         files[f"recipes/{name}_cube.yaml"] = _fill(_template(f"{kind}/recipe.yaml.in"), values)
