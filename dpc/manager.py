@@ -425,7 +425,8 @@ class PluginManager:
             f"did you mean {' or '.join(repr(c) for c in close)}?"
             if close
             else (
-                f"installed {kind}s: {', '.join(sorted(known)) or 'none'}; `dpc plugins` lists them"
+                f"installed {kind}s: {', '.join(sorted(known)) or 'none'}; `dpc plugins` lists "
+                "them (a plugin's appear once it is installed: pip install -e DIR)"
             )
         )
         message = f"unknown {kind} plugin {name!r}"

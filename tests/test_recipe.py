@@ -208,6 +208,7 @@ def test_unknown_plugin_lists_installed_when_nothing_is_close(
     assert _error(path, manager) == (
         f"{path}:7: devices → robot → plugin: unknown robot plugin 'kuka'\n"
         "  hint: installed robots: fanuc_dpm, sim; `dpc plugins` lists them"
+        " (a plugin's appear once it is installed: pip install -e DIR)"
     )
 
 

@@ -49,11 +49,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
     r = loaded.recipe
     kinds = ", ".join(step_kind(s) for s in r.steps)
+    holes, rounds = len(loaded.part.holes), r.rounds
     print(
         f"{args.recipe}: ok — recipe {r.name!r}: tracker {r.devices.tracker.plugin}, robot "
         f"{r.devices.robot.plugin}, controller {r.controller.plugin}; part {loaded.part.name} "
-        f"(tracker model {r.models.part or 'not tracked'}) with {len(loaded.part.holes)} holes; "
-        f"{r.rounds} round(s); steps: {kinds}"
+        f"(tracker model {r.models.part or 'not tracked'}) with {holes} hole"
+        f"{'' if holes == 1 else 's'}; {rounds} round{'' if rounds == 1 else 's'}; steps: {kinds}"
     )
     if checked is not None:
         for note in checked.notes:

@@ -83,7 +83,10 @@ def _step_kind(tr: Translation) -> Issue:
     """The step union's own error (an unknown, empty or doubled step kind)."""
     source, full, value = tr.source, tr.full, tr.value
     kinds = [k.strip() for k in str(tr.raw.ctx.get("kinds", "")).split(",") if k.strip()]
-    listing = f"step kinds: {', '.join(kinds)}"
+    listing = (
+        f"step kinds: {', '.join(kinds)}; `dpc plugins` lists them"
+        " (a plugin's appear once it is installed: pip install -e DIR)"
+    )
     if isinstance(value, dict):
         keys = list(value)
         if not keys:

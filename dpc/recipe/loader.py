@@ -673,7 +673,10 @@ def _plugin_hint(manager: PluginManager, kind: str, name: str) -> str | None:
         close = [k for k in known if len(name) >= 3 and k[:3].lower() == name[:3].lower()]
     if close:
         return f"did you mean {' or '.join(repr(c) for c in close)}?"
-    return f"installed {kind}s: {', '.join(known) or 'none'}; `dpc plugins` lists them"
+    return (
+        f"installed {kind}s: {', '.join(known) or 'none'}; `dpc plugins` lists them"
+        " (a plugin's appear once it is installed: pip install -e DIR)"
+    )
 
 
 def load_recipe(
