@@ -83,7 +83,8 @@ class ResponseChain:
             D = D2 @ D
         self.A, self.B, self.C, self.D = A, B, C, D
         self.order = A.shape[0]
-        self.phi, self.gamma = self.step_matrices(self.itp_s)
+        # Φ, Γ (`phi`, `gamma`) on first use: scipy.linalg takes ~0.4 s to import, and a
+        # chain built with a device in check mode (`dpc validate`) never steps
         # state at rest for a unit input: A x + B = 0 (A is Hurwitz: τ > 0, ω > 0, ζ ≥ 0)
         self.x_rest = np.linalg.solve(A, -B[:, 0]) if self.order else np.zeros(0)
         # modal form for the closed-form hold over any time (distinct eigenvalues:
@@ -103,6 +104,20 @@ class ResponseChain:
     def of(response: RobotResponse, itp_s: float) -> ResponseChain:
         """A shared (cached) chain of ``response`` at ``itp_s``: treat it as read-only."""
         return ResponseChain(response, itp_s)
+
+    @functools.cached_property
+    def _itp_step(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.step_matrices(self.itp_s)
+
+    @property
+    def phi(self) -> np.ndarray:
+        """Φ of one ITP's zero-order-hold step (``x ← Φ x + Γ u``)."""
+        return self._itp_step[0]
+
+    @property
+    def gamma(self) -> np.ndarray:
+        """Γ of one ITP's zero-order-hold step (``x ← Φ x + Γ u``)."""
+        return self._itp_step[1]
 
     def step_matrices(self, h_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(Φ, Γ) of a zero-order-hold step of ``h_s`` seconds: ``x ← Φ x + Γ u``."""

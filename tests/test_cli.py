@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -29,6 +31,8 @@ from conftest import (
 
 from dpc.report import LOG_COLUMNS, load_report
 from dpc.report.writer import log_column
+
+ROOT = Path(__file__).resolve().parents[1]
 
 MOVING = recipe("moving_cube_pose")
 RECIPES = ["moving_cube_pose", "fixed_cube_position", "thesis_simulation"]
@@ -391,6 +395,37 @@ def test_help(cli) -> None:
 def test_help_in_a_subprocess() -> None:
     res = dpc_subprocess("--help")
     assert res.code == 0 and res.out.startswith("usage: dpc") and res.err == ""
+
+
+def test_commands_import_only_what_they_need() -> None:
+    """The command registry is lazy: a built-in command imports its own module only,
+    and ``dpc validate`` of a sim recipe (devices built in check mode, nothing steps)
+    imports neither scipy nor matplotlib (``python -X importtime``: every import)."""
+
+    def imported(*args: str) -> set[str]:
+        proc = subprocess.run(
+            [sys.executable, "-X", "importtime", "-m", "dpc.cli", *args],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=180,
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return {ln.split("|")[-1].strip() for ln in proc.stderr.splitlines() if "|" in ln}
+
+    heavy = {"scipy", "matplotlib", "open3d", "cv2"}
+    found = imported("validate", "recipes/fixed_cube_position.yaml")
+    assert not heavy & found
+    assert {m for m in found if m.startswith("dpc.commands.")} == {
+        "dpc.commands.common",
+        "dpc.commands.validate",
+    }
+    found = imported("report", "--help")
+    assert {m for m in found if m.startswith("dpc.commands.")} == {
+        "dpc.commands.common",
+        "dpc.commands.report",
+    }
+    assert not {"numpy", "pydantic", "dpc.manager"} & found  # no plugin loaded
 
 
 # --- regressions of bugs found while writing these tests ---------------------------------------
