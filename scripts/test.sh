@@ -12,8 +12,15 @@ parallel=0
 if [ "$parallel" -ne 0 ] && [ "$parallel" -ne 5 ]; then
     exit "$parallel"
 fi
+# A wall-clock test's one failure is run once more (and shows as "rerun" in the summary):
+# on a 2-core machine a scheduling stall of ~100 ms (seen in a loaded VM) is not the
+# code's; a second failure is.
+rerun=()
+if .venv/bin/python -c 'import pytest_rerunfailures' 2>/dev/null; then
+    rerun=(--reruns 1 --reruns-delay 2)
+fi
 serial=0
-.venv/bin/python -m pytest -q -p no:xdist -m realtime "$@" || serial=$?
+.venv/bin/python -m pytest -q -p no:xdist -m realtime "${rerun[@]}" "$@" || serial=$?
 if [ "$serial" -eq 5 ]; then
     exit "$parallel"  # 0 if the first pass ran tests, 5 if neither did
 fi
