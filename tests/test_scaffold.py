@@ -88,7 +88,7 @@ def test_a_step_project_ships_a_recipe_of_the_simulated_cell(cli, tmp_path):
     assert f"dpc run {target / recipe}" in result.out
     assert f"dpc run {recipe}" in (target / "README.md").read_text()
     plugin = (target / "acme_step/plugin.py").read_text()
-    assert "def dpc_steps() -> list[StepType]:" in plugin and "factory=make_step" in plugin
+    assert "def dpc_steps() -> list[StepType]:" in plugin and "factory=AcmeStep," in plugin
     assert "class AcmeStep(StepBase):" in (target / "acme_step/step.py").read_text()
     assert "check_step_type" in (target / "tests/test_acme_step.py").read_text()
     import yaml

@@ -4,7 +4,9 @@ dpc loads it through the ``dpc`` entry-point group of ``pyproject.toml`` and cal
 ``dpc_steps()`` once to learn the step kinds it adds — exactly as dpc's own steps
 (``teach_uframe``, ``insert``, ...) are registered by its built-in plugin ``steps``.
 A recipe then names the step ``- __plugin__: {...}``; dpc validates that mapping
-against the params model and calls ``factory(params)`` once per recipe entry.
+against the params model and calls ``factory(params)`` — here the step class — once
+per recipe entry. (The class itself, not a function making it: the recipe reference
+reads its ``each_round``.)
 """
 
 from __future__ import annotations
@@ -12,13 +14,7 @@ from __future__ import annotations
 from dpc.plugin import StepType, hookimpl
 
 from .config import __Plugin__Params
-
-
-def make_step(params: __Plugin__Params) -> object:
-    """Factory: the step of one recipe entry, from its validated params."""
-    from .step import __Plugin__
-
-    return __Plugin__(params)
+from .step import __Plugin__
 
 
 @hookimpl
@@ -26,7 +22,7 @@ def dpc_steps() -> list[StepType]:
     return [
         StepType(
             name="__plugin__",
-            factory=make_step,
+            factory=__Plugin__,
             params=__Plugin__Params,
             description="__description__",
         )
