@@ -399,8 +399,9 @@ def test_help_in_a_subprocess() -> None:
 
 def test_commands_import_only_what_they_need() -> None:
     """The command registry is lazy: a built-in command imports its own module only,
-    and ``dpc validate`` of a sim recipe (devices built in check mode, nothing steps)
-    imports neither scipy nor matplotlib (``python -X importtime``: every import)."""
+    and ``dpc validate`` of a sim recipe with the default controller (devices built in
+    check mode, nothing steps) imports neither scipy nor matplotlib (``python -X
+    importtime`` lists every import)."""
 
     def imported(*args: str) -> set[str]:
         proc = subprocess.run(
@@ -414,7 +415,7 @@ def test_commands_import_only_what_they_need() -> None:
         return {ln.split("|")[-1].strip() for ln in proc.stderr.splitlines() if "|" in ln}
 
     heavy = {"scipy", "matplotlib", "open3d", "cv2"}
-    found = imported("validate", "recipes/fixed_cube_position.yaml")
+    found = imported("validate", "tests/recipes/valid/minimal.yaml")  # sim devices, deadbeat
     assert not heavy & found
     assert {m for m in found if m.startswith("dpc.commands.")} == {
         "dpc.commands.common",
