@@ -234,3 +234,35 @@ def test_corner_blending_ramps_the_turn_rate_of_a_tangent_tool():
     T = make_transform(translation_mm=(10.0, -3.0, 7.0))
     T[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
     np.testing.assert_allclose(blended.transformed(T).poses(s[::40]), T @ b[::40], atol=1e-9)
+
+
+def test_motion_statements_rebuild_the_path_and_name_a_bad_motion():
+    from dpc.pathfollow.statements import (
+        CircularMove,
+        LinearMove,
+        MotionError,
+        motions_of,
+        timed_from_motions,
+    )
+
+    line = Line(np.array([0.0, 0, 0]), np.array([30.0, 0, 0]))
+    arc = Arc(np.array([30.0, 20, 0]), np.array([0, 0, 1.0]), 20, -90, 270, np.array([1.0, 0, 0]))
+    for mode in ("held", "tangent"):
+        path = PosePath(
+            PathGeometry((line, arc)), ToolOrientation(mode, [0, 0, -1.0], [1, 0, 0]), 5.0
+        )
+        motions = motions_of(path, max_arc_deg=120.0)
+        assert [type(m) for m in motions] == [LinearMove] + [CircularMove] * 3
+        timed = TimedPath(path, SpeedProfile(path.length, 20.0, 500.0, 0.2))
+        back = timed_from_motions(timed.pose(0.0), motions, 20.0, 500.0, 0.2)  # mode told
+        assert back.path.orientation.mode == mode
+        t = np.linspace(0.0, timed.duration_s, 200)
+        np.testing.assert_allclose(back.poses(t), timed.poses(t), atol=1e-9)
+    # one motion turned 1° about the tool axis: neither held nor tangent there
+    bad = list(motions)
+    bad[2] = CircularMove(
+        bad[2].aux2frame @ make_transform(wpr_to_matrix(0.0, 0.0, 1.0)), bad[2].target2frame, None
+    )
+    with pytest.raises(MotionError, match="motion 3: its orientation") as info:
+        timed_from_motions(timed.pose(0.0), bad, 20.0, 500.0, 0.2)
+    assert info.value.index == 2

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import assert_no_traceback
-from dpc_robotlink.path_wire import PathAssembler, circle_through, path_requests
+from dpc_robotlink.path_wire import PathAssembler, path_requests
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from rt_robots import ROOT, manager_with, read_log, run
@@ -29,6 +29,7 @@ from dpc.pathfollow.geometry import (
     SpeedProfile,
     TimedPath,
     ToolOrientation,
+    arc_through,
 )
 from dpc.plugin import hookimpl
 from dpc.spatial import make_transform
@@ -76,7 +77,7 @@ def test_bad_motion_statements_are_refused_with_the_reason():
     with pytest.raises(DeviceError, match="on a line"):
         asm.circ(("1", "0", "0", "0", "0", "180", "2", "0", "0", "0", "0", "180", "90"))
     with pytest.raises(ValueError, match="circular angle"):
-        circle_through(np.zeros(3), np.array([1.0, 1, 0]), np.array([2.0, 0, 0]), 400.0)
+        arc_through(np.zeros(3), np.array([1.0, 1, 0]), np.array([2.0, 0, 0]), 400.0)
 
 
 def test_validate_accepts_both_robots_for_paths_and_refuses_a_speed_beyond_their_limit(cli):
@@ -225,7 +226,7 @@ def test_the_circle_through_three_points_is_the_arc_they_came_from(
         np.asarray(arc.point(np.array([u])), dtype=float).reshape(3)
         for u in (0.0, L / 3, 2 * L / 3)
     )
-    again = circle_through(p0, p1, p2, sweep)
+    again = arc_through(p0, p1, p2, sweep)
     assert again.length == pytest.approx(L, rel=1e-6)
     u = np.linspace(0.0, L, 17)
     np.testing.assert_allclose(again.point(u), arc.point(u), atol=1e-6 * max(1.0, radius))

@@ -387,6 +387,21 @@ class PosePath:
         out[:, 3, 3] = 1.0
         return out if np.ndim(s) else out[0]
 
+    def pose_on(self, segment: int, u: float) -> np.ndarray:
+        """The tool pose (4×4, mm) at arc length ``u`` (mm) of segment ``segment``
+        without the corner blending — at a join, that segment's end (its own tangent),
+        not the next one's start: the pose a controller's motion statement ends at (it
+        interpolates the orientation between them and blends corners its own way)."""
+        seg = self.geometry.segments[segment]
+        u_arr = np.array([float(u)])
+        R = self.orientation.rotations(np.atleast_2d(seg.tangent(u_arr)))[0]
+        out = np.eye(4)
+        out[:3, :3] = R
+        out[:3, 3] = (
+            np.asarray(seg.point(u_arr), dtype=float).reshape(3) - self.standoff_mm * R[:, 2]
+        )
+        return out
+
     def project(self, tool_point: np.ndarray, hint_s: float | None = None) -> tuple[float, float]:
         """(arc length, distance mm) of the tool-path point closest to ``tool_point``.
         The tool path is the geometry offset by the standoff along the (constant) tool
@@ -495,3 +510,30 @@ class TimedPath:
     def poses(self, t_s: np.ndarray) -> np.ndarray:
         """Commanded tool poses (N, 4, 4) at times ``t_s`` (s after the start)."""
         return self.path.poses(np.atleast_1d(self.profile.s(np.asarray(t_s, dtype=float))))
+
+
+def arc_through(
+    p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, sweep_deg: float | None = None
+) -> Arc:
+    """The arc from ``p0`` through ``p1`` toward ``p2`` on the circle of the three points
+    (mm), turning the way ``p0 → p1 → p2`` goes: for ``sweep_deg`` degrees (0 < sweep ≤
+    360; KRL's ``CIRC aux, end, CA``), or, when None, up to ``p2`` (a circular motion
+    statement that ends at its target). ValueError when the points are (nearly) on a line
+    or the sweep is out of range."""
+    p0, p1, p2 = (np.asarray(p, dtype=float).reshape(3) for p in (p0, p1, p2))
+    a, b = p1 - p0, p2 - p0
+    n = _cross(a, b)
+    nn = float(n @ n)
+    if nn < 1e-12 * max(float(a @ a) * float(b @ b), 1e-30) or nn < 1e-12:
+        raise ValueError("the circle's three points are on a line")
+    center = p0 + (float(a @ a) * _cross(b, n) + float(b @ b) * _cross(n, a)) / (2.0 * nn)
+    radius = float(np.linalg.norm(p0 - center))
+    normal, ref = n / math.sqrt(nn), (p0 - center) / radius
+    if sweep_deg is None:
+        d = p2 - center
+        sweep_deg = math.degrees(math.atan2(float(d @ _cross(normal, ref)), float(d @ ref))) % 360.0
+        if sweep_deg < 1e-6:
+            sweep_deg = 360.0
+    elif not 0.0 < float(sweep_deg) <= 360.0:
+        raise ValueError(f"a circular angle must be in (0, 360]°, got {float(sweep_deg):g}")
+    return Arc(center, normal, radius, 0.0, float(sweep_deg), ref)

@@ -3,7 +3,9 @@
 recipe's schedule) into the controller's motion statements, and the emulated controller
 (:class:`PathAssembler`) turns them back into the same ``TimedPath`` for its simulated
 arm (:meth:`dpc_sim.robot.SimRobot.start_path`: the sim robot's interpolation with its
-kinematic errors and dynamics — there is no second interpolator).
+kinematic errors and dynamics — there is no second interpolator). The statements and
+the path rebuilt from them are the engine's (:mod:`dpc.pathfollow.statements`); this
+module writes and reads them as command-channel requests.
 
 The requests, in order (poses ``X Y Z A B C`` of the TCP in the user frame, mm, deg):
 
@@ -28,24 +30,22 @@ far below the tracker's noise.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from dpc.errors import DeviceError
-from dpc.pathfollow.geometry import (
-    Arc,
-    Line,
-    PathGeometry,
-    PosePath,
-    Segment,
-    SpeedProfile,
-    TimedPath,
-    ToolOrientation,
+from dpc.pathfollow.geometry import TimedPath
+from dpc.pathfollow.statements import (
+    CircularMove,
+    LinearMove,
+    Motion,
+    MotionError,
+    motions_of,
+    segment_from,
+    timed_from_motions,
 )
-from dpc.spatial import make_transform
 
 from . import protocol as P
 
@@ -63,54 +63,29 @@ def _pose_words(T: np.ndarray) -> tuple[str, ...]:
     return tuple(_num(v) for v in P.pose_args(T))
 
 
-def _pose_on(path: PosePath, seg: Segment, u: float) -> np.ndarray:
-    """The tool pose at arc length ``u`` of segment ``seg`` (not of the next one at a
-    joint between two segments)."""
-    R = path.orientation.rotations(np.atleast_2d(seg.tangent(np.array([u]))))[0]
-    p = np.asarray(seg.point(np.array([u])), dtype=float).reshape(3)
-    return make_transform(R, p - path.standoff_mm * R[:, 2])
-
-
 def path_requests(timed: TimedPath) -> list[tuple[str, tuple[str, ...]]]:
     """The command-channel requests (command, arguments) of a path in the user frame
     (see the module docstring); ``PATH_RUN`` is the last."""
     path = timed.path
-    segs = path.geometry.segments
-    if len(segs) > MAX_SEGMENTS:
+    motions = motions_of(path, max_arc_deg=360.0, aux_at=1.0 / 3.0, target_at=2.0 / 3.0)
+    if len(motions) > MAX_SEGMENTS:
         raise DeviceError(
-            f"the path has {len(segs)} segments; the controller program takes at most {MAX_SEGMENTS}"
+            f"the path has {len(motions)} segments; the controller program takes at most "
+            f"{MAX_SEGMENTS}"
         )
     out = [("PATH_BEGIN", _pose_words(path.poses(0.0)))]
-    for seg in segs:
-        L = seg.length
-        if isinstance(seg, Line):
-            out.append(("PATH_LIN", _pose_words(_pose_on(path, seg, L))))
+    for m in motions:
+        if isinstance(m, LinearMove):
+            out.append(("PATH_LIN", _pose_words(m.target2frame)))
         else:
-            aux, end = _pose_on(path, seg, L / 3.0), _pose_on(path, seg, 2.0 * L / 3.0)
-            words = (*_pose_words(aux), *_pose_words(end), _num(abs(seg.sweep_deg)))
+            words = (*_pose_words(m.aux2frame), *_pose_words(m.target2frame), _num(m.sweep_deg))
             out.append(("PATH_CIRC", words))
     prof = timed.profile
     run = (_num(prof.speed_mm_s), _num(prof.accel_mm_s2), _num(prof.dwell_s))
-    blend = float(getattr(path, "blend_mm", 0.0))
+    blend = float(path.blend_mm)
     more = (_num(blend),) if blend > 0.0 and path.orientation.mode == "tangent" else ()
     out.append(("PATH_RUN", (*run, MODES[path.orientation.mode], *more)))
     return out
-
-
-def circle_through(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, angle_deg: float) -> Arc:
-    """The arc from ``p0`` through ``p1`` toward ``p2`` for ``angle_deg`` (0 < angle ≤
-    360) on the circle of the three points (mm); ValueError when they are (nearly) on a
-    line."""
-    a, b = p1 - p0, p2 - p0
-    n = np.cross(a, b)
-    nn = float(n @ n)
-    if nn < 1e-12 * max(float(a @ a) * float(b @ b), 1e-30) or nn < 1e-12:
-        raise ValueError("the circle's three points are on a line")
-    center = p0 + (float(a @ a) * np.cross(b, n) + float(b @ b) * np.cross(n, a)) / (2.0 * nn)
-    radius = float(np.linalg.norm(p0 - center))
-    if not 0.0 < angle_deg <= 360.0:
-        raise ValueError(f"a circular angle must be in (0, 360]°, got {angle_deg:g}")
-    return Arc(center, n / math.sqrt(nn), radius, 0.0, angle_deg, (p0 - center) / radius)
 
 
 class PathAssembler:
@@ -120,7 +95,8 @@ class PathAssembler:
 
     def __init__(self) -> None:
         self._start: np.ndarray | None = None
-        self._segments: list[Segment] = []
+        self._motions: list[Motion] = []
+        self._names: list[str] = []
         self._at: np.ndarray | None = None
 
     def commands(self) -> dict[str, Callable[[tuple[str, ...]], tuple[Any, ...]]]:
@@ -129,55 +105,50 @@ class PathAssembler:
 
     def begin(self, args: tuple[str, ...]) -> tuple[()]:
         self._start = P.pose_from_args(args)
-        self._segments = []
+        self._motions, self._names = [], []
         self._at = self._start[:3, 3].copy()
         return ()
 
-    def _next(self, what: str) -> np.ndarray:
+    def _add(self, what: str, motion: Motion) -> tuple[()]:
+        """Check ``motion`` from where the last one ended and keep it."""
         if self._at is None:
             raise DeviceError(f"{what} before PATH_BEGIN")
-        if len(self._segments) >= MAX_SEGMENTS:
+        if len(self._motions) >= MAX_SEGMENTS:
             raise DeviceError(f"{what}: more than {MAX_SEGMENTS} motions in one path")
-        return self._at
+        name = f"{what} {len(self._motions) + 1}"
+        try:
+            seg = segment_from(self._at, motion)
+        except ValueError as exc:
+            raise DeviceError(f"{name}: {exc}") from None
+        self._motions.append(motion)
+        self._names.append(name)
+        self._at = np.asarray(seg.point(np.array([seg.length])), dtype=float).reshape(3)
+        return ()
 
     def lin(self, args: tuple[str, ...]) -> tuple[()]:
-        at = self._next("PATH_LIN")
-        end = P.pose_from_args(args)[:3, 3]
-        try:
-            self._segments.append(Line(at, end))
-        except ValueError as exc:
-            raise DeviceError(f"PATH_LIN {len(self._segments) + 1}: {exc}") from None
-        self._at = end.copy()
-        return ()
+        return self._add("PATH_LIN", LinearMove(P.pose_from_args(args)))
 
     def circ(self, args: tuple[str, ...]) -> tuple[()]:
-        at = self._next("PATH_CIRC")
         if len(args) != 13:
             raise P.LinkProtocolError("PATH_CIRC aux(X Y Z A B C) end(X Y Z A B C) angle")
-        aux, end = P.pose_from_args(args[:6])[:3, 3], P.pose_from_args(args[6:12])[:3, 3]
-        try:
-            arc = circle_through(at, aux, end, P.number(args[12]))
-        except ValueError as exc:
-            raise DeviceError(f"PATH_CIRC {len(self._segments) + 1}: {exc}") from None
-        self._segments.append(arc)
-        self._at = np.asarray(arc.point(arc.length), dtype=float).reshape(3)
-        return ()
+        aux, end = P.pose_from_args(args[:6]), P.pose_from_args(args[6:12])
+        return self._add("PATH_CIRC", CircularMove(aux, end, P.number(args[12])))
 
     def timed(self, args: tuple[str, ...]) -> TimedPath:
         """The path of the statements so far on ``PATH_RUN``'s schedule."""
         if len(args) not in (4, 5) or args[3] not in MODES.values():
             raise P.LinkProtocolError("PATH_RUN speed accel dwell CONST|PATH [blend]")
-        if self._start is None or not self._segments:
+        if self._start is None or not self._motions:
             raise DeviceError("PATH_RUN without a path (PATH_BEGIN and its motions first)")
         speed, accel, dwell = (P.number(a) for a in args[:3])
         mode = next(k for k, v in MODES.items() if v == args[3])
-        blend = {"blend_mm": P.number(args[4])} if len(args) == 5 else {}
-        R = self._start[:3, :3]
+        blend = P.number(args[4]) if len(args) == 5 else 0.0
         try:
-            geometry = PathGeometry(tuple(self._segments))
-            orientation = ToolOrientation(mode, R[:, 2], R[:, 0])
-            path = PosePath(geometry, orientation, 0.0, **blend)
-            return TimedPath(path, SpeedProfile(geometry.length, speed, accel, dwell))
+            return timed_from_motions(
+                self._start, self._motions, speed, accel, dwell, orientation=mode, blend_mm=blend
+            )
+        except MotionError as exc:
+            raise DeviceError(f"{self._names[exc.index]}: {exc.reason}") from None
         except (ValueError, TypeError) as exc:
             raise DeviceError(f"PATH_RUN: {exc}") from None
 
