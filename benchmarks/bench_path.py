@@ -53,7 +53,7 @@ RECIPES = {
     "sim": REPO / "recipes" / "follow_path.yaml",
     "fanuc": REPO / "recipes" / "follow_path_fanuc.yaml",
 }
-PATH_STEPS = (2, 3)  # the follow_path steps of the recipe
+PATH_STEPS = (2, 3)  # the follow_path steps of the recipe (--recipe: its own)
 DEFAULT_VARIANTS = ("nominal:10", "nominal:20", "nominal:50", "ideal:20", "pessimistic:20")
 QUICK_VARIANTS = ("nominal:20", "nominal:50")
 
@@ -75,7 +75,13 @@ def parse_variant(text: str) -> tuple[str, str, float]:
     return cell, model or cell, v
 
 
-def overrides(cell: str, model: str, speed: float, robot: str = "sim") -> list[str]:
+def overrides(
+    cell: str,
+    model: str,
+    speed: float,
+    robot: str = "sim",
+    path_steps: tuple[int, ...] = PATH_STEPS,
+) -> list[str]:
     arm = (
         "devices.robot.config.emulator.dynamics"
         if robot == "fanuc"
@@ -86,8 +92,16 @@ def overrides(cell: str, model: str, speed: float, robot: str = "sim") -> list[s
         f"devices.tracker.config.dynamics={cell}",
         f"estimator.response={model}",
     ]
-    out += [f"steps[{i}].follow_path.speed_mm_s={speed:g}" for i in PATH_STEPS]
+    out += [f"steps[{i}].follow_path.speed_mm_s={speed:g}" for i in path_steps]
     return out
+
+
+def follow_path_steps(recipe: Path) -> tuple[int, ...]:
+    """The indices of a recipe's ``follow_path`` steps."""
+    import yaml
+
+    steps = yaml.safe_load(recipe.read_text(encoding="utf-8")).get("steps") or []
+    return tuple(i for i, st in enumerate(steps) if isinstance(st, dict) and "follow_path" in st)
 
 
 _MANAGER: Any = None
@@ -103,16 +117,16 @@ def _plugins() -> Any:
     return _MANAGER
 
 
-def run_one(args: tuple[str, int, list[str], str]) -> dict[str, Any]:
+def run_one(args: tuple[str, int, list[str], str, str]) -> dict[str, Any]:
     """One job in a worker: the report's path entries, exit code, CPU and wall time."""
-    variant, seed, sets, robot = args
+    variant, seed, sets, _robot, recipe = args
     from dpc.job import Job
     from dpc.recipe.loader import load_recipe
     from dpc.report import Progress
 
     cpu0, wall0 = time.process_time(), time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-path-") as tmp:
-        loaded = load_recipe(RECIPES[robot], sets, manager=_plugins())
+        loaded = load_recipe(Path(recipe), sets, manager=_plugins())
         quiet = Progress(enabled=False, quiet=True)
         outcome = Job(loaded, Path(tmp), _plugins(), seed=seed, plots=False, progress=quiet).run()
         import json
@@ -148,6 +162,7 @@ def summarize(results: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, 
         mx = [p["deviation_true_mm"]["max"] for p in done]
         unc = [p["uncorrected_true_mm"]["rms"] for p in done if p.get("uncorrected_true_mm")]
         ori = [p["orientation_true_deg"]["rms"] for p in done if p.get("orientation_true_deg")]
+        ori_max = [p["orientation_true_deg"]["max"] for p in done if p.get("orientation_true_deg")]
         worse = [p["worse_than_uncorrected"] for p in done if p.get("worse_than_uncorrected")]
         rip = [p["ripple_true_mm"] for p in done if p.get("ripple_true_mm") is not None]
         rip_u = [
@@ -167,6 +182,7 @@ def summarize(results: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, 
             "unc_rms_max": max(unc) if unc else float("nan"),
             "ori_rms_worst": max(ori) if ori else float("nan"),
             "ori_rms_med": _q(ori, 50),
+            "ori_max_worst": max(ori_max) if ori_max else float("nan"),
             "worse_samples": sum(w["samples"] for w in worse),
             "samples": sum(p["samples"] for p in done),
             "worse_excess_max": max((w["max_excess_mm"] for w in worse), default=0.0),
@@ -191,7 +207,7 @@ def print_table(stats: dict[tuple[str, str], dict[str, Any]]) -> None:
             f"{s['rms_med']:>7.3f}/{s['rms_p95']:.3f}/{s['rms_worst']:.3f} "
             f"{s['max_med']:>9.3f}/{s['max_worst']:.3f} "
             f"{s['unc_rms_med']:>12.2f} [{s['unc_rms_min']:.2f}-{s['unc_rms_max']:.2f}] "
-            f"{s['ori_rms_med']:>11.4f}/{s['ori_rms_worst']:.4f} "
+            f"{s['ori_rms_med']:>11.4f}/{s['ori_rms_worst']:.4f}, {s['ori_max_worst']:.4f} "
             f"{s['worse_samples']:>9}/{s['samples']} ({s['worse_runs']}) {s['worse_excess_max']:.3f}"
             f" {s['ripple_med']:>13.4f}/{s['ripple_unc_med']:.4f}"
         )
@@ -291,6 +307,13 @@ def main(argv: list[str] | None = None) -> int:
         "emulator (real time)",
     )
     ap.add_argument(
+        "--recipe",
+        type=Path,
+        default=None,
+        help="another recipe in the simulated cell (its follow_path steps get the variants' "
+        "speed), e.g. recipes/follow_path_tangent.yaml",
+    )
+    ap.add_argument(
         "--set",
         action="append",
         default=[],
@@ -302,16 +325,21 @@ def main(argv: list[str] | None = None) -> int:
         args.jobs = 1 if args.robot == "fanuc" else 2
     seeds = args.seeds if args.seeds is not None else (3 if args.quick else 20)
     variants = args.variants or list(QUICK_VARIANTS if args.quick else DEFAULT_VARIANTS)
+    recipe = (args.recipe or RECIPES[args.robot]).resolve()
+    if not recipe.is_file():
+        raise SystemExit(f"bench_path: no recipe {recipe}")
+    steps = follow_path_steps(recipe)
     tasks = []
     for v in variants:
         cell, model, speed = parse_variant(v)
-        sets = overrides(cell, model, speed, args.robot) + list(args.set)
+        sets = overrides(cell, model, speed, args.robot, steps) + list(args.set)
         tasks += [
-            (v, seed, sets, args.robot) for seed in range(args.seed_start, args.seed_start + seeds)
+            (v, seed, sets, args.robot, str(recipe))
+            for seed in range(args.seed_start, args.seed_start + seeds)
         ]
     print(
         f"bench_path: {len(variants)} variant(s) × {seeds} seed(s) = {len(tasks)} jobs, "
-        f"{args.jobs} worker(s); recipe {RECIPES[args.robot].relative_to(REPO)}; machine: {os.cpu_count()} CPU(s), "
+        f"{args.jobs} worker(s); recipe {recipe.relative_to(REPO) if recipe.is_relative_to(REPO) else recipe}; machine: {os.cpu_count()} CPU(s), "
         f"load {os.getloadavg()[0]:.1f}",
         flush=True,
     )

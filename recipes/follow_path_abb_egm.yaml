@@ -32,7 +32,7 @@ devices:
       max_deg_per_cycle: 0.25
       path_mm_per_cycle: 0.1      # along a path the correction grows at 25 mm/s (DPM's rate)
       path_deg_per_cycle: 0.025
-      path_lead_s: 0.008          # EGM's \LpFilter 20 Hz lags a ramp by 1/(2π·20) s: fed forward
+      path_lead_s: 0.012          # fed forward: one EGM cycle (4 ms) + the \LpFilter 20 Hz lag 1/(2π·20) s
       path_max_total_mm: 10
       path_max_total_deg: 2.5
       max_silence_s: 0.25         # the emulator shares this process (and its GIL) with the job

@@ -21,9 +21,11 @@ class EgmPathFields(PathRobotFields):
         0.025, gt=0, description="… and turns by at most this per cycle (deg; 6.25 °/s)"
     )
     path_lead_s: Window = Field(
-        0.008,
+        0.012,
         ge=0,
-        description="the streamed path runs this far ahead of the schedule (s): EGM's low-pass filter "
-        "lags a ramp by 1/(2π·\\LpFilter), 8 ms at 20 Hz; fed forward, the robot follows the schedule "
-        "as the engine's response model of the arm expects (0: off)",
+        description="the streamed path runs this far ahead of the schedule (s), the delay between a "
+        "target and the robot's reference fed forward: one EGM cycle (the target answering the "
+        "robot's message of cycle k is the position controller's input from cycle k+1: 4 ms) plus "
+        "the low-pass filter's lag of a ramp, 1/(2π·\\LpFilter) (8 ms at 20 Hz); so the robot "
+        "follows the schedule as the engine's response model of the arm expects (0: off)",
     )
