@@ -75,6 +75,7 @@ class PathSettings:
     shaping: str = "zv"
     gain: float = 0.3
     extra_lag: bool = True
+    off_path_lag: bool = True
 
 
 @dataclass
@@ -121,11 +122,25 @@ class PathAbort(Exception):
         self.reason = reason
 
 
-def _deviation(path: PosePath, tool2part: np.ndarray, hint_s: float) -> tuple[float, float, float]:
-    """(arc length, distance mm, orientation deg) of a tool pose against the path."""
+def _deviation(
+    path: PosePath, tool2part: np.ndarray, hint_s: float, turn_s: float | None = None
+) -> tuple[float, float, float]:
+    """(arc length, distance mm, orientation deg) of a tool pose against the path: the
+    closest point and the angle to the path's orientation there, or at ``turn_s`` when
+    given (a smoothed closest point, :data:`ORIENTATION_FRAMES`)."""
     s, d = path.project(tool2part[:3, 3], hint_s)
-    R_path = path.poses(s)[:3, :3]
+    R_path = path.poses(s if turn_s is None else turn_s)[:3, :3]
     return s, d, rotation_angle_deg(R_path.T @ tool2part[:3, :3])
+
+
+ORIENTATION_FRAMES = 7
+"""Where the tool turns along the path (``tangent``), the measured orientation is judged
+at the closest point smoothed over this many frames: the path's orientation there
+depends on the point, and the tracker's position noise along the path (≈ 0.03 mm a
+frame) would move it by 1.4°/mm on an arc of radius 40 mm — 0.04° of orientation
+'error' that is noise of the position. The smoothing is of the point's offset from
+where the response model expects the arm (the schedule minus its lag along the path),
+which is steady also on the speed ramps."""
 
 
 def mode_safe_accel(accel_mm_s2: float, speed_mm_s: float, response: RobotResponse) -> float:
@@ -175,6 +190,7 @@ class PathLoop:
         self.round = round_
         self._cycle = 0
         self._t0: float | None = None
+        self._along: deque[float] = deque(maxlen=ORIENTATION_FRAMES)
 
     # -- the pieces --------------------------------------------------------------------
 
@@ -344,6 +360,9 @@ class PathLoop:
         # the oldest data offsets are still streamed from: its latency and three frames
         stale_s = self.tracker_response.latency_s + 3.0 * frame_period
         was_stale = False
+        # the offsets planned against the model arm's deviation from the path (−D at the
+        # time they take effect): known ahead, so planned whole, not through the gain
+        ff_planned = np.zeros(6)
         next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
         end_s = t0 + timed.duration_s + s.settle_s
         while clock.now() < end_s:
@@ -365,11 +384,13 @@ class PathLoop:
             part_now = mean_pose(list(parts)) if len(parts) > 1 else parts[0]
             t_sched = frame.timestamp - t0
             s_sched = float(profile.s(t_sched))
+            # where the model expects the arm along the path (its lag is along it)
+            expected = s_sched + float(lag.at(frame.timestamp)[:3] @ lag.direction(frame.timestamp))
             desired2sensor = part_now @ path2part.poses(s_sched)
             tool2sensor = frame.pose(tool)
             err = uframe_error(tool2sensor, desired2sensor, uframe2sensor)
             sample, true_err = self._sample(
-                path2part, part_now, tool2sensor, s_sched, truth_dev, unc_truth
+                path2part, part_now, tool2sensor, s_sched, truth_dev, unc_truth, expected
             )
             out.samples.append(sample)
             if sample.meas_mm > s.stop_deviation_mm:
@@ -381,9 +402,12 @@ class PathLoop:
             corr = None
             if s.correct and t_sched >= 0.0:
                 planned = pred.sent + (np.sum(plan, axis=0) if plan else 0.0)
+                ff = -pred.off_path(clock.now() + pred.lead_s) if s.off_path_lag else ff_planned
                 # a fraction `gain` of the gap per frame: the offsets average the frames'
                 # noise down (β changes slowly along a path; the start was corrected at rest)
-                delta = s.gain * (pred.target(clock.now()) - planned)
+                delta = s.gain * (pred.target(clock.now()) - (planned - ff_planned))
+                delta = delta + (ff - ff_planned)
+                ff_planned = ff
                 self._check_envelope(delta, planned + delta)
                 n = max(1, round(pred.frame_period_s / itp))
                 plan = _superpose(plan, np.repeat(delta[None] / n, n, axis=0))
@@ -430,10 +454,18 @@ class PathLoop:
         s_sched: float,
         truth_dev: bool,
         unc_truth: bool,
+        expected_s: float | None = None,
     ) -> tuple[PathSample, PoseError | None]:
         """The deviation of a frame (and the truth now): the sample and the true error
-        of the tool against the path's pose at the schedule's arc length."""
-        s_m, d_m, o_m = _deviation(path2part, invert(part2sensor) @ tool2sensor, s_sched)
+        of the tool against the path's pose at the schedule's arc length; the measured
+        orientation at the smoothed closest point (:data:`ORIENTATION_FRAMES`) where the
+        tool turns along the path and ``expected_s`` (mm) is given."""
+        tool2part = invert(part2sensor) @ tool2sensor
+        s_m, d_m, o_m = _deviation(path2part, tool2part, s_sched)
+        if expected_s is not None and path2part.orientation.mode == "tangent":
+            self._along.append(s_m - expected_s)
+            turn_s = expected_s + float(np.mean(self._along))
+            o_m = _deviation(path2part, tool2part, s_sched, turn_s)[2]
         sample = PathSample(self.clock.now(), s_sched, s_m, d_m, o_m)
         if not truth_dev:
             return sample, None

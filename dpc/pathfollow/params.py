@@ -239,6 +239,13 @@ class FollowPathParams(StrictModel):
         "(from the known speed schedule, where the speed changes) and leave that lag "
         "along the path uncorrected, like the modelled one (false: the model's lag only)",
     )
+    off_path_lag: bool = Field(
+        True,
+        description="take out ahead the part of the arm's predicted lag (response model) that "
+        "leaves the path — on an arc the arm cuts inside, at a tangent tool's join its turn lags "
+        "its position — leaving the delay along the path alone (false: none of the model's lag "
+        "is corrected)",
+    )
     workspace: Workspace | None = Field(
         None,
         description="a box in the user frame the path and its approach must stay in (the cell's "

@@ -100,6 +100,7 @@ class PathLag:
             direction = cmd_vel[idx, :3] / speed[idx, None]
         self._dir = np.vstack([direction, direction[-1:]])
         self._speed = np.concatenate([speed, [0.0]])
+        self._off_path = _off_path(rows, lag, back=tail, ahead=max(2, tail // 4))
 
     def velocity(self, t_s: float) -> np.ndarray:
         """The arm's velocity along the path as the model predicts it (the commanded
@@ -128,12 +129,53 @@ class PathLag:
 
     def at(self, t_s: float) -> np.ndarray:
         """``L`` at clock time ``t_s`` (zero before the path; held after its end)."""
+        return self._interp(self._lag, t_s)
+
+    def off_path(self, t_s: float) -> np.ndarray:
+        """``D``: the part of the lag that is not a delay along the path (6: mm, deg) at
+        clock time ``t_s`` — the model arm minus the commanded path at the point of it
+        closest to the arm (zero before the path). On a line it is zero (the lag is
+        along it); on an arc the arm cuts inside by ≈ r·(ωτ)²/2, and where the turn rate
+        changes (a tangent tool at a join) its orientation lags otherwise than its
+        position: both are geometric deviations from the path, which the offsets can
+        take out ahead (the delay along the path they leave alone)."""
+        return self._interp(self._off_path, t_s)
+
+    def _interp(self, table: np.ndarray, t_s: float) -> np.ndarray:
         x = (t_s - self.t0_s) / self.itp_s
         if x <= 0.0:
-            return np.zeros(6) if x < -1e-9 else self._lag[0].copy()
-        i = min(int(x), len(self._lag) - 2)
+            return np.zeros(6) if x < -1e-9 else table[0].copy()
+        i = min(int(x), len(table) - 2)
         f = min(x - i, 1.0)
-        return self._lag[i] * (1.0 - f) + self._lag[i + 1] * f
+        return table[i] * (1.0 - f) + table[i + 1] * f
+
+
+def _off_path(rows: np.ndarray, lag: np.ndarray, back: int, ahead: int) -> np.ndarray:
+    """Per row, the model arm (``rows + lag``) minus the commanded path (the polyline of
+    ``rows``) at its point closest to the arm's position, searched from ``back`` rows
+    behind to ``ahead`` rows ahead (the arm lags; a seam where the path returns to an
+    earlier point stays out of reach). (N, 6), mm and deg."""
+    arm = rows + lag
+    n = len(rows)
+    pos = rows[:, :3]
+    idx = np.arange(n)
+    cand = np.clip(idx[:, None] + np.arange(-back, ahead + 1)[None, :], 0, n - 1)
+    d2 = np.sum((pos[cand] - arm[:, None, :3]) ** 2, axis=2)
+    j = cand[idx, np.argmin(d2, axis=1)]
+    best = rows[j].copy()
+    best_d2 = np.sum((pos[j] - arm[:, :3]) ** 2, axis=1)
+    for a, b in ((np.maximum(j - 1, 0), j), (j, np.minimum(j + 1, n - 1))):
+        seg = pos[b] - pos[a]
+        l2 = np.sum(seg * seg, axis=1)
+        f = np.where(
+            l2 > 1e-18, np.sum((arm[:, :3] - pos[a]) * seg, axis=1) / np.maximum(l2, 1e-18), 0.0
+        )
+        f = np.clip(f, 0.0, 1.0)[:, None]
+        q = rows[a] * (1.0 - f) + rows[b] * f
+        qd2 = np.sum((q[:, :3] - arm[:, :3]) ** 2, axis=1)
+        better = qd2 < best_d2
+        best[better], best_d2[better] = q[better], qd2[better]
+    return arm - best
 
 
 def _settle_s(response: RobotResponse) -> float:
@@ -282,6 +324,11 @@ class PathPredictor:
         dt = t - tc
         slope = (dt @ (B - B.mean(axis=0))) / float(dt @ dt)
         return B.mean(axis=0) + slope * (t_s - tc)
+
+    def off_path(self, t_s: float) -> np.ndarray:
+        """The model arm's deviation from the path at ``t_s`` (6;
+        :meth:`PathLag.off_path`; zero without a lag model)."""
+        return np.zeros(6) if self.lag is None else self.lag.off_path(t_s)
 
     def target(self, now_s: float) -> np.ndarray:
         """The total offset (6) to have commanded at ``now_s``: β̂(now + lead)."""

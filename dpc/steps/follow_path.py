@@ -179,6 +179,7 @@ def run_follow_path(p: FollowPathParams, ctx: JobContext) -> PathResult:
         gain=float(p.gain),
         correct=bool(p.correct),
         extra_lag=bool(p.extra_lag),
+        off_path_lag=bool(p.off_path_lag),
     )
     uframe2sensor = ctx.need_uframe()
     assert ctx.response is not None
