@@ -172,3 +172,26 @@ def test_mode_safe_ramps_leave_a_cell_without_a_mode_alone():
     assert mode_safe_accel(500.0, 20.0, RobotResponse()) == 500.0
     slow = mode_safe_accel(50.0, 20.0, RobotResponse(mode_hz=10.0, mode_damping=0.05))
     assert slow == 50.0  # already gentler than the mode needs
+
+
+@pytest.mark.parametrize("v", [20.0, 50.0])
+def test_the_lag_leaves_a_line_never_and_a_circle_inward_by_the_first_order_cut(v):
+    resp = RobotResponse(dead_time_s=0.016, servo_lag_s=0.033)
+    line = PathLag(resp, ITP, 0.0, _ramp_rows(v, 2.0))
+    for t in (0.3, 1.0, 1.9, 2.5):  # along the line and once it stopped: on the path
+        np.testing.assert_allclose(line.off_path(t), 0.0, atol=1e-6)
+    r, seconds = 40.0, 4.0
+    w = v / r
+    t = ITP * np.arange(int(seconds / ITP) + 1)
+    rows = np.zeros((len(t), 6))
+    rows[:, 0], rows[:, 1] = r * np.sin(w * t), r * (1.0 - np.cos(w * t))  # centre (0, r)
+    circle = PathLag(resp, ITP, 0.0, rows)
+    for tq in (1.0, 2.0, 3.0):
+        d = circle.off_path(tq)
+        k = round(tq / ITP)
+        inward = (np.array([0.0, r]) - rows[k, :2]) / r
+        # a first-order lag of a circular motion runs on a circle smaller by the factor
+        # 1/√(1 + (ωτ)²); the dead time is a delay along it
+        cut = r * (1.0 - 1.0 / math.sqrt(1.0 + (w * 0.033) ** 2))
+        assert float(d[:2] @ inward) == pytest.approx(cut, rel=0.15, abs=2e-4)
+        assert abs(float(np.linalg.norm(d[:2]) - d[:2] @ inward)) < 0.2 * cut + 1e-4

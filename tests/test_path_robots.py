@@ -114,9 +114,10 @@ def _quick(robot: str, tmp_path: Path, length_mm: float = 40.0) -> Path:
     if robot == "abb_egm":
         # EGM pose mode: the emulated controller follows the PC's stream, so the stream's
         # timing on this shared process shows along the path, and at its stop (where an
-        # along-path lag becomes a distance to the path's end): measured 5-frame maxima
-        # 0.057–0.096 mm on a quiet machine (the recipe's tolerance is 0.1 mm). The test
-        # judges the truth below; the job's own verdict gets room for a loaded machine.
+        # along-path lag becomes a distance to the path's end: before the stream led the
+        # path by one EGM cycle more, 0.06–0.11 mm right after the end; now ≤ 0.04 mm).
+        # The test judges the truth below; the job's own verdict (measured, with the
+        # tracker's noise) gets room for a loaded machine.
         edge["tolerance_mm"] = 0.15
     data["steps"] = [{"follow_path": edge}]
     path = tmp_path / f"quick_{robot}.yaml"
