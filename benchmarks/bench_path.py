@@ -196,7 +196,7 @@ def summarize(results: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, 
 def print_table(stats: dict[tuple[str, str], dict[str, Any]]) -> None:
     head = (
         f"{'variant':<26} {'path':<10} {'ok':>6} {'followed':>8} {'rms med/p95/worst mm':>22} "
-        f"{'max med/worst mm':>17} {'uncorr rms med [min-max]':>25} {'deg rms med/worst':>18} "
+        f"{'max med/worst mm':>17} {'uncorr rms med [min-max]':>25} {'deg rms med/worst, max':>24} "
         f"{'worse samples (runs) max mm':>28} {'ripple corr/uncorr mm':>22}"
     )
     print(head)
