@@ -363,3 +363,37 @@ def test_a_blended_tangent_path_is_rebuilt_with_its_blend():
     a, b = timed.poses(t), again.poses(t)
     assert np.max(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)) < 1e-4
     assert np.max(np.abs(a[:, :3, :3] - b[:, :3, :3])) < 1e-6
+
+
+def test_a_stalled_egm_stream_holds_the_schedule_instead_of_jumping_ahead():
+    from types import SimpleNamespace
+
+    from dpc_abb_egm.path import AbbEgmPathRobot
+    from dpc_robotlink.path_client import LinkedPath
+
+    line = Line(np.array([0.0, 0.0, 0.0]), np.array([60.0, 0.0, 0.0]))
+    path = PosePath(PathGeometry((line,)), ToolOrientation("held", [0, 0, -1.0], [1, 0, 0]))
+    run = LinkedPath(TimedPath(path, SpeedProfile(path.length, 20.0, 200.0, 0.1)), t0_s=1.0)
+    run.lead_s = 0.012
+    robot = SimpleNamespace(itp_s=0.004, _last_step_s=None, path_holds=[])
+    hold = AbbEgmPathRobot._hold_stalled
+    t = 2.0
+    for _ in range(5):  # on time: nothing held
+        hold(robot, run, t)
+        t += 0.004
+    assert run.t0_s == 1.0 and not robot.path_holds
+    before = run.schedule_s(t - 0.004)
+    t += 0.1502  # the stream stalled 0.15 s: the robot held the last target
+    hold(robot, run, t)
+    ((where, held),) = robot.path_holds
+    # 0.1542 s since the last target: 38 cycles held (whole cycles), the 39th is now
+    assert held == pytest.approx(0.152) and run.t0_s == pytest.approx(1.152)
+    assert where == pytest.approx(t - 0.1542)
+    # the next target is one cycle on from the last, not 3 mm ahead
+    assert run.schedule_s(t) - before == pytest.approx(0.004, abs=0.0021)
+    hold(robot, run, t + 0.004)
+    assert len(robot.path_holds) == 1
+    # a gap after the schedule's end (the path over) or while stopped is no hold
+    run.hold_s = run.schedule_s(t)
+    hold(robot, run, t + 0.5)
+    assert len(robot.path_holds) == 1

@@ -74,6 +74,19 @@ class PathFollower(Protocol):
 
 
 @runtime_checkable
+class PathResumes(Protocol):
+    """Optional capability of a :class:`PathFollower` that may hold its path's schedule
+    while it runs: a robot whose path is streamed by this PC (ABB EGM pose mode) holds
+    the last target while the stream stalls, and the schedule resumes where it was
+    rather than jumping ahead. The loop reads where the schedule starts now."""
+
+    def path_start_s(self) -> float:
+        """The job clock time (s) the running path's schedule starts at now: what
+        :meth:`PathFollower.start_path` returned, later by every hold since."""
+        ...
+
+
+@runtime_checkable
 class PathGroundTruth(Protocol):
     """Optional capability of a simulated robot running a path: what its tool would
     do without the path's offsets, for reports only (the engine never controls on it)."""

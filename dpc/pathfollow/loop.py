@@ -39,7 +39,7 @@ from dpc.clock import Clock
 from dpc.correction import FrameGate, GateTimeout
 from dpc.devices import GroundTruth, Robot, Tracker
 from dpc.errors import DpcError
-from dpc.pathfollow.device import PathFollower, PathGroundTruth
+from dpc.pathfollow.device import PathFollower, PathGroundTruth, PathResumes
 from dpc.pathfollow.geometry import PosePath, SpeedProfile, TimedPath
 from dpc.pathfollow.predictor import PathLag, PathPredictor
 from dpc.records import Correction, PoseError
@@ -109,6 +109,8 @@ class PathOutcome:
     initial_error: PoseError | None = None
     max_offset_mm: float = 0.0
     max_offset_deg: float = 0.0
+    schedule_holds_s: float = 0.0
+    """How long the robot held the path's schedule (s; :class:`PathResumes`)."""
     stale_plans: int = 0
     """How often the offsets planned waited for a frame: none for longer than the
     tracker's latency and three frame periods."""
@@ -365,7 +367,15 @@ class PathLoop:
         ff_planned = np.zeros(6)
         next_itp = (math.floor(clock.now() / itp + 1e-9) + 1) * itp
         end_s = t0 + timed.duration_s + s.settle_s
+        resumes = isinstance(self.follower, PathResumes)
         while clock.now() < end_s:
+            # a robot that held its schedule (a streamed path whose stream stalled): the
+            # schedule, the lag model and the end move with it
+            if resumes:
+                later = float(self.follower.path_start_s()) - t0  # type: ignore[attr-defined]
+                if later > 1e-9 and math.isfinite(later):
+                    t0, lag.t0_s, end_s = t0 + later, lag.t0_s + later, end_s + later
+                    out.schedule_holds_s += later
             # the frames stopped coming (a stalled tracker or PC): no offsets from data
             # this old — the plan waits for the next frame, which plans the gap afresh
             stale = newest is not None and clock.now() - newest > stale_s

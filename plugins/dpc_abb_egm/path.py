@@ -77,6 +77,9 @@ class AbbEgmPathRobot(LinkedPathFollower, AbbEgmRobot):
     """The ``abb_egm`` robot with path correction (see the module docstring)."""
 
     _offsets: _Offsets | None = None
+    _last_step_s: float | None = None
+    path_holds: list[tuple[float, float]] = []  # noqa: RUF012 (replaced per path)
+    """The holds of the running path's schedule: (job clock time, how long s)."""
 
     def _path_rate(self) -> tuple[float, float]:
         return float(self.config.path_mm_per_cycle), float(self.config.path_deg_per_cycle)
@@ -102,6 +105,8 @@ class AbbEgmPathRobot(LinkedPathFollower, AbbEgmRobot):
         speed, turn, extent = self.egm_path_limits(run)
         with self._state:
             self._offsets = _Offsets()
+            self._last_step_s = None
+            self.path_holds = []
             run.lead_s = float(self.config.path_lead_s)
         _, _, replied = self._start_stream("PATH_STREAM", speed, turn, extent)
         return math.ceil(max(replied, self.clock.now()) / self.itp_s) * self.itp_s
@@ -115,11 +120,28 @@ class AbbEgmPathRobot(LinkedPathFollower, AbbEgmRobot):
         mm, deg = self._path_rate()
         if off.step(mm, deg):
             self.corrections_sent += 1
-        pose = run.timed.pose(run.schedule_s(self.clock.now()))
+        now = self.clock.now()
+        self._hold_stalled(run, now)
+        pose = run.timed.pose(run.schedule_s(now))
         target = make_transform(off.sent_R @ pose[:3, :3], pose[:3, 3] + off.sent_lin)
         # after the path the plain EGM target holds here (not where tracking started)
         self._sent, self._goal = target, target.copy()
         return target
+
+    def _hold_stalled(self, run: LinkedPath, now: float) -> None:
+        """A gap of the stream (this PC stalled, or the robot's messages did) held the
+        robot at the last target: the schedule resumes where it was — its start moves
+        by the gap, in whole cycles (the engine's lag model lies on their grid) — instead
+        of the next target jumping ahead by the gap's travel (3 mm after 0.15 s at
+        20 mm/s: the arm chasing it at \\MaxSpeedDeviation, its mode ringing, and the
+        job's predictor taking the arm's lag for an error along the path)."""
+        last, self._last_step_s = self._last_step_s, now
+        if last is None or run.hold_s is not None or not run.t0_s < last < run.end_s:
+            return
+        held = round((now - last) / self.itp_s) - 1
+        if held >= 2:
+            run.t0_s += held * self.itp_s
+            self.path_holds.append((last, held * self.itp_s))
 
     def _queue(self, lin: np.ndarray, wpr: np.ndarray) -> None:
         off = self._offsets

@@ -146,6 +146,13 @@ class LinkedPathFollower:
             run.t0_s = t0
         return t0
 
+    def path_start_s(self) -> float:
+        """Where the running path's schedule starts now (job clock, s;
+        :class:`dpc.pathfollow.device.PathResumes`): ``start_path``'s time, later by
+        every hold of a streamed path (``inf`` without a path)."""
+        run = self._path_run
+        return math.inf if run is None else float(run.t0_s)
+
     def path_running(self) -> bool:
         """True until the path's schedule has commanded its last pose."""
         run = self._path_run
