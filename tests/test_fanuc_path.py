@@ -241,8 +241,8 @@ QUICK = (
 def test_follow_path_over_the_fanuc_emulator(tmp_path):
     # the job's verdict (the measured deviation over 5 frames, 0.03–0.07 mm here on a
     # quiet machine) gets room for a loaded one: the emulator shares the job's process,
-    # and a stall of it moves the emulated arm's path on in one go (exit 6, 1 run in 5
-    # at load 7); the truth is judged below, unchanged
+    # and a stall of it (presumably: the failure was not caught in detail) ends a path
+    # "deviated" (exit 6, 1 run in 5 at load 7); the truth is judged below, unchanged
     loaded = ("steps.2.follow_path.tolerance_mm=0.15", "steps.3.follow_path.tolerance_mm=0.15")
     run = run_job(tmp_path, recipe("follow_path_fanuc"), (*QUICK, *loaded))
     assert (run.outcome.status, run.outcome.exit_code) == ("completed", 0), run.outcome.error
