@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import assert_no_traceback
-from dpc_robotlink.path_wire import PathAssembler, circle_through, path_requests
+from dpc_robotlink.path_wire import PathAssembler, path_requests
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from rt_robots import ROOT, manager_with, read_log, run
@@ -29,6 +29,7 @@ from dpc.pathfollow.geometry import (
     SpeedProfile,
     TimedPath,
     ToolOrientation,
+    arc_through,
 )
 from dpc.plugin import hookimpl
 from dpc.spatial import make_transform
@@ -76,7 +77,7 @@ def test_bad_motion_statements_are_refused_with_the_reason():
     with pytest.raises(DeviceError, match="on a line"):
         asm.circ(("1", "0", "0", "0", "0", "180", "2", "0", "0", "0", "0", "180", "90"))
     with pytest.raises(ValueError, match="circular angle"):
-        circle_through(np.zeros(3), np.array([1.0, 1, 0]), np.array([2.0, 0, 0]), 400.0)
+        arc_through(np.zeros(3), np.array([1.0, 1, 0]), np.array([2.0, 0, 0]), 400.0)
 
 
 def test_validate_accepts_both_robots_for_paths_and_refuses_a_speed_beyond_their_limit(cli):
@@ -113,9 +114,10 @@ def _quick(robot: str, tmp_path: Path, length_mm: float = 40.0) -> Path:
     if robot == "abb_egm":
         # EGM pose mode: the emulated controller follows the PC's stream, so the stream's
         # timing on this shared process shows along the path, and at its stop (where an
-        # along-path lag becomes a distance to the path's end): measured 5-frame maxima
-        # 0.057–0.096 mm on a quiet machine (the recipe's tolerance is 0.1 mm). The test
-        # judges the truth below; the job's own verdict gets room for a loaded machine.
+        # along-path lag becomes a distance to the path's end: before the stream led the
+        # path by one EGM cycle more, 0.06–0.11 mm right after the end; now ≤ 0.04 mm).
+        # The test judges the truth below; the job's own verdict (measured, with the
+        # tracker's noise) gets room for a loaded machine.
         edge["tolerance_mm"] = 0.15
     data["steps"] = [{"follow_path": edge}]
     path = tmp_path / f"quick_{robot}.yaml"
@@ -225,7 +227,7 @@ def test_the_circle_through_three_points_is_the_arc_they_came_from(
         np.asarray(arc.point(np.array([u])), dtype=float).reshape(3)
         for u in (0.0, L / 3, 2 * L / 3)
     )
-    again = circle_through(p0, p1, p2, sweep)
+    again = arc_through(p0, p1, p2, sweep)
     assert again.length == pytest.approx(L, rel=1e-6)
     u = np.linspace(0.0, L, 17)
     np.testing.assert_allclose(again.point(u), arc.point(u), atol=1e-6 * max(1.0, radius))
@@ -361,3 +363,37 @@ def test_a_blended_tangent_path_is_rebuilt_with_its_blend():
     a, b = timed.poses(t), again.poses(t)
     assert np.max(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1)) < 1e-4
     assert np.max(np.abs(a[:, :3, :3] - b[:, :3, :3])) < 1e-6
+
+
+def test_a_stalled_egm_stream_holds_the_schedule_instead_of_jumping_ahead():
+    from types import SimpleNamespace
+
+    from dpc_abb_egm.path import AbbEgmPathRobot
+    from dpc_robotlink.path_client import LinkedPath
+
+    line = Line(np.array([0.0, 0.0, 0.0]), np.array([60.0, 0.0, 0.0]))
+    path = PosePath(PathGeometry((line,)), ToolOrientation("held", [0, 0, -1.0], [1, 0, 0]))
+    run = LinkedPath(TimedPath(path, SpeedProfile(path.length, 20.0, 200.0, 0.1)), t0_s=1.0)
+    run.lead_s = 0.012
+    robot = SimpleNamespace(itp_s=0.004, _last_step_s=None, path_holds=[])
+    hold = AbbEgmPathRobot._hold_stalled
+    t = 2.0
+    for _ in range(5):  # on time: nothing held
+        hold(robot, run, t)
+        t += 0.004
+    assert run.t0_s == 1.0 and not robot.path_holds
+    before = run.schedule_s(t - 0.004)
+    t += 0.1502  # the stream stalled 0.15 s: the robot held the last target
+    hold(robot, run, t)
+    ((where, held),) = robot.path_holds
+    # 0.1542 s since the last target: 38 cycles held (whole cycles), the 39th is now
+    assert held == pytest.approx(0.152) and run.t0_s == pytest.approx(1.152)
+    assert where == pytest.approx(t - 0.1542)
+    # the next target is one cycle on from the last, not 3 mm ahead
+    assert run.schedule_s(t) - before == pytest.approx(0.004, abs=0.0021)
+    hold(robot, run, t + 0.004)
+    assert len(robot.path_holds) == 1
+    # a gap after the schedule's end (the path over) or while stopped is no hold
+    run.hold_s = run.schedule_s(t)
+    hold(robot, run, t + 0.5)
+    assert len(robot.path_holds) == 1
