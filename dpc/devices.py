@@ -464,3 +464,35 @@ class RobotPairing(Protocol):
     def pairing_problem(self, robot: object, robot_name: str) -> DpcError | None:
         """Why this tracker cannot see ``robot``'s tool (an error with a hint), or None."""
         ...
+
+
+@dataclass(frozen=True)
+class HandOver:
+    """What a robot's own controller interface adds between :meth:`Robot.apply` and
+    the arm's interpolator, beyond the cell's response presets (s): ``dead_time_s``, a
+    pure delay (e.g. the cycles a correction waits in a streaming interface before the
+    interpolator takes it: KUKA RSI's answer to one IPO datagram is used in the next
+    cycle); ``filter_lag_s``, the time constant of a first-order filter the controller
+    puts on every correction (ABB EGM's ``\\LpFilter`` of f Hz: 1/(2π·f))."""
+
+    dead_time_s: float = 0.0
+    filter_lag_s: float = 0.0
+
+
+@runtime_checkable
+class ResponseHandOver(Protocol):
+    """Optional robot capability: the robot's hand-over delay and filter lag, derived
+    from its configuration. The engine adds it to a response *preset* of the recipe
+    (``estimator.response``: ideal | nominal | pessimistic, or none), so that the
+    estimator, the controllers and the path loop predict this robot, not an ideal
+    DPM; a response *file* of ``dpc identify`` was measured through the hand-over and
+    is taken as it is. A robot without it hands over like the presets' DPM (none)."""
+
+    def hand_over(self) -> HandOver:
+        """This robot's hand-over (seconds, ≥ 0)."""
+        ...
+
+
+def robot_hand_over(robot: object) -> HandOver:
+    """The hand-over of a :class:`ResponseHandOver` robot; none (zeros) for one without."""
+    return robot.hand_over() if isinstance(robot, ResponseHandOver) else HandOver()

@@ -13,7 +13,7 @@ import enum
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,15 @@ import numpy as np
 from pydantic import BaseModel
 
 from dpc.clock import RealClock, SimClock
-from dpc.devices import Controller, DeviceContext, ModelNames, Robot, Tracker, robot_identity
+from dpc.devices import (
+    Controller,
+    DeviceContext,
+    ModelNames,
+    Robot,
+    Tracker,
+    robot_hand_over,
+    robot_identity,
+)
 from dpc.errors import AbortError, DeviceError, DpcError
 from dpc.manager import PluginManager
 from dpc.part import PartSpec
@@ -37,6 +45,7 @@ from dpc.response import (
     RobotResponse,
     TrackerResponse,
     load_response_file,
+    with_hand_over,
 )
 from dpc.signals import Terminated
 from dpc.spatial import pose_from_xyzwpr
@@ -162,6 +171,11 @@ class Job:
         devices.robot = self._build("robot", recipe.devices.robot.plugin, cfg["robot"])
         devices.tracker = self._build("tracker", recipe.devices.tracker.plugin, cfg["tracker"])
         self.context.response = self._load_response(devices.robot)
+        if self.context.report is not None:  # the model the loop predicts the cell with
+            self.context.report.meta["response"] = {
+                "robot": self.context.response[0].model_dump(),
+                "hand_over": asdict(robot_hand_over(devices.robot)),
+            }
         self.context.device_context.response = self.context.response
         devices.controller = self._build("controller", recipe.controller.plugin, cfg["controller"])
         for kind, obj, proto in (
@@ -182,14 +196,18 @@ class Job:
             devices.robot.set_tcp(self.context.tool2flange)
 
     def _load_response(self, robot: object) -> tuple[RobotResponse, TrackerResponse]:
-        """The cell's response model from ``estimator.response``: a preset name, a
-        response file (relative to the recipe; ConfigError when missing, malformed or
-        of another cell), or nominal when not given."""
+        """The cell's response model from ``estimator.response``: a preset name (plus
+        the robot's :class:`dpc.devices.HandOver`), a response file (relative to the
+        recipe, taken as measured; ConfigError when missing, malformed or of another
+        cell), or nominal (plus the hand-over) when not given."""
         ref = self.recipe.estimator.response
-        if ref is None:
-            return ROBOT_PRESETS["nominal"], TRACKER_PRESETS["nominal"]
-        if ref in ROBOT_PRESETS:
-            return ROBOT_PRESETS[ref], TRACKER_PRESETS[ref]
+        if ref is None or ref in ROBOT_PRESETS:
+            preset = ref or "nominal"
+            hand = robot_hand_over(robot)  # a preset knows no robot's interface: add it
+            robot_response = with_hand_over(
+                ROBOT_PRESETS[preset], hand.dead_time_s, hand.filter_lag_s
+            )
+            return robot_response, TRACKER_PRESETS[preset]
         file = load_response_file(self.context.path(ref), cell=robot_identity(robot))
         return file.robot, file.tracker or TRACKER_PRESETS["nominal"]
 

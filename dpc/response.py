@@ -33,6 +33,7 @@ Units: seconds, hertz, millimetres.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -161,6 +162,27 @@ def parse_dynamics(
             f"{where} → {key}: {first['msg']} (got {first.get('input')!r})",
             f"keys: preset, {', '.join(model_type.model_fields)}",
         ) from None
+
+
+def with_hand_over(
+    response: RobotResponse, dead_time_s: float, filter_lag_s: float
+) -> RobotResponse:
+    """``response`` with a robot's hand-over added (s; :class:`dpc.devices.HandOver`):
+    its dead time, and its first-order filter of time constant ``filter_lag_s`` as that
+    much more dead time — the same mean delay; against the exact pole in series with the
+    servo lag, at a 10 Hz mode its phase differs by 2° for an 8 ms filter (EGM's 20 Hz
+    ``\\LpFilter``), its gain by 11 %. Raises :class:`ConfigError` for a negative or
+    non-finite value."""
+    for name, value in (("dead_time_s", dead_time_s), ("filter_lag_s", filter_lag_s)):
+        if not math.isfinite(value) or value < 0:
+            raise ConfigError(
+                f"the robot's hand-over: {name} must be a finite number ≥ 0 s, got {value!r}",
+                "check the robot's cycle and filter settings",
+            )
+    if dead_time_s == 0 and filter_lag_s == 0:
+        return response
+    added = float(response.dead_time_s) + dead_time_s + filter_lag_s
+    return response.model_copy(update={"dead_time_s": round(added, 9)})
 
 
 class ResponseFile(BaseModel):

@@ -38,6 +38,9 @@ devices:
       max_offset_mm: 8.6          # thesis eq. 6.12: what DPM executes in 10 tracker frames
       max_offset_deg: 2.0
       track_backoff_mm: 1.0       # the tracking routine's approach move (a zero-distance one raises DPMO-005)
+      reply_timeout_s: 0.3        # the emulator shares this process: a loaded VM stalls it ~100 ms at a time
+                                  # (measured: one GET_STATUS unanswered for 150 ms in 12 runs at load 5–6);
+                                  # against a real controller 0.15 s
       max_tracker_age_s: 0.3      # the nominal tracker's frames are 50 ms old when they arrive, and the emulator
                                   # shares this process (and its GIL) with the job: allow for scheduling gaps
                                   # on a loaded machine; against a real controller 0.2 s

@@ -28,11 +28,13 @@ pose still lacks of the target (zero within ``settle_mm`` / ``settle_deg``).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from dpc_robotlink.streaming import StreamingArm
 
+from dpc.devices import HandOver
 from dpc.errors import DeviceError
 from dpc.records import Correction
 from dpc.spatial import (
@@ -72,6 +74,17 @@ class AbbEgmRobot(StreamingArm):
     def egm_address(self) -> tuple[str, int]:
         """Where this PC receives the robot's EGM messages."""
         return self.stream_address
+
+    def hand_over(self) -> HandOver:
+        """:class:`dpc.devices.ResponseHandOver`: the ``EgmSensor`` answered to one
+        ``EgmRobot`` is taken in the next EGM cycle (one ``cycle_s`` of dead time), and
+        EGM's low-pass filter (``\\LpFilter`` f Hz, run once per cycle of T s) delays
+        every correction by its mean delay (1−α)/α·T, α = 1 − e^(−2πfT): 6.2 ms at
+        20 Hz and 4 ms (1/(2πf) = 8 ms for a continuous filter). Measured over the
+        emulator: see the README."""
+        T = float(self.config.cycle_s)
+        alpha = 1.0 - math.exp(-2.0 * math.pi * self.config.egm_lp_filter_hz * T)
+        return HandOver(dead_time_s=T, filter_lag_s=(1.0 - alpha) / alpha * T)
 
     def _warm_up(self) -> None:
         super()._warm_up()

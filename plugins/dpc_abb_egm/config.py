@@ -19,6 +19,9 @@ from pydantic import Field, model_validator
 from dpc.quantities import Count, Number, plausible
 from dpc_abb_egm.path_config import EgmPathFields
 
+DPC_EGM_LP_FILTER_HZ = 20.0
+"""The \\LpFilter of EGMActPose in controller/DPC_EGM.mod (Hz)."""
+
 MmS = Annotated[Number, plausible(0.1, 10_000.0, "mm/s")]
 
 
@@ -39,7 +42,7 @@ class EgmEmulatorConfig(ArmEmulatorConfig):
     The EGM numbers are those of ``EGMActPose``/``EGMRunPose`` in ``controller/DPC_EGM.mod``."""
 
     lp_filter_hz: Annotated[Number, plausible(0.5, 1000.0, "")] = Field(
-        20.0,
+        DPC_EGM_LP_FILTER_HZ,
         gt=0,
         description="EGMActPose \\LpFilter: cut-off of the low-pass filter on the target (Hz)",
     )
@@ -122,6 +125,13 @@ class AbbEgmConfig(StreamRobotConfig, EgmPathFields):
         "wobj",
         description="the frame of the target: the work object (EGM_FRAME_WOBJ), dpc's user frame",
     )
+    lp_filter_hz: Annotated[Number, plausible(0.5, 1000.0, "")] | None = Field(
+        None,
+        gt=0,
+        description="the \\LpFilter of EGMActPose in the RAPID module (controller/DPC_EGM.mod: 20 Hz), "
+        "whose lag 1/(2π·f) is added to a response preset (see the README); null: the emulator's "
+        "when `emulator:` is given, else 20",
+    )
     emulator: EgmEmulatorConfig | None = Field(
         None,
         description="start an in-process emulator (127.0.0.1, ephemeral ports) around a simulated arm in "
@@ -135,4 +145,23 @@ class AbbEgmConfig(StreamRobotConfig, EgmPathFields):
                 f"emulator.max_pos_deviation {self.emulator.max_pos_deviation:g} mm is below max_offset_mm "
                 f"{self.max_offset_mm:g}: one full correction would stop the robot"
             )
+        if (
+            self.emulator is not None
+            and self.lp_filter_hz is not None
+            and self.lp_filter_hz != self.emulator.lp_filter_hz
+        ):
+            raise ValueError(
+                f"lp_filter_hz {self.lp_filter_hz:g} differs from emulator.lp_filter_hz "
+                f"{self.emulator.lp_filter_hz:g}: the response model would not be the robot's "
+                "(give it once, in emulator:)"
+            )
         return self
+
+    @property
+    def egm_lp_filter_hz(self) -> float:
+        """The \\LpFilter the robot filters the corrections with (Hz)."""
+        if self.lp_filter_hz is not None:
+            return float(self.lp_filter_hz)
+        if self.emulator is not None:
+            return float(self.emulator.lp_filter_hz)
+        return DPC_EGM_LP_FILTER_HZ

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from dpc_robotlink.streaming import StreamingArm
 
+from dpc.devices import HandOver
 from dpc.errors import DeviceError
 from dpc.records import Correction
 from dpc.spatial import angle_axis, matrix_from_angle_axis, matrix_to_wpr, wpr_to_matrix
@@ -163,6 +164,13 @@ class KukaRsiRobot(StreamingArm):
 
     def _tracking_ready(self) -> bool:
         return self.last_frame is not None
+
+    def hand_over(self) -> HandOver:
+        """:class:`dpc.devices.ResponseHandOver`: a piece of the correction goes out in
+        the answer to the next ``<Rob>`` datagram, and RSI's signal flow uses that
+        ``RKorr`` in the IPO cycle after it — one ``cycle_s`` of dead time more than
+        the presets' DPM (measured over the emulator: 4 ms, see the README)."""
+        return HandOver(dead_time_s=float(self.config.cycle_s))
 
     def pending(self) -> Correction:
         """The queued correction not yet sent (mm, deg, user frame)."""
