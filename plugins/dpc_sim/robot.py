@@ -28,7 +28,8 @@ the nominal tool ``tcp``; the *arm* is the true kinematics (D-H and joint-zero e
   until the commanded pose changes). During a blocking move a query (e.g. from a
   tracker callback the simulated clock runs while the robot sleeps) sees the arm on
   its way: joint interpolation for ``move_to``/``jog``, a straight tool-frame line for
-  ``move_tool``, with a smooth (cubic) time profile, then settling at the target.
+  ``move_tool``, with a smooth time profile (``move_profile``: cubic, or minimum jerk as
+  a jerk-limited planner), then settling at the target.
 
 Configuration units: mm, degrees, seconds. All randomness comes from the
 ``sim.robot`` stream of the job's seed.
@@ -39,7 +40,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -143,6 +144,13 @@ class SimRobotConfig(BaseModel):
     )
     joint_speed_deg_s: Number = Field(
         150.0, gt=0.0, description="speed of the joint that travels furthest in a move (deg/s)"
+    )
+    move_profile: Literal["cubic", "min_jerk"] = Field(
+        "cubic",
+        description="time profile of gross moves (move_to, move_tool, jog) over their duration: "
+        "cubic (3s²−2s³: the acceleration jumps at both ends, which rings the structural mode) or "
+        "min_jerk (10s³−15s⁴+6s⁵: zero acceleration at both ends, as a controller's jerk-limited "
+        "planner — a Fanuc's acceleration filters, KUKA's and ABB's jerk limits)",
     )
     settle_s: Number = Field(0.2, ge=0.0, description="settling time at the end of every move (s)")
     jog_s: Number = Field(
@@ -251,8 +259,20 @@ class _Motion:
 
 
 def _smooth(s: float) -> float:
+    """The cubic time profile 3s² − 2s³: its acceleration jumps to ±6/T² at both ends."""
     s = min(max(s, 0.0), 1.0)
     return s * s * (3.0 - 2.0 * s)
+
+
+def _min_jerk(s: float) -> float:
+    """The minimum-jerk (quintic) time profile 10s³ − 15s⁴ + 6s⁵: velocity and
+    acceleration are zero at both ends, the jerk bounded — a jerk-limited planner."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+MOVE_PROFILES = {"cubic": _smooth, "min_jerk": _min_jerk}
+"""The gross moves' time profiles (path parameter 0 → 1 over elapsed / duration)."""
 
 
 class SimRobot:
@@ -269,6 +289,7 @@ class SimRobot:
         from dpc_sim.kinematics import KinematicErrors, M20iAKinematics
 
         self.config = config
+        self._profile = MOVE_PROFILES[config.move_profile]
         self.world = world
         self.clock = world.clock
         self.itp_s = float(config.itp_s)
@@ -822,7 +843,7 @@ class SimRobot:
         at the path parameter of its response (lagging, overshooting), the command at the
         commanded profile."""
         span = m.t_arrive - m.t0
-        s = _smooth((self.clock.now() - m.t0) / span) if span > 0 else 1.0
+        s = self._profile((self.clock.now() - m.t0) / span) if span > 0 else 1.0
         a = m.path.fraction(self.clock.now()) if m.path is not None else s
         settle = m.settle0 + a * (m.settle1 - m.settle0)
         if not m.linear:
@@ -939,7 +960,7 @@ class SimRobot:
         if self._chain is not None and self._offsets is not None:
             keep_s = self._chain.settle_time_s()
             self._tails = [p for p in self._tails if t0 - p.t_arrive_s < keep_s]
-            m.path = PathResponse(self._chain, t0, m.t_arrive, _smooth, self._end_tangent(m))
+            m.path = PathResponse(self._chain, t0, m.t_arrive, self._profile, self._end_tangent(m))
             self._tails.append(m.path)
             self._offsets.rebase(self._tick_at(t0), engage_sign=np.sign(m.path.end_tangent[:3]))
         # the final state holds from arrival on; queries before it see the motion
