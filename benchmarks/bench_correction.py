@@ -281,6 +281,10 @@ def abs_overshoot(errors: np.ndarray, tol_mm: float, tol_deg: float) -> tuple[fl
     return float(per_axis[POS].max()), float(per_axis[ORI].max())
 
 
+def _num(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
 def _maxabs(d: dict[str, float | None] | None, axes: str) -> float:
     if not d:
         return math.nan
@@ -357,6 +361,10 @@ def run_task(task: Task) -> dict[str, Any]:
                     "overshoot_deg": os_deg,
                     "true_overshoot_mm": tos_mm,
                     "true_overshoot_deg": tos_deg,
+                    # the definition (report.json): every axis, also one that
+                    # starts inside the tolerance
+                    "true_overshoot_all_mm": _num(h.get("overshoot_true_mm")),
+                    "true_overshoot_all_deg": _num(h.get("overshoot_true_deg")),
                     "final_true_mm": _maxabs(h["final_error_true"], "xyz"),
                     "final_true_deg": _maxabs(h["final_error_true"], "wpr"),
                     "initial_meas_mm": _maxabs(h["initial_error_measured"], "xyz"),
@@ -448,6 +456,8 @@ def aggregate(jobs: list[dict[str, Any]]) -> dict[str, Any]:
         "overshoot_deg",
         "true_overshoot_mm",
         "true_overshoot_deg",
+        "true_overshoot_all_mm",
+        "true_overshoot_all_deg",
         "final_true_mm",
         "final_true_deg",
         "initial_meas_mm",
@@ -633,11 +643,15 @@ def report_text(
                 fmt(a["true_overshoot_mm"]["p95"], 4),
                 fmt(a["true_overshoot_deg"]["p95"], 4),
                 fmt(a["true_overshoot_within_band"]["p95"]),
+                fmt(a["true_overshoot_all_mm"]["max"], 4),
+                fmt(a["true_overshoot_all_deg"]["max"], 4),
             ]
         )
     parts.append(
         table(
-            f"1b. overshoot (max over axes; % of the initial error, and absolute beyond zero, band ±{tol_mm:g} mm / ±{tol_deg:g}°)",
+            f"1b. overshoot (max over axes; % of the initial error, and absolute beyond zero, band ±{tol_mm:g} mm / ±{tol_deg:g}°; "
+            "true os*: every axis, report.json's overshoot_true_mm/deg, the issue's definition — the other "
+            "columns skip an axis that starts inside its tolerance)",
             [
                 "variant",
                 "os% med",
@@ -650,6 +664,8 @@ def report_text(
                 "true os mm p95",
                 "true os deg p95",
                 "true in band",
+                "true os* mm max",
+                "true os* deg max",
             ],
             rows,
         )
@@ -820,6 +836,17 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             f"(p95 {fmt(a['true_overshoot_mm']['p95'], 4)} mm / {fmt(a['true_overshoot_deg']['p95'], 4)}°)"
         )
 
+    def true_os_all(a: dict[str, Any]) -> tuple[bool, str]:
+        tol = a["tolerance"]
+        ok = _le(a["true_overshoot_all_mm"]["max"], tol["position_mm"]) and _le(
+            a["true_overshoot_all_deg"]["max"], tol["orientation_deg"]
+        )
+        return ok, (
+            f"max {fmt(a['true_overshoot_all_mm']['max'], 4)} mm / "
+            f"{fmt(a['true_overshoot_all_deg']['max'], 4)}° "
+            f"(p95 {fmt(a['true_overshoot_all_mm']['p95'], 4)} mm)"
+        )
+
     b = aggs.get(f"nominal:{BEST}")
     if b:
         tm, tp = b["time_to_insertion_s"]["median"], b["time_to_insertion_s"]["p95"]
@@ -834,6 +861,10 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             f"{fmt(tp, 3)} s",
         )
         add(f"nominal {BEST}: true overshoot inside the band on every hole", *true_os(b))
+        add(
+            f"nominal {BEST}: the same, every axis (report.json, the issue's definition)",
+            *true_os_all(b),
+        )
         fm, fd = b["final_true_mm"]["p95"], b["final_true_deg"]["p95"]
         add(
             f"nominal {BEST}: true final error p95 ≤ {TARGET_FINAL_MM:g} mm / {TARGET_FINAL_DEG:g}°",
@@ -860,6 +891,10 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             f"{fmt(tm, 3)} s",
         )
         add(f"pessimistic {BEST}: true overshoot inside the band", *true_os(b))
+        add(
+            f"pessimistic {BEST}: the same, every axis (report.json, the issue's definition)",
+            *true_os_all(b),
+        )
     b = aggs.get(f"ideal:{BEST}")
     if b:
         tm = b["time_to_insertion_s"]["median"]

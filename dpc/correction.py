@@ -313,6 +313,7 @@ class Actuator:
         self.last_update: float | None = None
         self.queue: list[np.ndarray] = []
         self.next_due: float | None = None
+        self.take_up = np.zeros(6)  # the play sent ahead of the next piece (mm)
         self.measured_at_s: float | None = None
         """When the newest frame the loop used was taken (job clock, s): told to the robot
         with every offset (its freshness gate)."""
@@ -383,6 +384,11 @@ class Actuator:
                 es.max_deg_per_itp,
             )
         self.queue = list(pieces)
+        # the lost motion of a reversal is sent ahead of its first piece (not of a
+        # cancelling move, whose pieces go back and forth)
+        self.take_up = (
+            est.play_take_up(corr) if es.take_up_play and shaping != "cancel" else np.zeros(6)
+        )
         self.next_due = now
         self.service()
 
@@ -426,9 +432,14 @@ class Actuator:
         overran), the stream stretches instead of flooding the controller's offset queue."""
         if self.queue and self.next_due is not None and self.clock.now() >= self.next_due - 1e-9:
             piece = self.queue.pop(0)
-            self.robot.apply(Correction.from_array(piece), self.measured_at_s)
+            up, self.take_up = self.take_up, np.zeros(6)
+            self.robot.apply(Correction.from_array(piece + up), self.measured_at_s)
             now = self.clock.now()
-            self.estimator.commanded(now, piece)
+            if up.any():
+                assert isinstance(self.estimator, KalmanEstimator)
+                self.estimator.commanded(now, piece, taken_up=up[:3] != 0)
+            else:
+                self.estimator.commanded(now, piece)
             self.next_due = max(self.next_due + self.robot.itp_s, now + 0.5 * self.robot.itp_s)
         if not self.queue:
             self.next_due = None
@@ -487,8 +498,8 @@ class _Run:
     t0: float
     cycle: int = 0
     goal_cycles: int = 0
-    trimmed: bool = False
-    """The final trim (``estimator.final_trim``) was sent."""
+    trims: int = 0
+    """Final trims (``estimator.final_trim``) sent so far."""
 
 
 class CorrectionLoop:
@@ -633,12 +644,15 @@ class CorrectionLoop:
                 if trim == "wait":
                     decided = False
                 elif trim == "send":
-                    run.trimmed = True
+                    run.trims += 1
                     c1 = time.thread_time()
                     corr = act.correction(est, now)
                     # an axis whose trim would reverse into the lost motion is left as it is
                     assert isinstance(estimator, KalmanEstimator)
-                    corr = np.where(estimator.lost_to_play(corr), 0.0, corr)
+                    lost = estimator.lost_to_play(corr)
+                    if s.estimator.take_up_play:
+                        lost &= estimator.play_take_up(corr) == 0.0
+                    corr = np.where(lost, 0.0, corr)
                     result.compute_s.append(compute + time.thread_time() - c1)
                     if np.any(corr):
                         act.send(corr)
@@ -691,9 +705,10 @@ class CorrectionLoop:
             return None
         assert isinstance(act.estimator, KalmanEstimator)
         limit = frac * act.estimator.goal * act.estimator.mask
-        if act.busy or (run.trimmed and bool((est.in_transit * act.estimator.mask > limit).any())):
+        if act.busy or (run.trims and bool((est.in_transit * act.estimator.mask > limit).any())):
             return "wait"
-        if not run.trimmed and bool((np.abs(est.settled) > limit).any()):
+        most = self.settings.estimator.final_trims
+        if run.trims < most and bool((np.abs(est.settled) > limit).any()):
             return "send"
         return None
 

@@ -274,11 +274,15 @@ class KalmanEstimator:
 
     # -- inputs ---------------------------------------------------------------------
 
-    def commanded(self, t_s: float, offset: np.ndarray) -> None:
-        """An offset (6: mm, deg) was sent to the robot at ``t_s``. After a reversal on a
-        linear axis the motion may be lost to backlash, up to its width: the first
+    def commanded(
+        self, t_s: float, offset: np.ndarray, taken_up: np.ndarray | None = None
+    ) -> None:
+        """An offset (6: mm, deg) was sent to the robot at ``t_s`` (the tool's share: the
+        play taken up ahead of it, :meth:`play_take_up`, not included). After a reversal
+        on a linear axis the motion may be lost to backlash, up to its width: the first
         ``backlash_mm`` moved in the new direction add their square to the variance of b
-        (a trim of 5 µm that reverses can lose 5 µm, not the whole play)."""
+        (a trim of 5 µm that reverses can lose 5 µm, not the whole play) — except on the
+        axes of ``taken_up`` (3, bool), whose play the robot was sent ahead."""
         off = np.asarray(offset, dtype=float) * self.mask
         sign = np.sign(off[:3])
         reversed_ = (sign != 0) & (self.last_sign != 0) & (sign != self.last_sign)
@@ -286,6 +290,8 @@ class KalmanEstimator:
             b = self.backlash_mm
             known = self.last_sign != 0  # the first move on an axis takes up the play unseen
             moved = np.where(reversed_, 0.0, np.where(known, self.since_reversal, b))
+            if taken_up is not None:
+                moved = np.where(taken_up, b, moved)
             grown = moved + np.abs(off[:3])
             self.backlash_var[:3] += np.minimum(grown, b) ** 2 - np.minimum(moved, b) ** 2
             self.since_reversal = grown
@@ -329,6 +335,26 @@ class KalmanEstimator:
                 & (np.abs(off[:3]) < self.backlash_mm)
             )
         return lost
+
+    def play_take_up(self, offset: np.ndarray) -> np.ndarray:
+        """Per axis (6: mm), what to send the robot ahead of ``offset`` so that all of it
+        moves the tool: ``backlash_mm`` in its direction on a linear axis that reverses
+        a direction moved in by at least the play since the last reversal (the play is
+        then known to sit wholly on the other side); 0 elsewhere (rotations, an axis not
+        yet moved in the loop: the gross move engaged its play in a direction the
+        estimator does not know)."""
+        off = np.asarray(offset, dtype=float) * self.mask
+        up = np.zeros(6)
+        if self.backlash_mm > 0:
+            sign = np.sign(off[:3])
+            engaged = (
+                (sign != 0)
+                & (self.last_sign != 0)
+                & (sign != self.last_sign)
+                & (self.since_reversal >= self.backlash_mm)
+            )
+            up[:3] = np.where(engaged, sign * self.backlash_mm, 0.0)
+        return up
 
     def restart(self, t_s: float) -> None:
         """Nothing to do: every frame stays useful after a correction."""

@@ -333,7 +333,7 @@ def test_the_decision_trims_the_settled_error_once_then_waits_for_it() -> None:
 
     assert loop._final_trim(at([0.001, 0, 0, 0, 0, 0], 0.0), run, act) is None  # on zero
     assert loop._final_trim(at([0.006, 0, 0, 0, 0, 0], 0.0), run, act) == "send"
-    run.trimmed = True
+    run.trims = 1
     assert loop._final_trim(at([0.0, 0, 0, 0, 0, 0], 0.004), run, act) == "wait"
     assert loop._final_trim(at([0.006, 0, 0, 0, 0, 0], 0.001), run, act) is None  # once
     off = LoopSettings(
@@ -347,6 +347,36 @@ def test_the_decision_trims_the_settled_error_once_then_waits_for_it() -> None:
     )
     loop_off = CorrectionLoop(None, None, None, np.eye(4), off, SimClock())  # type: ignore[arg-type]
     assert loop_off._final_trim(at([0.006, 0, 0, 0, 0, 0], 0.0), _Run(1, "H1", 0.0), act) is None
+
+
+def test_final_trims_sends_again_once_the_last_trim_arrived_up_to_its_count() -> None:
+    from dpc.correction import CorrectionLoop, _Run
+
+    est = _kalman_on(ROBOT_PRESETS["nominal"])
+    est.goal = np.array([0.01] * 3 + [0.01] * 3)
+    settings = LoopSettings(
+        "tool",
+        None,
+        FilterSpec(),
+        WaitSpec(),
+        Tolerance(),
+        Safety(),
+        estimator=EstimatorSpec(final_trims=2),
+    )
+    loop = CorrectionLoop(None, None, None, np.eye(4), settings, SimClock())  # type: ignore[arg-type]
+    act = Actuator(None, None, SimClock(), settings, est)  # type: ignore[arg-type]
+    run = _Run(1, "H1", 0.0, trims=1)
+
+    def at(settled: float, transit: float):
+        e = est_of(np.array([settled, 0, 0, 0, 0, 0]), np.zeros(6))
+        e.in_transit = np.full(6, transit)
+        return e
+
+    assert loop._final_trim(at(0.006, 0.004), run, act) == "wait"  # the first still moving
+    assert loop._final_trim(at(0.006, 0.001), run, act) == "send"  # arrived, still off
+    assert loop._final_trim(at(0.001, 0.001), run, act) is None  # arrived on zero
+    run.trims = 2
+    assert loop._final_trim(at(0.006, 0.001), run, act) is None  # no third
 
 
 def est_of(settled: np.ndarray, ringing: np.ndarray):

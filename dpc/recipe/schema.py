@@ -231,6 +231,19 @@ class EstimatorSpec(Strict):
         "inside the goal), and the decision waits until the motion in transit is below that fraction "
         "of the goal (kalman); null: insert at once",
     )
+    final_trims: int = Field(
+        1,
+        ge=1,
+        description="how many final trims (final_trim) at most: each one is sent once the last one has "
+        "arrived and the estimate, with the frames seen meanwhile, still has a settled error above "
+        "final_trim × the goal",
+    )
+    take_up_play: bool = Field(
+        True,
+        description="a correction that reverses a linear axis moved by at least the lost motion "
+        "(the response's backlash_mm) since its last reversal is sent with the play ahead of it, so "
+        "that all of it moves the tool (kalman; not a cancelling move)",
+    )
     step_sigmas: float = Field(
         2.0,
         ge=0,
