@@ -352,9 +352,11 @@ class Actuator:
         short = np.where(ring > self.estimator.goal, np.minimum(0.5 * np.abs(s), ring), 0.0)
         return s - np.sign(s) * short
 
-    def send(self, corr: np.ndarray) -> None:
+    def send(self, corr: np.ndarray, take_up: bool = True) -> None:
         """Apply a correction: whole (window estimator), or shaped and streamed one ITP
-        at a time (kalman: the first piece now, the others by :meth:`service`)."""
+        at a time (kalman: the first piece now, the others by :meth:`service`); with
+        ``take_up`` (and ``estimator.take_up_play`` not off) a reversal's lost motion is
+        sent ahead of it (:meth:`KalmanEstimator.play_take_up`)."""
         self.acc = self.acc + corr
         now = self.clock.now()
         if not self.streamed:
@@ -387,7 +389,9 @@ class Actuator:
         # the lost motion of a reversal is sent ahead of its first piece (not of a
         # cancelling move, whose pieces go back and forth)
         self.take_up = (
-            est.play_take_up(corr) if es.take_up_play and shaping != "cancel" else np.zeros(6)
+            est.play_take_up(corr)
+            if take_up and es.take_up_play != "off" and shaping != "cancel"
+            else np.zeros(6)
         )
         self.next_due = now
         self.service()
@@ -650,7 +654,7 @@ class CorrectionLoop:
                     # an axis whose trim would reverse into the lost motion is left as it is
                     assert isinstance(estimator, KalmanEstimator)
                     lost = estimator.lost_to_play(corr)
-                    if s.estimator.take_up_play:
+                    if s.estimator.take_up_play != "off":
                         lost &= estimator.play_take_up(corr) == 0.0
                     corr = np.where(lost, 0.0, corr)
                     result.compute_s.append(compute + time.thread_time() - c1)
@@ -677,7 +681,7 @@ class CorrectionLoop:
                 result.compute_s.append(compute + time.thread_time() - c1)
                 if est.in_tol:
                     run.goal_cycles += 1
-                act.send(corr)
+                act.send(corr, take_up=s.estimator.take_up_play == "all")
                 result.cycles += 1  # corrections sent
                 self._emit(run, "correct", err, true_err, Correction.from_array(corr), est.samples)
                 act.wait()

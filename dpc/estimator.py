@@ -231,6 +231,7 @@ class KalmanEstimator:
         self.backlash_var = np.zeros(6)
         self.last_sign = np.zeros(3)
         self.since_reversal = np.zeros(3)  # moved (mm) since the last reversal, per axis
+        self.commanded_run = np.zeros(3)  # commanded (mm) since the last reversal, per axis
         self.count = 0
         self.desired_ref: np.ndarray | None = None
         self.last_t: float | None = None
@@ -274,9 +275,7 @@ class KalmanEstimator:
 
     # -- inputs ---------------------------------------------------------------------
 
-    def commanded(
-        self, t_s: float, offset: np.ndarray, taken_up: np.ndarray | None = None
-    ) -> None:
+    def commanded(self, t_s: float, offset: np.ndarray, taken_up: np.ndarray | None = None) -> None:
         """An offset (6: mm, deg) was sent to the robot at ``t_s`` (the tool's share: the
         play taken up ahead of it, :meth:`play_take_up`, not included). After a reversal
         on a linear axis the motion may be lost to backlash, up to its width: the first
@@ -295,6 +294,7 @@ class KalmanEstimator:
             grown = moved + np.abs(off[:3])
             self.backlash_var[:3] += np.minimum(grown, b) ** 2 - np.minimum(moved, b) ** 2
             self.since_reversal = grown
+        self.commanded_run = np.where(reversed_, 0.0, self.commanded_run) + np.abs(off[:3])
         self.last_sign = np.where(sign != 0, sign, self.last_sign)
         self.predictor.command(t_s, off)
 
@@ -339,10 +339,10 @@ class KalmanEstimator:
     def play_take_up(self, offset: np.ndarray) -> np.ndarray:
         """Per axis (6: mm), what to send the robot ahead of ``offset`` so that all of it
         moves the tool: ``backlash_mm`` in its direction on a linear axis that reverses
-        a direction moved in by at least the play since the last reversal (the play is
-        then known to sit wholly on the other side); 0 elsewhere (rotations, an axis not
-        yet moved in the loop: the gross move engaged its play in a direction the
-        estimator does not know)."""
+        a direction commanded for at least the play since the last reversal (the play
+        then sits wholly on the other side, whichever side the gross move left it on:
+        the play operator of ``plugins/dpc_sim/dynamics.py``); 0 elsewhere (rotations, an
+        axis not yet moved that far in the loop)."""
         off = np.asarray(offset, dtype=float) * self.mask
         up = np.zeros(6)
         if self.backlash_mm > 0:
@@ -351,7 +351,7 @@ class KalmanEstimator:
                 (sign != 0)
                 & (self.last_sign != 0)
                 & (sign != self.last_sign)
-                & (self.since_reversal >= self.backlash_mm)
+                & (self.commanded_run >= self.backlash_mm)
             )
             up[:3] = np.where(engaged, sign * self.backlash_mm, 0.0)
         return up
