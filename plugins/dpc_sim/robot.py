@@ -146,7 +146,7 @@ class SimRobotConfig(BaseModel):
         150.0, gt=0.0, description="speed of the joint that travels furthest in a move (deg/s)"
     )
     move_profile: Literal["cubic", "min_jerk"] = Field(
-        "cubic",
+        "min_jerk",
         description="time profile of gross moves (move_to, move_tool, jog) over their duration: "
         "cubic (3s²−2s³: the acceleration jumps at both ends, which rings the structural mode) or "
         "min_jerk (10s³−15s⁴+6s⁵: zero acceleration at both ends, as a controller's jerk-limited "
