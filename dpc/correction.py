@@ -352,17 +352,18 @@ class Actuator:
         short = np.where(ring > self.estimator.goal, np.minimum(0.5 * np.abs(s), ring), 0.0)
         return s - np.sign(s) * short
 
-    def send(self, corr: np.ndarray, take_up: bool = True) -> None:
+    def send(self, corr: np.ndarray, take_up: bool = True) -> np.ndarray:
         """Apply a correction: whole (window estimator), or shaped and streamed one ITP
         at a time (kalman: the first piece now, the others by :meth:`service`); with
         ``take_up`` (and ``estimator.take_up_play`` not off) a reversal's lost motion is
-        sent ahead of it (:meth:`KalmanEstimator.play_take_up`)."""
+        sent ahead of it (:meth:`KalmanEstimator.play_take_up`). Returns what the robot
+        is sent in all (mm, deg): ``corr`` and the play taken up (logged as sent)."""
         self.acc = self.acc + corr
         now = self.clock.now()
         if not self.streamed:
             self.robot.apply(Correction.from_array(corr), self.measured_at_s)
             self.estimator.commanded(now, corr)
-            return
+            return corr
         es = self.s.estimator
         est = self.estimator
         assert isinstance(est, KalmanEstimator)
@@ -393,8 +394,10 @@ class Actuator:
             if take_up and es.take_up_play != "off" and shaping != "cancel"
             else np.zeros(6)
         )
+        sent = corr + self.take_up
         self.next_due = now
         self.service()
+        return sent
 
     def _cancelling(self, corr: np.ndarray, ring: np.ndarray, now: float) -> np.ndarray:
         """The pieces of a cancelling move (:func:`cancelling_increments`). The ramps that
@@ -659,10 +662,10 @@ class CorrectionLoop:
                     corr = np.where(lost, 0.0, corr)
                     result.compute_s.append(compute + time.thread_time() - c1)
                     if np.any(corr):
-                        act.send(corr)
+                        sent = act.send(corr)
                         result.cycles += 1
                         self._emit(
-                            run, "correct", err, true_err, Correction.from_array(corr), est.samples
+                            run, "correct", err, true_err, Correction.from_array(sent), est.samples
                         )
                         continue
                 if decided:
@@ -681,9 +684,9 @@ class CorrectionLoop:
                 result.compute_s.append(compute + time.thread_time() - c1)
                 if est.in_tol:
                     run.goal_cycles += 1
-                act.send(corr, take_up=s.estimator.take_up_play == "all")
+                sent = act.send(corr, take_up=s.estimator.take_up_play == "all")
                 result.cycles += 1  # corrections sent
-                self._emit(run, "correct", err, true_err, Correction.from_array(corr), est.samples)
+                self._emit(run, "correct", err, true_err, Correction.from_array(sent), est.samples)
                 act.wait()
         except _Abort as exc:
             result.status, result.reason = "aborted", exc.reason

@@ -294,7 +294,10 @@ class KalmanEstimator:
             grown = moved + np.abs(off[:3])
             self.backlash_var[:3] += np.minimum(grown, b) ** 2 - np.minimum(moved, b) ** 2
             self.since_reversal = grown
-        self.commanded_run = np.where(reversed_, 0.0, self.commanded_run) + np.abs(off[:3])
+        run = np.where(reversed_, 0.0, self.commanded_run) + np.abs(off[:3])
+        if taken_up is not None:  # the robot was commanded the play too
+            run = np.where(taken_up, run + self.backlash_mm, run)
+        self.commanded_run = run
         self.last_sign = np.where(sign != 0, sign, self.last_sign)
         self.predictor.command(t_s, off)
 

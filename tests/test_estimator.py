@@ -290,6 +290,22 @@ def test_a_trim_that_reverses_into_the_play_is_known_lost() -> None:
     assert not _kalman_on(ROBOT_PRESETS["ideal"]).lost_to_play(-np.ones(6)).any()
 
 
+def test_the_play_is_taken_up_ahead_of_a_reversal_only_where_its_side_is_known() -> None:
+    est = _kalman_on(ROBOT_PRESETS["pessimistic"])  # 0.04 mm of play
+    est.commanded(0.0, np.array([1.0, -0.03, 0.02, 0, 0, 0]))
+    up = est.play_take_up(np.array([-0.005, 0.005, -0.005, 0.01, 0, 0]))
+    # x reverses after 1 mm: the play sits behind it; y, z were commanded less than the
+    # play (the gross move may have left it on either side); w has none
+    assert up.tolist() == pytest.approx([-0.04, 0, 0, 0, 0, 0])
+    assert not est.play_take_up(np.array([0.01, 0, 0, 0, 0, 0])).any()  # no reversal
+    est.backlash_var[:] = 0.0
+    est.commanded(0.1, np.array([-0.005, 0, 0, 0, 0, 0]), taken_up=np.array([True, False, False]))
+    assert est.backlash_var[0] == 0.0  # the tool moves by all of it
+    # the robot was commanded the play and 5 µm: the play is behind x again
+    assert est.play_take_up(np.array([0.005, 0, 0, 0, 0, 0]))[0] == pytest.approx(0.04)
+    assert not _kalman_on(ROBOT_PRESETS["ideal"]).play_take_up(-np.ones(6)).any()
+
+
 def test_ringing_sigma_is_the_phasors_spread_also_from_the_velocity() -> None:
     """The phasor's 1σ is √E|δc|² over the whole tail state: a tail known in q but not
     in q̇ has an uncertain phase (the displacement's σ alone said 0)."""

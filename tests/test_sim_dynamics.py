@@ -107,7 +107,8 @@ def test_consumed_is_not_arrived():
     assert r.pose()[0, 3] - ABOVE_CUBE[0, 3] == pytest.approx(0.3, abs=1e-9)
     assert r.true_tool2uframe()[0, 3] - x0 < 0.05  # consumed, the arm has hardly started
     ctx.clock.sleep(3.0)
-    assert r.true_tool2uframe()[0, 3] - x0 == pytest.approx(0.3, abs=1e-6)
+    # 10 nm: what is left of the gross move's tail at x0 (3 nm measured with min_jerk)
+    assert r.true_tool2uframe()[0, 3] - x0 == pytest.approx(0.3, abs=1e-5)
 
 
 def test_gross_moves_ring_and_settle():
