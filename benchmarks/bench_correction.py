@@ -826,25 +826,15 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             f"{a['holes_inserted']}/{a['holes_total']}",
         )
 
-    def true_os(a: dict[str, Any]) -> tuple[bool, str]:
+    def true_os(a: dict[str, Any], key: str = "true_overshoot") -> tuple[bool, str]:
+        """``key``: true_overshoot (axes starting outside the tolerance) or
+        true_overshoot_all (every axis, report.json's, the issue's definition)."""
         tol = a["tolerance"]
-        ok = _le(a["true_overshoot_mm"]["max"], tol["position_mm"]) and _le(
-            a["true_overshoot_deg"]["max"], tol["orientation_deg"]
-        )
+        mm, deg = a[f"{key}_mm"], a[f"{key}_deg"]
+        ok = _le(mm["max"], tol["position_mm"]) and _le(deg["max"], tol["orientation_deg"])
         return ok, (
-            f"max {fmt(a['true_overshoot_mm']['max'], 4)} mm / {fmt(a['true_overshoot_deg']['max'], 4)}° "
-            f"(p95 {fmt(a['true_overshoot_mm']['p95'], 4)} mm / {fmt(a['true_overshoot_deg']['p95'], 4)}°)"
-        )
-
-    def true_os_all(a: dict[str, Any]) -> tuple[bool, str]:
-        tol = a["tolerance"]
-        ok = _le(a["true_overshoot_all_mm"]["max"], tol["position_mm"]) and _le(
-            a["true_overshoot_all_deg"]["max"], tol["orientation_deg"]
-        )
-        return ok, (
-            f"max {fmt(a['true_overshoot_all_mm']['max'], 4)} mm / "
-            f"{fmt(a['true_overshoot_all_deg']['max'], 4)}° "
-            f"(p95 {fmt(a['true_overshoot_all_mm']['p95'], 4)} mm)"
+            f"max {fmt(mm['max'], 4)} mm / {fmt(deg['max'], 4)}° "
+            f"(p95 {fmt(mm['p95'], 4)} mm / {fmt(deg['p95'], 4)}°)"
         )
 
     b = aggs.get(f"nominal:{BEST}")
@@ -863,7 +853,7 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         add(f"nominal {BEST}: true overshoot inside the band on every hole", *true_os(b))
         add(
             f"nominal {BEST}: the same, every axis (report.json, the issue's definition)",
-            *true_os_all(b),
+            *true_os(b, "true_overshoot_all"),
         )
         fm, fd = b["final_true_mm"]["p95"], b["final_true_deg"]["p95"]
         add(
@@ -893,7 +883,7 @@ def check_targets(aggs: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
         add(f"pessimistic {BEST}: true overshoot inside the band", *true_os(b))
         add(
             f"pessimistic {BEST}: the same, every axis (report.json, the issue's definition)",
-            *true_os_all(b),
+            *true_os(b, "true_overshoot_all"),
         )
     b = aggs.get(f"ideal:{BEST}")
     if b:

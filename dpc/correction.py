@@ -355,7 +355,7 @@ class Actuator:
     def send(self, corr: np.ndarray, take_up: bool = True) -> np.ndarray:
         """Apply a correction: whole (window estimator), or shaped and streamed one ITP
         at a time (kalman: the first piece now, the others by :meth:`service`); with
-        ``take_up`` (and ``estimator.take_up_play`` not off) a reversal's lost motion is
+        ``take_up`` (and ``estimator.take_up_play`` not none) a reversal's lost motion is
         sent ahead of it (:meth:`KalmanEstimator.play_take_up`). Returns what the robot
         is sent in all (mm, deg): ``corr`` and the play taken up (logged as sent)."""
         self.acc = self.acc + corr
@@ -391,7 +391,7 @@ class Actuator:
         # cancelling move, whose pieces go back and forth)
         self.take_up = (
             est.play_take_up(corr)
-            if take_up and es.take_up_play != "off" and shaping != "cancel"
+            if take_up and es.take_up_play != "none" and shaping != "cancel"
             else np.zeros(6)
         )
         sent = corr + self.take_up
@@ -657,7 +657,7 @@ class CorrectionLoop:
                     # an axis whose trim would reverse into the lost motion is left as it is
                     assert isinstance(estimator, KalmanEstimator)
                     lost = estimator.lost_to_play(corr)
-                    if s.estimator.take_up_play != "off":
+                    if s.estimator.take_up_play != "none":
                         lost &= estimator.play_take_up(corr) == 0.0
                     corr = np.where(lost, 0.0, corr)
                     result.compute_s.append(compute + time.thread_time() - c1)

@@ -330,16 +330,24 @@ def test_ringing_sigma_is_the_phasors_spread_also_from_the_velocity() -> None:
     assert sig[2] == 0.0
 
 
-def test_the_decision_trims_the_settled_error_once_then_waits_for_it() -> None:
-    from dpc.correction import CorrectionLoop, _Run
+def _trim_loop(spec: EstimatorSpec):
+    """A correction loop and actuator on the nominal Kalman estimator (goal 0.01)."""
+    from dpc.correction import CorrectionLoop
 
     est = _kalman_on(ROBOT_PRESETS["nominal"])
     est.goal = np.array([0.01] * 3 + [0.01] * 3)
     settings = LoopSettings(
-        "tool", None, FilterSpec(), WaitSpec(), Tolerance(), Safety(), estimator=EstimatorSpec()
+        "tool", None, FilterSpec(), WaitSpec(), Tolerance(), Safety(), estimator=spec
     )
     loop = CorrectionLoop(None, None, None, np.eye(4), settings, SimClock())  # type: ignore[arg-type]
     act = Actuator(None, None, SimClock(), settings, est)  # type: ignore[arg-type]
+    return loop, act
+
+
+def test_the_decision_trims_the_settled_error_once_then_waits_for_it() -> None:
+    from dpc.correction import CorrectionLoop, _Run
+
+    loop, act = _trim_loop(EstimatorSpec())
     run = _Run(1, "H1", 0.0)
 
     def at(settled: list[float], transit: float):
@@ -366,21 +374,9 @@ def test_the_decision_trims_the_settled_error_once_then_waits_for_it() -> None:
 
 
 def test_final_trims_sends_again_once_the_last_trim_arrived_up_to_its_count() -> None:
-    from dpc.correction import CorrectionLoop, _Run
+    from dpc.correction import _Run
 
-    est = _kalman_on(ROBOT_PRESETS["nominal"])
-    est.goal = np.array([0.01] * 3 + [0.01] * 3)
-    settings = LoopSettings(
-        "tool",
-        None,
-        FilterSpec(),
-        WaitSpec(),
-        Tolerance(),
-        Safety(),
-        estimator=EstimatorSpec(final_trims=2),
-    )
-    loop = CorrectionLoop(None, None, None, np.eye(4), settings, SimClock())  # type: ignore[arg-type]
-    act = Actuator(None, None, SimClock(), settings, est)  # type: ignore[arg-type]
+    loop, act = _trim_loop(EstimatorSpec(final_trims=2))
     run = _Run(1, "H1", 0.0, trims=1)
 
     def at(settled: float, transit: float):

@@ -238,13 +238,13 @@ class EstimatorSpec(Strict):
         "arrived and the estimate, with the frames seen meanwhile, still has a settled error above "
         "final_trim × the goal",
     )
-    take_up_play: Literal["off", "trim", "all"] = Field(
+    take_up_play: Literal["none", "trim", "all"] = Field(
         "trim",
         description="send a reversal's lost motion (the response's backlash_mm) ahead of it, on a linear "
         "axis commanded at least that far since its last reversal (the play's side is then known), so that "
         "all of the offset moves the tool (kalman; never a cancelling move): 'trim' the final trim only "
         "(without it a trim that reverses by less than the play is not sent: it could not move the tool), "
-        "'all' every correction, 'off' none",
+        "'all' every correction, 'none'",
     )
     step_sigmas: float = Field(
         2.0,
