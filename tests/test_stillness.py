@@ -167,6 +167,9 @@ def test_a_quick_jog_on_the_nominal_arm_is_taught_once_still(tmp_path, still):
     without, it is the mean of a ringing arm, a pose the tool never rests in."""
     overrides = [
         "devices.robot.config.jog_s=0.3",
+        # the abrupt cubic profile: the figures below are for the jog that rings most
+        # (on min_jerk the arm is still 2.36 s after the jog, just under the bound below)
+        "devices.robot.config.move_profile=cubic",
         "steps.2.teach_approach.holes=[H1]",
         "steps.2.teach_approach.samples=60",  # the figures below are for 60 frames
         "steps.3.insert.holes=[H1]",
