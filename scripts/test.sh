@@ -17,7 +17,7 @@ fi
 # code's; a second failure is.
 rerun=()
 if .venv/bin/python -c 'import pytest_rerunfailures' 2>/dev/null; then
-    rerun=(--reruns 1 --reruns-delay 2)
+    rerun=(--reruns 1 --reruns-delay 2 -rfER)  # -rR names each rerun test in the summary
 fi
 serial=0
 .venv/bin/python -m pytest -q -p no:xdist -m realtime "${rerun[@]}" "$@" || serial=$?
