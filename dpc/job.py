@@ -35,6 +35,7 @@ from dpc.manager import PluginManager
 from dpc.part import PartSpec
 from dpc.paths import PathPolicy
 from dpc.plugin import PluginRef
+from dpc.preload import import_run_libraries
 from dpc.recipe.loader import LoadedRecipe, make_steps
 from dpc.recipe.schema import step_kind
 from dpc.report import HoleResult, Progress, RunReport
@@ -248,6 +249,7 @@ class Job:
         status, error, exit_code = JobStatus.COMPLETED, None, 0
         try:
             self.manager.call_hook("dpc_job_started", job=ctx)
+            import_run_libraries()  # none imported mid-step, with a link open
             self.build_devices()
             self.check_steps()
             self._say_learned()
