@@ -69,6 +69,8 @@ def test_recipe_inserts_holes_with_the_udp_tracker(venv_bin: Path, tmp_path: Pat
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # the example's own tests include wall-clock ones (a 60 Hz sender seen
+# through a blocking move, a sender that stops): in the serial pass, not beside 2 workers
 def test_the_examples_own_tests_pass_in_its_environment(venv_bin: Path) -> None:
     proc = run(
         [venv_python(venv_bin), "-m", "pytest", "-q", "-p", "no:cacheprovider"], 300, EXAMPLE
