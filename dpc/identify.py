@@ -52,7 +52,6 @@ from dpc.devices import Robot, Tracker, robot_identity
 from dpc.errors import DeviceError, DpcError, TrackingLost
 from dpc.job import Job
 from dpc.manager import PluginManager
-from dpc.preload import import_run_libraries
 from dpc.recipe.schema import step_kind, step_params
 from dpc.records import Correction
 from dpc.response import ResponseFile, RobotResponse, TrackerResponse
@@ -623,7 +622,6 @@ def identify_recipe(
     with tempfile.TemporaryDirectory(prefix="dpc-identify-") as tmp:
         job = Job(loaded, Path(tmp), manager, seed=seed, plots=False)
         try:
-            import_run_libraries()  # the fit's scipy.optimize not imported with a link open
             job.build_devices()
             assert job.robot is not None and job.tracker is not None
             start = None if here else (at if at is not None else work_pose(loaded))

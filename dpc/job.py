@@ -166,6 +166,8 @@ class Job:
     def build_devices(self, connect: bool = True) -> None:
         """Build robot, tracker and controller from their plugins; ``connect``: also
         connect them and set the recipe's TCP (a dry run builds only)."""
+        if connect:  # none imported mid-step, with a link open (a dry run stays quick)
+            import_run_libraries()
         cfg = self.loaded.configs
         devices = self.context.devices
         recipe = self.recipe
@@ -249,7 +251,6 @@ class Job:
         status, error, exit_code = JobStatus.COMPLETED, None, 0
         try:
             self.manager.call_hook("dpc_job_started", job=ctx)
-            import_run_libraries()  # none imported mid-step, with a link open
             self.build_devices()
             self.check_steps()
             self._say_learned()

@@ -3,11 +3,12 @@
 Some modules import a heavy library on first use, so that ``dpc --help`` and
 ``dpc validate`` stay quick (``scipy.linalg`` in :mod:`dpc.response_model`,
 ``scipy.stats`` in :mod:`dpc.estimator`, ``scipy.optimize`` in :mod:`dpc.frames` and
-:mod:`dpc.identify`, ``scipy.spatial.transform`` in the C-Track recordings). In a run, that first use falls in the middle of a step, with
-the robot's link open: importing ``scipy.linalg`` took 0.44 s on a loaded 2-core
+:mod:`dpc.identify`, ``scipy.spatial.transform`` in the C-Track recordings). In a
+run, that first use falls in the middle of a step, with the robot's link open: importing ``scipy.linalg`` took 0.44 s on a loaded 2-core
 machine, and the thread that answers the controller (an in-process emulator, the
 KUKA RSI reply thread) waited behind it — a Fanuc ``GET_STATUS`` went unanswered past
-its 150 ms. :func:`import_run_libraries` imports them all before the devices are built.
+its 150 ms. :func:`import_run_libraries` imports them all before the devices are built
+(:meth:`dpc.job.Job.build_devices` with ``connect``: ``dpc run``, ``dpc identify``).
 """
 
 from __future__ import annotations
