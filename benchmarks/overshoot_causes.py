@@ -66,11 +66,11 @@ def _instrument(holes: list[dict[str, Any]], seed: list[int]) -> None:
         rec["motion"].append(self.predictor.motion_at(now_s)[:3].copy())
         return out
 
-    def commanded(self, t_s, offset):  # type: ignore[no-untyped-def]
+    def commanded(self, t_s, offset, **kwargs):  # type: ignore[no-untyped-def]
         rec = self.__dict__.get("_causes")
         if rec is not None and rec["first"] is None and np.any(np.asarray(offset)[:3]):
             rec["first"] = t_s
-        return cmd_fn(self, t_s, offset)
+        return cmd_fn(self, t_s, offset, **kwargs)
 
     def make(self, target, t0):  # type: ignore[no-untyped-def]
         est = make_fn(self, target, t0)
@@ -83,8 +83,8 @@ def _instrument(holes: list[dict[str, Any]], seed: list[int]) -> None:
 
 
 def causes(
-    hole: dict[str, Any], dead_s: float, lag_s: float, itp_s: float
-) -> tuple[float, float, float]:
+    hole: dict[str, Any], dead_s: float, lag_s: float, itp_s: float, all_axes: bool = False
+) -> tuple[float, float, float, float]:
     """(true overshoot, the tail alone's overshoot before the first offset can have moved
     the arm at all, before it can have moved it by 63 %, and over the whole hole), mm."""
     t = np.asarray(hole["t"])
@@ -95,7 +95,7 @@ def causes(
     before = t <= first + itp_s + dead_s + lag_s
     total = strict = tail = whole = 0.0
     for i in range(3):
-        if abs(true[0, i]) <= TOL_MM:
+        if (abs(true[0, i]) <= TOL_MM and not all_axes) or true[0, i] == 0.0:
             continue
         sign = np.sign(true[0, i])
         total = max(total, float(np.max(-true[:, i] * sign)))
@@ -109,6 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dynamics", default="pessimistic", help="ideal | nominal | pessimistic")
     ap.add_argument("--seeds", type=int, default=20, help="seeds 1..N (default 20)")
+    ap.add_argument(
+        "--all-axes",
+        action="store_true",
+        help="count every axis, also one that starts inside the band (report.json's "
+        "overshoot_true_mm); default: only axes that start outside it",
+    )
     ap.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[])
     args = ap.parse_args(argv)
 
@@ -136,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             progress = Progress(stream=io.StringIO(), enabled=False)
             Job(loaded, Path(tmp), seed=s, progress=progress, plots=False, manager=manager).run()
     resp = ROBOT_PRESETS[dyn]
-    rows = [(h, *causes(h, resp.dead_time_s, resp.servo_lag_s, 0.008)) for h in holes]
+    rows = [(h, *causes(h, resp.dead_time_s, resp.servo_lag_s, 0.008, args.all_axes)) for h in holes]
     out = [r for r in rows if r[1] > TOL_MM]
     strict = [r for r in out if r[2] > TOL_MM]
     tail = [r for r in out if r[3] > TOL_MM]

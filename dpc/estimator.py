@@ -306,7 +306,9 @@ class KalmanEstimator:
         its sign at ``t_s`` if ``pieces`` (per-ITP offsets from ``t_s``) were sent: the
         error b − m(t) + tail(t) through the response model (the offsets' motion and the
         gross move's tail), over the pieces, the dead time and 1.5 periods of the mode (per ITP);
-        0 for an axis inside the tolerance at ``t_s``."""
+        also for an axis inside the tolerance at ``t_s`` (report.json's ``overshoot_true_mm``
+        counts every axis: a cancelling move must not carry one that starts near zero across
+        it), 0 for an axis at exactly zero."""
         pred = self.predictor.fork()
         for k, piece in enumerate(np.asarray(pieces, dtype=float)):
             pred.command(t_s + k * itp_s, piece * self.mask)
@@ -319,7 +321,7 @@ class KalmanEstimator:
             tail = self._tail_at(float(t))
             e = (self._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * self.mask
             if sign is None:
-                sign = np.where(np.abs(e) > self.tol, np.sign(e), 0.0)
+                sign = np.sign(e)
             worst = np.maximum(worst, -e * sign)
         return worst
 

@@ -100,8 +100,9 @@ def test_cancelling_move_removes_ringing_already_there() -> None:
 
 def test_predicted_crossing_is_how_far_the_error_would_swing_past_zero() -> None:
     """An error of 0.3 mm on x: a 0.6 mm correction would carry it 0.3 mm past zero (and
-    its ringing further), a shaped 0.2 mm none; the what-if leaves the estimator's own
-    predictor untouched; an axis inside the tolerance is not judged."""
+    its ringing further), a shaped 0.2 mm none; an axis that starts inside the tolerance
+    is judged too (y: 0.01 mm, sent 0.5 mm: 0.49 past zero, the overshoot report.json
+    counts); the what-if leaves the estimator's own predictor untouched."""
     resp = ROBOT_PRESETS["pessimistic"]
     est = _kalman_on(resp)
     est.last_t = 0.0
@@ -111,7 +112,7 @@ def test_predicted_crossing_is_how_far_the_error_would_swing_past_zero() -> None
     short = shaped_increments(resp, ITP, "zv", np.array([0.2, 0, 0, 0, 0, 0]))
     crossing = est.predicted_crossing(over, 0.0, ITP)
     assert crossing[0] == pytest.approx(0.3, abs=0.05)
-    assert crossing[1] == 0.0  # y started inside the band
+    assert crossing[1] == pytest.approx(0.49, abs=0.05)  # y started inside the band
     assert est.predicted_crossing(short, 0.0, ITP)[0] == pytest.approx(0.0, abs=1e-3)
     assert not est.predictor.sent.any()
 

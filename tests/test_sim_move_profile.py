@@ -72,3 +72,29 @@ def test_the_profiles_go_from_0_to_1_at_rest(name):
 def test_an_unknown_profile_is_a_config_error():
     with pytest.raises(ValueError, match="move_profile"):
         SimRobotConfig(move_profile="trapezoid")
+
+
+@pytest.mark.parametrize("profile", sorted(MOVE_PROFILES))
+def test_a_short_move_is_as_long_as_its_peak_acceleration_allows(profile):
+    """25 mm at 500 mm/s would take 50 ms (a 6 g peak): the acceleration limit makes it
+    √(k·25/5000) s, k the profile's peak acceleration; a 300 mm move stays speed-limited."""
+    from dpc_sim.robot import PEAK_ACCEL
+
+    clock = SimClock()
+    cfg = SimRobotConfig(
+        kinematic_error_mm=0.0, repeatability_mm=0.0, settle_s=0.0, move_profile=profile
+    )
+    robot = SimRobot(cfg, SimWorld(clock=clock), np.random.default_rng(1))
+    robot.connect()
+    robot.move_to(START)
+    for dz, expected in (
+        (25.0, np.sqrt(PEAK_ACCEL[profile] * 25.0 / cfg.accel_mm_s2)),
+        (-300.0, 300.0 / cfg.speed_mm_s),
+    ):
+        t0 = clock.now()
+        robot.move_tool(pose_from_xyzwpr([0.0, 0.0, dz, 0.0, 0.0, 0.0]))
+        assert clock.now() - t0 == pytest.approx(expected, rel=0.02)
+    s = np.linspace(0.0, 1.0, 20001)
+    y = np.array([MOVE_PROFILES[profile](float(v)) for v in s])
+    peak = np.abs(np.gradient(np.gradient(y, s), s))[50:-50].max()
+    assert peak == pytest.approx(PEAK_ACCEL[profile], rel=0.01)

@@ -145,6 +145,23 @@ class SimRobotConfig(BaseModel):
     joint_speed_deg_s: Number = Field(
         150.0, gt=0.0, description="speed of the joint that travels furthest in a move (deg/s)"
     )
+    accel_mm_s2: Number = Field(
+        5000.0,
+        gt=0.0,
+        description="peak TCP acceleration of gross moves (mm/s²): a short move takes at least "
+        "√(k·distance/accel) with k the profile's peak acceleration over distance/duration² "
+        "(min_jerk 5.77, cubic 6); 5000 ≈ 0.5 g, an estimate for a 20 kg-class arm (full "
+        "speed in ≈ 0.3 s)",
+    )
+    accel_deg_s2: Number = Field(
+        600.0, gt=0.0, description="peak tool reorientation acceleration of gross moves (deg/s²)"
+    )
+    joint_accel_deg_s2: Number = Field(
+        600.0,
+        gt=0.0,
+        description="peak acceleration of the joint that travels furthest in a move (deg/s²); "
+        "an estimate (J1 of a 20 kg-class arm reaches its 195 °/s in ≈ 0.3 s)",
+    )
     move_profile: Literal["cubic", "min_jerk"] = Field(
         "min_jerk",
         description="time profile of gross moves (move_to, move_tool, jog) over their duration: "
@@ -273,6 +290,10 @@ def _min_jerk(s: float) -> float:
 
 MOVE_PROFILES = {"cubic": _smooth, "min_jerk": _min_jerk}
 """The gross moves' time profiles (path parameter 0 → 1 over elapsed / duration)."""
+
+PEAK_ACCEL = {"cubic": 6.0, "min_jerk": 10.0 / math.sqrt(3.0)}
+"""Peak acceleration of each profile over distance / duration² (cubic: 6 at both ends;
+minimum jerk: 10/√3 at t = T/2 ± T/(2√3))."""
 
 
 class SimRobot:
@@ -923,12 +944,21 @@ class SimRobot:
         self, cmd0: np.ndarray, cmd1: np.ndarray, q0: np.ndarray, q1: np.ndarray
     ) -> float:
         """Motion time (s) of a move: the slowest of TCP travel, tool reorientation and
-        the furthest-travelling joint."""
+        the furthest-travelling joint, each limited by its speed and, for a short move,
+        by its peak acceleration under the time profile (``accel_*``)."""
         c = self.config
         dist = float(np.linalg.norm(cmd1[:3, 3] - cmd0[:3, 3]))
         ang = rotation_angle_deg(cmd1[:3, :3] @ cmd0[:3, :3].T)
         joint = float(np.max(np.abs(q1 - q0)))
-        return max(dist / c.speed_mm_s, ang / c.speed_deg_s, joint / c.joint_speed_deg_s)
+        k = PEAK_ACCEL[c.move_profile]
+        return max(
+            dist / c.speed_mm_s,
+            ang / c.speed_deg_s,
+            joint / c.joint_speed_deg_s,
+            math.sqrt(k * dist / c.accel_mm_s2),
+            math.sqrt(k * ang / c.accel_deg_s2),
+            math.sqrt(k * joint / c.joint_accel_deg_s2),
+        )
 
     def _run_motion(
         self,
