@@ -142,7 +142,9 @@ def main(argv: list[str] | None = None) -> int:
             progress = Progress(stream=io.StringIO(), enabled=False)
             Job(loaded, Path(tmp), seed=s, progress=progress, plots=False, manager=manager).run()
     resp = ROBOT_PRESETS[dyn]
-    rows = [(h, *causes(h, resp.dead_time_s, resp.servo_lag_s, 0.008, args.all_axes)) for h in holes]
+    rows = [
+        (h, *causes(h, resp.dead_time_s, resp.servo_lag_s, 0.008, args.all_axes)) for h in holes
+    ]
     out = [r for r in rows if r[1] > TOL_MM]
     strict = [r for r in out if r[2] > TOL_MM]
     tail = [r for r in out if r[3] > TOL_MM]
