@@ -245,14 +245,23 @@ def check_transform(T: np.ndarray, name: str = "transform", tol: float = 1e-6) -
     A = np.asarray(T, dtype=float)
     if A.shape != (4, 4):
         raise ValueError(f"{name}: expected a 4×4 matrix, got shape {A.shape}")
-    if not np.all(np.isfinite(A)):
+    if not np.isfinite(A).all():
         raise ValueError(f"{name}: contains NaN or infinity")
-    if not np.allclose(A[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
+    # np.allclose's rule (|a − b| ≤ atol + 1e-5·|b|) written out: allclose costs ~20 µs
+    last = np.abs(A[3] - _LAST_ROW) - _LAST_ROW_RTOL
+    if last.max() > tol:
         raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {A[3].tolist()}")
     R = A[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=tol) or np.linalg.det(R) < 0:
+    off = np.abs(R @ R.T - _EYE3) - _EYE3_RTOL
+    if off.max() > tol or np.linalg.det(R) < 0:
         raise ValueError(f"{name}: rotation part is not orthonormal with det +1")
     return A
+
+
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW_RTOL = 1e-5 * _LAST_ROW
+_EYE3 = np.eye(3)
+_EYE3_RTOL = 1e-5 * _EYE3
 
 
 def wpr_to_matrix(w_deg: float, p_deg: float, r_deg: float) -> np.ndarray:

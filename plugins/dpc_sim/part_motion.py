@@ -66,7 +66,7 @@ class PartMotion:
             if step.at_s <= t_s:
                 T = _step(T, pose_from_xyzwpr(step.offset))
         drift = np.asarray(self.config.drift_mm_s) * t_s
-        if np.any(drift) or self.config.drift_deg_s:
+        if drift.any() or self.config.drift_deg_s:
             D = make_transform(wpr_to_matrix(0.0, 0.0, self.config.drift_deg_s * t_s), drift)
             T = _step(T, D)
         return T

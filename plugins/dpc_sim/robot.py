@@ -919,7 +919,7 @@ class SimRobot:
     def _displaced(self, flange2world: np.ndarray, e: np.ndarray) -> np.ndarray:
         """``flange2world`` displaced by a response deviation ``e`` (uframe: mm, deg),
         the rotation about the tool point."""
-        if not np.any(np.abs(e) > 1e-12):
+        if not (np.abs(e) > 1e-12).any():
             return flange2world
         tool2uframe = self._world2uframe @ flange2world @ self._true_tcp
         R = matrix_from_rotvec(np.radians(e[3:]))

@@ -110,6 +110,7 @@ class SimTracker:
         self._connected = False
         self._last_returned = -np.inf
         self._sigma_mm = np.asarray(config.noise_mm) * config.noise_scale
+        self._world2sensor: tuple[np.ndarray, np.ndarray] | None = None
         self._sigma_rad = np.deg2rad(config.noise_deg) * config.noise_scale
 
     # -- RobotPairing ------------------------------------------------------------
@@ -278,7 +279,10 @@ class SimTracker:
             del self._truths[next(iter(self._truths))]
 
     def _true_poses(self) -> dict[str, np.ndarray]:
-        sensor2world_inv = invert(self.world.sensor2world)
+        s2w = self.world.sensor2world
+        if self._world2sensor is None or self._world2sensor[0] is not s2w:
+            self._world2sensor = (s2w, invert(s2w))  # per placement (reassigned, not mutated)
+        sensor2world_inv = self._world2sensor[1]
         out: dict[str, np.ndarray] = {}
         robot = self.world.robot
         if robot is not None:
@@ -301,7 +305,7 @@ class SimTracker:
     def _noisy(self, name: str, T: np.ndarray, frame: int) -> np.ndarray:
         """The measured pose: AR(1) noise (white for the ideal preset) along the sensor
         axes and a small rotation pre-multiplied (marginal σ of the config)."""
-        if not np.any(self._sigma_mm) and not self._sigma_rad:
+        if not self._sigma_mm.any() and not self._sigma_rad:
             return T.copy()
         rv = self._noise.draw(f"{name}:rot", self._sigma_rad, frame)
         dR = matrix_from_rotvec(rv)
