@@ -181,7 +181,10 @@ class ArmPredictor:
         self._dead = float(response.dead_time_s)
         self._max_mm = float(max_mm_per_itp)
         self._max_deg = float(max_deg_per_itp)
+        self._order = chain.order
+        self._gamma_col = np.ascontiguousarray(self._gamma[:, None])
         self._x = np.zeros((chain.order, 6))  # chain state per axis
+        self._cx = self._Cv @ self._x  # C x: the chain's output less D u (kept per tick)
         self._queue = np.zeros(6)  # commanded, not yet executed by the interpolator
         self._queued = False
         self._cmd = np.zeros(6)  # executed by the interpolator (cumulative)
@@ -229,20 +232,29 @@ class ArmPredictor:
             self._cmd = self._cmd + step
             self._at_rest = False
         # the command of ITP k is held over [kT, (k+1)T); the arm follows it d later
-        if self._at_rest or not len(self._x):
-            arm_start = arm_end = self._cmd
+        cmd = self._cmd
+        if self._at_rest or not self._order:
+            arm_start = arm_end = cmd
         else:
-            arm_start = self._Cv @ self._x + self._Dv * self._cmd
-            self._x = self._phi @ self._x + self._gamma[:, None] * self._cmd
-            arm_end = self._Cv @ self._x + self._Dv * self._cmd
-            if not self._queued and np.all(np.abs(arm_end - self._cmd) < 1e-12):
-                if np.all(np.abs(arm_start - self._cmd) < 1e-12):
-                    self._at_rest = True  # settled to well below a nanometre
+            # C x is kept from the previous tick (x has not changed since): one product
+            # per ITP; D u is added only where the chain has a direct term
+            dcmd = self._Dv * cmd if self._Dv else None
+            cx = self._cx
+            arm_start = cx if dcmd is None else cx + dcmd
+            self._x = x = self._phi @ self._x + self._gamma_col * cmd
+            self._cx = cx = self._Cv @ x
+            arm_end = cx if dcmd is None else cx + dcmd
+            if (
+                not self._queued
+                and abs(arm_end - cmd).max() < 1e-12
+                and abs(arm_start - cmd).max() < 1e-12
+            ):
+                self._at_rest = True  # settled to well below a nanometre
         self._arm[-1] = arm_start
-        self._executed[-1] = self._cmd
+        self._executed[-1] = cmd
         self._k += 1
         self._arm.append(arm_end)
-        self._executed.append(self._cmd)
+        self._executed.append(cmd)
 
     def advance(self, t_s: float) -> None:
         """Simulate every ITP that starts (in arm time, dead time included) by ``t_s``."""
