@@ -98,13 +98,16 @@ class PredictiveController:
     def reset(self) -> None:
         """Forget every step sent."""
         self._t = 0.0
-        self._pred = ArmPredictor(self._robot, _ITP_S, 0.0)
+        # only 'measured' asks where the arm is: with 'settled' a predictor would replay
+        # every ITP between two updates for nothing (≈ 0.3 ms per update, in the loop)
+        measured = self.config.input == "measured"
+        self._pred = ArmPredictor(self._robot, _ITP_S, 0.0) if measured else None
 
     def update(self, error: PoseError, dt_s: float) -> Correction:
         cfg = self.config
         e = error_array(error, dt_s)
         self._t += float(dt_s)
-        if cfg.input == "measured":
+        if self._pred is not None:  # input: measured
             lag = self._tracker.latency_s + cfg.measurement_delay_s
             seen = self._pred.motion_at(max(self._t - lag, 0.0))
             remainder = e - (self._pred.sent - seen)
@@ -115,7 +118,8 @@ class PredictiveController:
         step = np.where(np.abs(e) <= self._noise, 0.0, cfg.gain * remainder)
         step, _, _ = saturate(step, cfg.max_step_mm, cfg.max_step_deg)
         step = check_output(step)
-        self._pred.command(self._t, step)
+        if self._pred is not None:
+            self._pred.command(self._t, step)
         return Correction.from_array(step)
 
 
