@@ -49,7 +49,7 @@ from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance, WaitSpec
 from dpc.records import Measurement
 from dpc.response import RobotResponse, TrackerResponse
 from dpc.response_model import ArmPredictor
-from dpc.spatial import make_transform, nearest_rotation, uframe_error
+from dpc.spatial import make_transform, nearest_rotation, uframe_error, uframe_error_array
 
 ROTATION_ZERO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 """Multiplies a six-axis array to zero w, p, r (position-only control)."""
@@ -184,6 +184,7 @@ class KalmanEstimator:
         self.tool_model = tool_model
         self.part_model = part_model
         self.mask = ROTATION_ZERO if position_only else np.ones(6)
+        self._masked = bool(position_only)  # False: the mask is all ones (× mask is a no-op)
         self.predictor = ArmPredictor(
             robot_response, itp_s, t0_s, spec.max_mm_per_itp, spec.max_deg_per_itp
         )
@@ -194,6 +195,8 @@ class KalmanEstimator:
         )
         self.rho = float(rho)
         self.sigma = np.array([spec.noise_mm] * 3 + [spec.noise_deg] * 3)
+        self._sigma2 = self.sigma**2
+        self._r_floor = (0.05 * self.sigma) ** 2  # the measurement variance's floor
         self.part = (
             _PartWindow(
                 filter_spec.kind,
@@ -223,7 +226,7 @@ class KalmanEstimator:
             self.P[:, 4, 4] = (self.mode_w * ring) ** 2
         self._H = np.array([1.0, 1.0, 1.0, 1.0, 0.0])
         self._transitions: dict[
-            tuple[float, float | None], tuple[float, np.ndarray, np.ndarray]
+            tuple[float, float | None], tuple[float, np.ndarray, np.ndarray, np.ndarray]
         ] = {}
         self._settle_sigma = np.array([spec.settle_sigma_mm] * 3 + [spec.settle_sigma_deg] * 3)
         self._arrived_tol = spec.arrived_fraction * self.tol
@@ -246,7 +249,7 @@ class KalmanEstimator:
         """The tail's state [s, q, q̇] (6, 3) propagated from the last frame to ``t_s``."""
         if self.last_t is None:
             return self.x[:, 2:]
-        return self.x[:, 2:] @ self.tail.step(max(t_s - self.last_t, 0.0)).T
+        return self.x[:, 2:] @ self.tail.step_t(max(t_s - self.last_t, 0.0))
 
     def ringing(self, t_s: float) -> np.ndarray:
         """The ringing of the structural mode the error will have as complex phasors (6)
@@ -374,8 +377,10 @@ class KalmanEstimator:
             desired = self.target.desired2sensor(None)
         if self.desired_ref is None:
             self.desired_ref = desired
-        y = uframe_error(tool, self.desired_ref, self.uframe2sensor).as_array() * self.mask
-        if not np.all(np.isfinite(y)):
+        y = uframe_error_array(tool, self.desired_ref, self.uframe2sensor)
+        if self._masked:
+            y = y * self.mask
+        if not np.isfinite(y).all():
             return None
         pred = self.predictor
         m = pred.motion_at(t)
@@ -386,7 +391,7 @@ class KalmanEstimator:
         timing = np.abs(pred.motion_at(t + half) - pred.motion_at(t - half))
         self._update(y, m, transit, timing, t)
         self.count += 1
-        if not self.predictor.sent.any():  # the tool at rest at the start
+        if not pred.sent.any():  # the tool at rest at the start
             self.tool_sum += tool
             self.tool_n += 1
             self.tool_mean = None
@@ -404,25 +409,34 @@ class KalmanEstimator:
             dt = max(t - self.last_t, 1e-6)
             if self.period_s is None or dt < self.period_s:
                 self.period_s = max(dt, 1e-3)
-            a, F, FT = self._transition(dt)
-            moved = m - self.last_motion
-            size_mm = math.sqrt(moved[0] ** 2 + moved[1] ** 2 + moved[2] ** 2)
-            size_deg = math.sqrt(moved[3] ** 2 + moved[4] ** 2 + moved[5] ** 2)
-            size = np.array([size_mm] * 3 + [size_deg] * 3)
-            q_b = (sp.gain_sigma * size) ** 2 + self.backlash_var
-            q_b[:3] += (sp.drift_mm_s * dt) ** 2
+            a, F, FT, q_n = self._transition(dt)
+            m0, m1, m2, m3, m4, m5 = (m - self.last_motion).tolist()
+            size_mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            size_deg = math.sqrt(m3 * m3 + m4 * m4 + m5 * m5)
+            g_mm, g_deg = sp.gain_sigma * size_mm, sp.gain_sigma * size_deg
+            drift = (sp.drift_mm_s * dt) ** 2
+            # the process noise on the diagonal of P per axis: b (the gain error of the
+            # move, the backlash of a reversal, the drift), n (the AR(1) innovation), q
+            # (the move's model error) — added in one go on the diagonal's strided view
+            Q = np.zeros((6, 5))
+            Q[:, 0] = self.backlash_var
+            Q[:3, 0] += g_mm * g_mm
+            Q[3:, 0] += g_deg * g_deg
+            Q[:3, 0] += drift
+            Q[:, 1] = q_n
+            if self.mode_w > 0:
+                e_mm, e_deg = sp.model_error * 0.2 * size_mm, sp.model_error * 0.2 * size_deg
+                Q[:3, 3] = e_mm * e_mm
+                Q[3:, 3] = e_deg * e_deg
             self.backlash_var = np.zeros(6)
             self.x = self.x @ FT
             P = F @ self.P @ FT
-            P[:, 0, 0] += q_b
-            P[:, 1, 1] += self.sigma**2 * (1.0 - a * a)
-            if self.mode_w > 0:
-                P[:, 3, 3] += (sp.model_error * 0.2 * size) ** 2
+            P.reshape(6, 25)[:, ::6] += Q
             self.P = P
         self.last_t = t
         self.last_motion = m
         # measurement y + m = b + n + s + q + v
-        R = (sp.model_error * transit) ** 2 + (0.5 * timing) ** 2 + (0.05 * self.sigma) ** 2
+        R = (sp.model_error * transit) ** 2 + (0.5 * timing) ** 2 + self._r_floor
         H = self._H
         innov = y + m - self.x @ H
         PH = self.P @ H  # (6, 5)
@@ -431,8 +445,9 @@ class KalmanEstimator:
         self.x = self.x + K * innov[:, None]
         self.P = self.P - K[:, :, None] * PH[:, None, :]
 
-    def _transition(self, dt: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """(noise correlation, F, Fᵀ) over ``dt`` seconds between frames (cached per µs)."""
+    def _transition(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """(noise correlation a, F, Fᵀ, the noise state's process variance σ²(1 − a²))
+        over ``dt`` seconds between frames (cached per µs)."""
         key = (round(dt, 6), self.period_s)
         hit = self._transitions.get(key)
         if hit is None:
@@ -441,7 +456,7 @@ class KalmanEstimator:
             F = np.zeros((5, 5))
             F[0, 0], F[1, 1] = 1.0, a
             F[2:, 2:] = self.tail.step(dt)
-            hit = (a, F, np.ascontiguousarray(F.T))
+            hit = (a, F, np.ascontiguousarray(F.T), self._sigma2 * (1.0 - a * a))
             if len(self._transitions) < 1024:
                 self._transitions[key] = hit
         return hit
@@ -449,35 +464,50 @@ class KalmanEstimator:
     def _estimate(self, desired: np.ndarray, tool: np.ndarray, now_s: float) -> Estimate:
         sp = self.spec
         assert self.desired_ref is not None
-        delta = uframe_error(self.desired_ref, desired, self.uframe2sensor).as_array() * self.mask
-        part_var = np.zeros(6)
+        masked = self._masked  # (without: × mask is × 1, skipped)
+        delta = uframe_error_array(self.desired_ref, desired, self.uframe2sensor)
+        var_b = self.P[:, 0, 0]
+        part_var = None  # the part pose's variance (none: no part, or no frame of it)
         if self.part is not None and self.part.count:
             n = self.part.count
             neff = n * (1 - self.rho) / (1 + self.rho) if self.rho > 0 else n
-            part_var = self.sigma**2 / max(neff, 1.0)
+            part_var = self._sigma2 / max(neff, 1.0)
         pred = self.predictor
         m_now = pred.motion_at(now_s)
         executed = pred.executed_at(now_s)
-        remaining = pred.sent - m_now
+        sent = pred.sent
+        remaining = sent - m_now
         b = self.x[:, 0]
-        var_b = self.P[:, 0, 0]
-        r = remaining
-        g_mm = sp.gain_sigma * math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-        g_deg = sp.gain_sigma * math.sqrt(r[3] * r[3] + r[4] * r[4] + r[5] * r[5])
-        gain_var = np.array([g_mm, g_mm, g_mm, g_deg, g_deg, g_deg]) ** 2
-        mask = self.mask
+        r0, r1, r2, r3, r4, r5 = remaining.tolist()
+        g_mm = sp.gain_sigma * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        g_deg = sp.gain_sigma * math.sqrt(r3 * r3 + r4 * r4 + r5 * r5)
+        g_mm, g_deg = g_mm * g_mm, g_deg * g_deg
+        gain_var = np.array([g_mm, g_mm, g_mm, g_deg, g_deg, g_deg])
+        if masked:
+            delta = delta * self.mask
         self._b_delta = b + delta
-        settled = (b - pred.sent + delta) * mask
-        sig_s = np.sqrt(var_b + gain_var + part_var) * mask
+        settled = b - sent + delta
+        var_s = var_b + gain_var
         tail_now = self._tail_at(now_s)
         tail_err = tail_now[:, 0] + tail_now[:, 1]
-        current = (b - m_now + tail_err + delta) * mask
+        current = b - m_now + tail_err + delta
         # still to come: current − settled (the commanded motion not yet made and the
         # gross move's tail) less the mode's ringing in it, which counts by its amplitude
         ring = self.ringing(now_s)
         transit_now = np.abs(remaining + tail_err - ring.real)
-        ring_amp = np.abs(ring) * mask
-        sig_e = np.sqrt(var_b + (sp.model_error * remaining) ** 2 + part_var) * mask
+        ring_amp = np.abs(ring)
+        me = sp.model_error * remaining
+        var_e = var_b + me * me
+        if part_var is not None:
+            var_s, var_e = var_s + part_var, var_e + part_var
+        sig_s, sig_e = np.sqrt(var_s), np.sqrt(var_e)
+        if masked:
+            mask = self.mask
+            settled, sig_s, current = settled * mask, sig_s * mask, current * mask
+            ring_amp, sig_e = ring_amp * mask, sig_e * mask
+            transit_masked = transit_now * mask
+        else:
+            transit_masked = transit_now
         tol = self.tol
         z = self.z
         abs_settled = np.abs(settled)
@@ -485,13 +515,18 @@ class KalmanEstimator:
             ((np.abs(current) + z * sig_e) <= tol).all()
             and ((abs_settled + z * sig_s) <= tol).all()
             and (sig_s <= self._settle_sigma).all()
-            and ((transit_now * mask + ring_amp) <= self._arrived_tol).all()
+            and ((transit_masked + ring_amp) <= self._arrived_tol).all()
         )
-        significant = (abs_settled > self.goal) & (abs_settled > sp.step_sigmas * sig_s)
-        in_goal = not significant.any()
-        ringing = (ring_amp > self._arrived_tol) & (ring_amp > 2.0 * self.ringing_sigma())
-        worth = bool(significant.any() or ringing.any()) and not (
-            pred.queue_ticks() > 0 or bool((np.abs(pred.sent - executed) > 1e-9).any())
+        significant = bool(
+            ((abs_settled > self.goal) & (abs_settled > sp.step_sigmas * sig_s)).any()
+        )
+        in_goal = not significant
+        # worth correcting: a significant settled error, or a ringing above the arrival
+        # threshold and clearly above its own uncertainty — while nothing is in flight
+        worth = (
+            not pred.queue_ticks()
+            and not bool((np.abs(sent - executed) > 1e-9).any())
+            and (significant or self._ringing_clearly(ring_amp))
         )
         if self.tool_mean is None and self.tool_n:
             self.tool_mean = _mean_pose(self.tool_sum / self.tool_n)
@@ -510,6 +545,14 @@ class KalmanEstimator:
             worth_correcting=worth,
             ringing=ring_amp,
         )
+
+    def _ringing_clearly(self, ring_amp: np.ndarray) -> bool:
+        """Some axis rings above the arrival threshold and above twice the 1σ of its
+        estimated phasor (:meth:`ringing_sigma`, computed only when the first holds)."""
+        above = ring_amp > self._arrived_tol
+        if not above.any():
+            return False
+        return bool((above & (ring_amp > 2.0 * self.ringing_sigma())).any())
 
 
 _LAG_PRIOR_PER_RINGING = 3.0
@@ -546,7 +589,18 @@ class _TailModel:
             self.mode_index = up[0] if up else None
             H = np.array([1.0, 1.0, 0.0])[idx]  # the error's tail: s + q
             self._HV = H @ V
-        self._cache: dict[float, np.ndarray] = {}
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        # the phasor of the mode's part of a tail x (3, the inactive states' entries 0):
+        # c2 · (x · v) · e^{λ dt}; its variance for a covariance P: Σᵢⱼ Pᵢⱼ Re(gᵢ ḡⱼ)
+        self._gram: np.ndarray | None = None
+        if self.mode_index is not None:
+            j = self.mode_index
+            self._vinv_j = np.zeros(3, dtype=complex)
+            self._vinv_j[idx] = self._Vinv[j]
+            self._c2 = 2.0 * self._HV[j]
+            self._lam_j = self._lam[j]
+            g = self._c2 * self._vinv_j
+            self._gram = np.ascontiguousarray(np.outer(g, g.conj()).real.reshape(9))
 
     @staticmethod
     @functools.cache
@@ -557,27 +611,33 @@ class _TailModel:
 
     def step(self, dt: float) -> np.ndarray:
         """Transition (3×3) over ``dt`` ≥ 0 seconds."""
+        return self._steps(dt)[0]
+
+    def step_t(self, dt: float) -> np.ndarray:
+        """The transpose of :meth:`step` (contiguous: ``x @ step_t`` for states (6, 3))."""
+        return self._steps(dt)[1]
+
+    def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         key = round(dt, 6)
-        F = self._cache.get(key)
-        if F is None:
+        hit = self._cache.get(key)
+        if hit is None:
             F = np.zeros((3, 3))
             idx = self._idx
             if idx:
                 E = ((self._V * np.exp(self._lam * key)) @ self._Vinv).real
                 F[np.ix_(idx, idx)] = E
+            hit = (F, np.ascontiguousarray(F.T))
             if len(self._cache) < 4096:
-                self._cache[key] = F
-        return F
+                self._cache[key] = hit
+        return hit
 
     def phasor_sigma(self, P: np.ndarray) -> np.ndarray:
         """1σ of :meth:`phasor` at dt = 0 for tail covariances ``P`` (6, 3, 3):
-        √(g P gᴴ) with the phasor's gain g (complex, 3), per axis."""
-        j = self.mode_index
-        if j is None:
+        √(g P gᴴ) with the phasor's gain g (complex, 3), per axis — for a symmetric P
+        the real quadratic form ``Σᵢⱼ Pᵢⱼ Re(gᵢ ḡⱼ)`` (one product, precomputed weights)."""
+        if self._gram is None:
             return np.zeros(len(P))
-        g = np.zeros(3, dtype=complex)
-        g[self._idx] = 2.0 * self._HV[j] * self._Vinv[j]
-        var = np.einsum("i,aij,j->a", g, P, g.conj()).real
+        var = P.reshape(len(P), 9) @ self._gram
         return np.sqrt(np.maximum(var, 0.0))
 
     def phasor(self, x: np.ndarray, dt: float) -> np.ndarray:
@@ -585,8 +645,7 @@ class _TailModel:
         j = self.mode_index
         if j is None:
             return np.zeros(len(x), dtype=complex)
-        eta = x[:, self._idx] @ self._Vinv[j]
-        return 2.0 * self._HV[j] * eta * np.exp(self._lam[j] * dt)
+        return (self._c2 * (x @ self._vinv_j)) * np.exp(self._lam_j * dt)
 
 
 def _mean_pose(summed: np.ndarray) -> np.ndarray:

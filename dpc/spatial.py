@@ -24,13 +24,14 @@ import numpy as np
 from dpc.records import Correction, PoseError
 
 _GIMBAL_EPS = 1e-9
+_EYE4 = np.eye(4)
 
 
 def make_transform(
     rotation: np.ndarray | None = None, translation_mm: Sequence[float] | None = None
 ) -> np.ndarray:
     """A 4×4 transform from a 3×3 rotation and a translation (mm)."""
-    T = np.eye(4)
+    T = _EYE4.copy()  # a copy of a constant: a third of np.eye's cost
     if rotation is not None:
         T[:3, :3] = rotation
     if translation_mm is not None:
@@ -281,7 +282,12 @@ def matrix_to_wpr(R: np.ndarray) -> tuple[float, float, float]:
     At P = ±90° (gimbal lock) only W∓R is defined; like the thesis (eq. 3.35) R is
     set to 0 and W carries the whole rotation about the X/Z axis.
     """
-    (r11, r12, _), (r21, r22, _), (r31, r32, r33) = np.asarray(R, dtype=float)[:3, :3].tolist()
+    return _wpr_of(np.asarray(R, dtype=float)[:3, :3])
+
+
+def _wpr_of(R: np.ndarray) -> tuple[float, float, float]:
+    """:func:`matrix_to_wpr` of a float array (at least 3×3)."""
+    (r11, r12, _), (r21, r22, _), (r31, r32, r33) = R[:3, :3].tolist()
     r31 = min(max(r31, -1.0), 1.0)
     cp = math.hypot(r11, r21)
     if cp < _GIMBAL_EPS:
@@ -337,11 +343,25 @@ def uframe_error(
     ``R_corr = R_des · R_curᵀ`` with both rotations expressed in uframe, as Fanuc W,P,R;
     pre-multiplying the current orientation by it gives the desired one.
     """
+    return PoseError(*_uframe_error_values(tool2sensor, desired2sensor, uframe2sensor))
+
+
+def uframe_error_array(
+    tool2sensor: np.ndarray, desired2sensor: np.ndarray, uframe2sensor: np.ndarray
+) -> np.ndarray:
+    """:func:`uframe_error` as a float array of six (mm ×3, deg ×3), the same numbers
+    without the record in between (the estimators' per-frame path)."""
+    return np.array(_uframe_error_values(tool2sensor, desired2sensor, uframe2sensor))
+
+
+def _uframe_error_values(
+    tool2sensor: np.ndarray, desired2sensor: np.ndarray, uframe2sensor: np.ndarray
+) -> tuple[float, float, float, float, float, float]:
     R_u = uframe2sensor[:3, :3]
-    dp = (desired2sensor[:3, 3] - tool2sensor[:3, 3]) @ R_u  # = R_uᵀ·(p_des − p_cur)
+    dx, dy, dz = ((desired2sensor[:3, 3] - tool2sensor[:3, 3]) @ R_u).tolist()  # = R_uᵀ·Δp
     # (R_uᵀ·R_des)·(R_uᵀ·R_cur)ᵀ = R_uᵀ·(R_des·R_curᵀ)·R_u
-    w, p, r = matrix_to_wpr(R_u.T @ (desired2sensor[:3, :3] @ tool2sensor[:3, :3].T) @ R_u)
-    return PoseError(float(dp[0]), float(dp[1]), float(dp[2]), w, p, r)
+    w, p, r = _wpr_of(R_u.T @ (desired2sensor[:3, :3] @ tool2sensor[:3, :3].T) @ R_u)
+    return dx, dy, dz, w, p, r
 
 
 def apply_correction(tool2uframe: np.ndarray, correction: Correction) -> np.ndarray:
