@@ -409,7 +409,7 @@ class KalmanEstimator:
             dt = max(t - self.last_t, 1e-6)
             if self.period_s is None or dt < self.period_s:
                 self.period_s = max(dt, 1e-3)
-            a, F, FT, q_n = self._transition(dt)
+            _, F, FT, q_n = self._transition(dt)
             m0, m1, m2, m3, m4, m5 = (m - self.last_motion).tolist()
             size_mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
             size_deg = math.sqrt(m3 * m3 + m4 * m4 + m5 * m5)
