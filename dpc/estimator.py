@@ -316,15 +316,24 @@ class KalmanEstimator:
         period = 2.0 * math.pi / self.mode_w if self.mode_w > 0 else 0.0
         span = len(pieces) * itp_s + pred.response.dead_time_s + 1.5 * period
         span += 3.0 * self.tail.tau
-        worst = np.zeros(6)
-        sign = None
-        for t in t_s + np.arange(0.0, span + 1e-9, itp_s):
-            tail = self._tail_at(float(t))
-            e = (self._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * self.mask
-            if sign is None:
-                sign = np.where(np.abs(e) > self.tol, np.sign(e), 0.0)
-            worst = np.maximum(worst, -e * sign)
-        return worst
+        ts = t_s + np.arange(0.0, span + 1e-9, itp_s)
+        # every instant at once: the arm in closed form once the pieces are executed, the
+        # tail through its transitions per instant (as _tail_at: dt rounded to the µs)
+        e = self._b_delta - pred.motion_many(ts) + self._tail_err_many(ts)
+        if self._masked:
+            e = e * self.mask
+        sign = np.where(np.abs(e[0]) > self.tol, np.sign(e[0]), 0.0)
+        return np.maximum((-e * sign).max(axis=0), 0.0)
+
+    def _tail_err_many(self, ts: np.ndarray) -> np.ndarray:
+        """The tail's error s + q (N, 6) at the times ``ts`` (:meth:`_tail_at` of each)."""
+        x = self.x[:, 2:]
+        if self.last_t is None:
+            return np.broadcast_to(x[:, 0] + x[:, 1], (len(ts), 6))
+        last = self.last_t
+        F = self.tail.steps_many([max(t - last, 0.0) for t in ts.tolist()])  # (N, 3, 3)
+        tail = x @ F.transpose(0, 2, 1)  # (N, 6, 3)
+        return tail[:, :, 0] + tail[:, :, 1]
 
     def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
         """Per axis (6, bool): an offset that reverses the last commanded direction of a
@@ -616,6 +625,17 @@ class _TailModel:
     def step_t(self, dt: float) -> np.ndarray:
         """The transpose of :meth:`step` (contiguous: ``x @ step_t`` for states (6, 3))."""
         return self._steps(dt)[1]
+
+    def steps_many(self, dts: list[float]) -> np.ndarray:
+        """:meth:`step` of many ``dt`` ≥ 0 (s) at once, (N, 3, 3) (not cached)."""
+        keys = np.array([round(dt, 6) for dt in dts])
+        F = np.zeros((len(keys), 3, 3))
+        idx = self._idx
+        if idx:
+            e = np.exp(np.multiply.outer(keys, self._lam))  # (N, n)
+            E = ((self._V[None, :, :] * e[:, None, :]) @ self._Vinv).real
+            F[np.ix_(range(len(keys)), idx, idx)] = E
+        return F
 
     def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         key = round(dt, 6)

@@ -266,6 +266,62 @@ class ArmPredictor:
         self.advance(t_s)
         return self._interp(self._arm, t_s - self._dead)
 
+    def motion_many(self, ts: np.ndarray) -> np.ndarray:
+        """:meth:`motion_at` of many times (N, ascending) at once, (N, 6), as a loop of it
+        would answer: while the interpolator still has a queue each time is asked in turn
+        (stepping the ITPs up to it); once the queue is empty the command is held and the
+        chain's free response is taken in closed form (its modal form:
+        ``x(mT) = x_rest u + V e^{Λ mT} V⁻¹ (x − x_rest u)``), so a query over a long span
+        costs a few array operations, not one step per ITP — the same numbers to rounding
+        (and to the at-rest snap below 1e-12). The ITPs computed in closed form are not
+        kept: the predictor stays where the queue emptied."""
+        ts = np.asarray(ts, dtype=float)
+        N = len(ts)
+        out = np.empty((N, 6))
+        j = 0
+        while j < N and self._queued:
+            out[j] = self.motion_at(float(ts[j]))
+            j += 1
+        if j == N:
+            return out
+        T = self.itp_s
+        t_last = float(ts[-1])
+        # the ITP boundaries a loop of motion_at would have stepped to: k0 … k_end
+        k_end = self._k
+        while k_end * T <= t_last + 1e-12:
+            k_end += 1
+        rest_ts = ts[j:]
+        u = (rest_ts - self._dead) / T - self._k0  # each query's place in the series
+        n_have = len(self._arm)
+        n_all = n_have + (k_end - self._k)
+        i = np.maximum(np.minimum(np.floor(np.maximum(u, 0.0)).astype(int), n_all - 2), 0)
+        lo = min(int(i.min()), n_have - 1)
+        past = np.array(self._arm[lo:n_have])
+        future = self._free_arm(k_end - self._k)
+        series = np.vstack([past, future]) if len(future) else past
+        a = series[i - lo]
+        b = series[i + 1 - lo] if n_all > 1 else a
+        f = np.minimum(u - i, 1.0)[:, None]
+        part = np.where(f > 0.0, a + (b - a) * f, a)
+        part[u < 0.0] = 0.0
+        out[j:] = part
+        return out
+
+    def _free_arm(self, m: int) -> np.ndarray:
+        """The arm at the next ``m`` ITP boundaries (m, 6) with nothing queued (the
+        command held): closed form, without stepping."""
+        cmd = self._cmd
+        if m <= 0:
+            return np.zeros((0, 6))
+        if self._at_rest or not self._order:
+            return np.broadcast_to(cmd, (m, 6))
+        chain = self._chain
+        rest = np.multiply.outer(chain.x_rest, cmd)
+        eta = chain.Vinv @ (self._x - rest)  # modal coordinates of the deviation
+        mu = np.exp(np.multiply.outer(np.arange(1, m + 1) * self.itp_s, chain.lam))  # (m, n)
+        arm = ((chain.CV * mu) @ eta).real + self._Cv @ rest
+        return arm + self._Dv * cmd if self._Dv else arm
+
     def executed_at(self, t_s: float) -> np.ndarray:
         """What the interpolator had executed by ``t_s`` (6: mm, deg)."""
         self.advance(t_s)

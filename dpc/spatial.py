@@ -288,6 +288,12 @@ def matrix_to_wpr(R: np.ndarray) -> tuple[float, float, float]:
 def _wpr_of(R: np.ndarray) -> tuple[float, float, float]:
     """:func:`matrix_to_wpr` of a float array (at least 3×3)."""
     (r11, r12, _), (r21, r22, _), (r31, r32, r33) = R[:3, :3].tolist()
+    return _wpr_of_entries(r11, r12, r21, r22, r31, r32, r33)
+
+
+def _wpr_of_entries(
+    r11: float, r12: float, r21: float, r22: float, r31: float, r32: float, r33: float
+) -> tuple[float, float, float]:
     r31 = min(max(r31, -1.0), 1.0)
     cp = math.hypot(r11, r21)
     if cp < _GIMBAL_EPS:
@@ -357,10 +363,45 @@ def uframe_error_array(
 def _uframe_error_values(
     tool2sensor: np.ndarray, desired2sensor: np.ndarray, uframe2sensor: np.ndarray
 ) -> tuple[float, float, float, float, float, float]:
-    R_u = uframe2sensor[:3, :3]
-    dx, dy, dz = ((desired2sensor[:3, 3] - tool2sensor[:3, 3]) @ R_u).tolist()  # = R_uᵀ·Δp
-    # (R_uᵀ·R_des)·(R_uᵀ·R_cur)ᵀ = R_uᵀ·(R_des·R_curᵀ)·R_u
-    w, p, r = _wpr_of(R_u.T @ (desired2sensor[:3, :3] @ tool2sensor[:3, :3].T) @ R_u)
+    """The six numbers of :func:`uframe_error`, on Python floats: at 3×3, numpy's
+    products of strided views cost more than the arithmetic (≈ 10 µs against ≈ 4 µs;
+    the same to rounding, ~1e-16 relative)."""
+    (t00, t01, t02, t03), (t10, t11, t12, t13), (t20, t21, t22, t23), _ = tool2sensor.tolist()
+    (d00, d01, d02, d03), (d10, d11, d12, d13), (d20, d21, d22, d23), _ = desired2sensor.tolist()
+    (u00, u01, u02, _), (u10, u11, u12, _), (u20, u21, u22, _) = uframe2sensor[:3].tolist()
+    # R_uᵀ·(p_des − p_cur)
+    e0, e1, e2 = d03 - t03, d13 - t13, d23 - t23
+    dx = e0 * u00 + e1 * u10 + e2 * u20
+    dy = e0 * u01 + e1 * u11 + e2 * u21
+    dz = e0 * u02 + e1 * u12 + e2 * u22
+    # (R_uᵀ·R_des)·(R_uᵀ·R_cur)ᵀ = R_uᵀ·C·R_u with C = R_des·R_curᵀ
+    c00 = d00 * t00 + d01 * t01 + d02 * t02
+    c01 = d00 * t10 + d01 * t11 + d02 * t12
+    c02 = d00 * t20 + d01 * t21 + d02 * t22
+    c10 = d10 * t00 + d11 * t01 + d12 * t02
+    c11 = d10 * t10 + d11 * t11 + d12 * t12
+    c12 = d10 * t20 + d11 * t21 + d12 * t22
+    c20 = d20 * t00 + d21 * t01 + d22 * t02
+    c21 = d20 * t10 + d21 * t11 + d22 * t12
+    c22 = d20 * t20 + d21 * t21 + d22 * t22
+    n00 = u00 * c00 + u10 * c10 + u20 * c20  # N = R_uᵀ·C
+    n01 = u00 * c01 + u10 * c11 + u20 * c21
+    n02 = u00 * c02 + u10 * c12 + u20 * c22
+    n10 = u01 * c00 + u11 * c10 + u21 * c20
+    n11 = u01 * c01 + u11 * c11 + u21 * c21
+    n12 = u01 * c02 + u11 * c12 + u21 * c22
+    n20 = u02 * c00 + u12 * c10 + u22 * c20
+    n21 = u02 * c01 + u12 * c11 + u22 * c21
+    n22 = u02 * c02 + u12 * c12 + u22 * c22
+    w, p, r = _wpr_of_entries(
+        n00 * u00 + n01 * u10 + n02 * u20,  # (N·R_u): the entries W, P, R are read from
+        n00 * u01 + n01 * u11 + n02 * u21,
+        n10 * u00 + n11 * u10 + n12 * u20,
+        n10 * u01 + n11 * u11 + n12 * u21,
+        n20 * u00 + n21 * u10 + n22 * u20,
+        n20 * u01 + n21 * u11 + n22 * u21,
+        n20 * u02 + n21 * u12 + n22 * u22,
+    )
     return dx, dy, dz, w, p, r
 
 
