@@ -230,6 +230,13 @@ class KalmanEstimator:
         ] = {}
         self._settle_sigma = np.array([spec.settle_sigma_mm] * 3 + [spec.settle_sigma_deg] * 3)
         self._arrived_tol = spec.arrived_fraction * self.tol
+        # the same as Python floats for the per-axis arithmetic of _estimate
+        self._mask_list = self.mask.tolist()
+        self._sigma2_list = self._sigma2.tolist()
+        self._tol_list = self.tol.tolist()
+        self._goal_list = self.goal.tolist()
+        self._settle_sigma_list = self._settle_sigma.tolist()
+        self._arrived_list = self._arrived_tol.tolist()
         self.backlash_mm = resp.backlash_mm
         self.backlash_var = np.zeros(6)
         self.last_sign = np.zeros(3)
@@ -471,97 +478,104 @@ class KalmanEstimator:
         return hit
 
     def _estimate(self, desired: np.ndarray, tool: np.ndarray, now_s: float) -> Estimate:
+        # per axis on Python floats (six of each): at this size a numpy call costs more
+        # than its arithmetic, and the loop makes ~60 of them per frame otherwise; the
+        # same IEEE operations in the same order, so the same numbers
         sp = self.spec
         assert self.desired_ref is not None
-        masked = self._masked  # (without: × mask is × 1, skipped)
-        delta = uframe_error_array(self.desired_ref, desired, self.uframe2sensor)
-        var_b = self.P[:, 0, 0]
+        mask = self._mask_list if self._masked else None
+        delta = uframe_error(self.desired_ref, desired, self.uframe2sensor)
+        if mask is not None:
+            delta = [d * k for d, k in zip(delta, mask, strict=True)]
+        var_b = self.P[:, 0, 0].tolist()
         part_var = None  # the part pose's variance (none: no part, or no frame of it)
         if self.part is not None and self.part.count:
             n = self.part.count
-            neff = n * (1 - self.rho) / (1 + self.rho) if self.rho > 0 else n
-            part_var = self._sigma2 / max(neff, 1.0)
+            neff = max(n * (1 - self.rho) / (1 + self.rho) if self.rho > 0 else n, 1.0)
+            part_var = [v / neff for v in self._sigma2_list]
         pred = self.predictor
-        m_now = pred.motion_at(now_s)
-        executed = pred.executed_at(now_s)
-        sent = pred.sent
-        remaining = sent - m_now
-        b = self.x[:, 0]
-        r0, r1, r2, r3, r4, r5 = remaining.tolist()
+        m_now = pred.motion_at(now_s).tolist()
+        executed = pred.executed_at(now_s).tolist()
+        sent = pred.sent.tolist()
+        b = self.x[:, 0].tolist()
+        rem = [u - v for u, v in zip(sent, m_now, strict=True)]
+        r0, r1, r2, r3, r4, r5 = rem
         g_mm = sp.gain_sigma * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
         g_deg = sp.gain_sigma * math.sqrt(r3 * r3 + r4 * r4 + r5 * r5)
         g_mm, g_deg = g_mm * g_mm, g_deg * g_deg
-        gain_var = np.array([g_mm, g_mm, g_mm, g_deg, g_deg, g_deg])
-        if masked:
-            delta = delta * self.mask
-        self._b_delta = b + delta
-        settled = b - sent + delta
-        var_s = var_b + gain_var
-        tail_now = self._tail_at(now_s)
-        tail_err = tail_now[:, 0] + tail_now[:, 1]
-        current = b - m_now + tail_err + delta
+        gain_var = (g_mm, g_mm, g_mm, g_deg, g_deg, g_deg)
+        self._b_delta = np.array([u + d for u, d in zip(b, delta, strict=True)])
+        settled = [u - v + d for u, v, d in zip(b, sent, delta, strict=True)]
+        var_s = [u + g for u, g in zip(var_b, gain_var, strict=True)]
+        tail_err = [s_ + q for s_, q, _ in self._tail_at(now_s).tolist()]
+        current = [u - v + e + d for u, v, e, d in zip(b, m_now, tail_err, delta, strict=True)]
         # still to come: current − settled (the commanded motion not yet made and the
         # gross move's tail) less the mode's ringing in it, which counts by its amplitude
-        ring = self.ringing(now_s)
-        transit_now = np.abs(remaining + tail_err - ring.real)
-        ring_amp = np.abs(ring)
-        me = sp.model_error * remaining
-        var_e = var_b + me * me
+        ring = self.ringing(now_s).tolist()
+        transit_now = [abs(r + e - c.real) for r, e, c in zip(rem, tail_err, ring, strict=True)]
+        ring_amp = [abs(c) for c in ring]
+        me = sp.model_error
+        var_e = [u + (me * r) * (me * r) for u, r in zip(var_b, rem, strict=True)]
         if part_var is not None:
-            var_s, var_e = var_s + part_var, var_e + part_var
-        sig_s, sig_e = np.sqrt(var_s), np.sqrt(var_e)
-        if masked:
-            mask = self.mask
-            settled, sig_s, current = settled * mask, sig_s * mask, current * mask
-            ring_amp, sig_e = ring_amp * mask, sig_e * mask
-            transit_masked = transit_now * mask
+            var_s = [u + v for u, v in zip(var_s, part_var, strict=True)]
+            var_e = [u + v for u, v in zip(var_e, part_var, strict=True)]
+        sig_s = [math.sqrt(v) for v in var_s]
+        sig_e = [math.sqrt(v) for v in var_e]
+        if mask is not None:
+            settled = [v * k for v, k in zip(settled, mask, strict=True)]
+            sig_s = [v * k for v, k in zip(sig_s, mask, strict=True)]
+            current = [v * k for v, k in zip(current, mask, strict=True)]
+            ring_amp = [v * k for v, k in zip(ring_amp, mask, strict=True)]
+            sig_e = [v * k for v, k in zip(sig_e, mask, strict=True)]
+            transit_masked = [v * k for v, k in zip(transit_now, mask, strict=True)]
         else:
             transit_masked = transit_now
-        tol = self.tol
-        z = self.z
-        abs_settled = np.abs(settled)
-        in_tol = bool(
-            ((np.abs(current) + z * sig_e) <= tol).all()
-            and ((abs_settled + z * sig_s) <= tol).all()
-            and (sig_s <= self._settle_sigma).all()
-            and ((transit_masked + ring_amp) <= self._arrived_tol).all()
+        tol, z = self._tol_list, self.z
+        arrived = self._arrived_list
+        in_tol = (
+            all(abs(c) + z * e <= t for c, e, t in zip(current, sig_e, tol, strict=True))
+            and all(abs(v) + z * e <= t for v, e, t in zip(settled, sig_s, tol, strict=True))
+            and all(e <= t for e, t in zip(sig_s, self._settle_sigma_list, strict=True))
+            and all(v + a <= t for v, a, t in zip(transit_masked, ring_amp, arrived, strict=True))
         )
-        significant = bool(
-            ((abs_settled > self.goal) & (abs_settled > sp.step_sigmas * sig_s)).any()
+        k = sp.step_sigmas
+        significant = any(
+            abs(v) > g and abs(v) > k * e
+            for v, g, e in zip(settled, self._goal_list, sig_s, strict=True)
         )
-        in_goal = not significant
         # worth correcting: a significant settled error, or a ringing above the arrival
         # threshold and clearly above its own uncertainty — while nothing is in flight
         worth = (
             not pred.queue_ticks()
-            and not bool((np.abs(sent - executed) > 1e-9).any())
+            and not any(abs(u - v) > 1e-9 for u, v in zip(sent, executed, strict=True))
             and (significant or self._ringing_clearly(ring_amp))
         )
         if self.tool_mean is None and self.tool_n:
             self.tool_mean = _mean_pose(self.tool_sum / self.tool_n)
         tool_est = tool if self.tool_mean is None else self.tool_mean
         return Estimate(
-            error=current,
-            settled=settled,
+            error=np.array(current),
+            settled=np.array(settled),
             tool2sensor=tool_est,
             desired2sensor=desired,
             samples=self.count,
             in_tol=in_tol,
-            in_goal=in_goal,
-            sigma_settled=sig_s,
-            sigma_error=sig_e,
-            in_transit=transit_now,
+            in_goal=not significant,
+            sigma_settled=np.array(sig_s),
+            sigma_error=np.array(sig_e),
+            in_transit=np.array(transit_now),
             worth_correcting=worth,
-            ringing=ring_amp,
+            ringing=np.array(ring_amp),
         )
 
-    def _ringing_clearly(self, ring_amp: np.ndarray) -> bool:
+    def _ringing_clearly(self, ring_amp: list[float]) -> bool:
         """Some axis rings above the arrival threshold and above twice the 1σ of its
         estimated phasor (:meth:`ringing_sigma`, computed only when the first holds)."""
-        above = ring_amp > self._arrived_tol
-        if not above.any():
+        above = [a > t for a, t in zip(ring_amp, self._arrived_list, strict=True)]
+        if not any(above):
             return False
-        return bool((above & (ring_amp > 2.0 * self.ringing_sigma())).any())
+        sig = self.ringing_sigma().tolist()
+        return any(u and a > 2.0 * g for u, a, g in zip(above, ring_amp, sig, strict=True))
 
 
 _LAG_PRIOR_PER_RINGING = 3.0

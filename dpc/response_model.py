@@ -38,6 +38,10 @@ DPM_MAX_MM_PER_ITP = 0.2
 """Fanuc DPM: largest linear offset executed per ITP (mm)."""
 DPM_MAX_DEG_PER_ITP = 0.05
 """Largest rotation executed per ITP (deg) of the simulated cell."""
+_BATCH_TICKS = 3
+"""ITPs with nothing queued from which :meth:`ArmPredictor.advance` steps in one batch."""
+_BATCH_MAX = 32
+"""ITPs of one such batch at most (the stacked powers are cached per batch length)."""
 
 
 class ResponseChain:
@@ -84,6 +88,7 @@ class ResponseChain:
             D = D2 @ D
         self.A, self.B, self.C, self.D = A, B, C, D
         self.order = A.shape[0]
+        self._free_stacks: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         # Φ, Γ (`phi`, `gamma`) on first use: scipy.linalg takes ~0.4 s to import, and a
         # chain built with a device in check mode (`dpc validate`) never steps
         # state at rest for a unit input: A x + B = 0 (A is Hurwitz: τ > 0, ω > 0, ζ ≥ 0)
@@ -151,6 +156,24 @@ class ResponseChain:
     def partial(self, x: np.ndarray, u: np.ndarray, h_s: float) -> np.ndarray:
         """The output ``h_s`` (0 ≤ h < ITP) after a state, with input ``u`` held."""
         return self.output(self.propagate(x, u, h_s), u)
+
+    def free_stack(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For ``n`` ITPs of a held input: (G, h, Φⁿ, Sₙ) with rows ``G[m−1] = C Φᵐ`` and
+        ``h[m−1] = C Sₘ`` (m = 1 … n), ``Sₘ = Σ_{i<m} Φⁱ Γ``: the output after m steps
+        is ``G[m−1] x + h[m−1] u`` and the state after n is ``Φⁿ x + Sₙ u`` (cached per n)."""
+        hit = self._free_stacks.get(n)
+        if hit is None:
+            phi, gamma, C = self.phi, self.gamma, self.C[0]
+            G = np.zeros((n, self.order))
+            h = np.zeros(n)
+            Pm, Sm = np.eye(self.order), np.zeros(self.order)
+            for m in range(n):
+                Pm, Sm = phi @ Pm, phi @ Sm + gamma
+                G[m], h[m] = C @ Pm, C @ Sm
+            hit = (G, h, Pm, Sm)
+            if len(self._free_stacks) < 256:
+                self._free_stacks[n] = hit
+        return hit
 
     def settle_time_s(self) -> float:
         """A time after which any transient has decayed by ≥ e⁻³⁰ (s)."""
@@ -257,9 +280,39 @@ class ArmPredictor:
         self._executed.append(cmd)
 
     def advance(self, t_s: float) -> None:
-        """Simulate every ITP that starts (in arm time, dead time included) by ``t_s``."""
-        while self._k * self.itp_s <= t_s + 1e-12:
+        """Simulate every ITP that starts (in arm time, dead time included) by ``t_s``:
+        one by one while the interpolator has a queue, in one batch where it has none
+        (:meth:`_free_ticks`)."""
+        T = self.itp_s
+        while self._k * T <= t_s + 1e-12:
+            if not self._queued and not self._at_rest and self._order:
+                n = 1
+                while n < _BATCH_MAX and (self._k + n) * T <= t_s + 1e-12:
+                    n += 1
+                if n >= _BATCH_TICKS and self._free_ticks(n):
+                    continue
             self._tick()
+
+    def _free_ticks(self, n: int) -> bool:
+        """``n`` ITPs with nothing queued (the command held) at once: the arm at the
+        ``n`` boundaries ``C Φᵐ x + C Sₘ u`` and the state ``Φⁿ x + Sₙ u`` from stacked
+        powers (:meth:`ResponseChain.free_stack`) — a dozen array operations instead of
+        seven per ITP, the same to rounding. False (nothing done) where the arm comes
+        within the at-rest threshold: those ITPs are stepped one by one, so the at-rest
+        snap happens exactly where it would."""
+        G, h, Pn, Sn = self._chain.free_stack(n)
+        x, cmd = self._x, self._cmd
+        arm = G @ x + np.multiply.outer(h, cmd)  # (n, 6): boundaries k+1 … k+n
+        if self._Dv:
+            arm = arm + self._Dv * cmd
+        if abs(arm - cmd).max(axis=1).min() < 1e-12 or abs(self._cx - cmd).max() < 1e-12:
+            return False
+        self._x = Pn @ x + np.multiply.outer(Sn, cmd)
+        self._cx = self._Cv @ self._x
+        self._k += n
+        self._arm.extend(arm)
+        self._executed.extend([cmd] * n)
+        return True
 
     def motion_at(self, t_s: float) -> np.ndarray:
         """Predicted arm displacement at ``t_s`` (6: mm, deg), linear within an ITP."""

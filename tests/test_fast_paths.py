@@ -225,7 +225,9 @@ class _PlainPredictor(ArmPredictor):
     offs=st.lists(vec6, min_size=1, max_size=5),
     gaps=st.lists(st.floats(0.0, 0.2), min_size=5, max_size=5),
 )
-def test_arm_predictor_step_is_bit_identical_to_the_plain_one(which, offs, gaps) -> None:
+def test_arm_predictor_equals_the_plain_one_itp_by_itp(which, offs, gaps) -> None:
+    """The kept C·x, the at-rest test, the batched free ITPs: the same arm as stepping
+    each ITP with two products (to rounding; exactly where it snaps to rest)."""
     resp = RESPONSES[which]
     fast, plain = ArmPredictor(resp, ITP, 0.001), _PlainPredictor(resp, ITP, 0.001)
     t = 0.001
@@ -234,6 +236,22 @@ def test_arm_predictor_step_is_bit_identical_to_the_plain_one(which, offs, gaps)
             p.command(t, off)
         t += gap
     for u in np.linspace(0.0, t + 1.0, 97):
-        np.testing.assert_array_equal(fast.motion_at(float(u)), plain.motion_at(float(u)))
+        np.testing.assert_allclose(
+            fast.motion_at(float(u)), plain.motion_at(float(u)), rtol=1e-12, atol=1e-14
+        )
         np.testing.assert_array_equal(fast.executed_at(float(u)), plain.executed_at(float(u)))
-    np.testing.assert_array_equal(fast.ringing(t + 1.0), plain.ringing(t + 1.0))
+    np.testing.assert_allclose(fast.ringing(t + 1.0), plain.ringing(t + 1.0), atol=1e-14)
+
+
+def test_arm_predictor_snaps_to_rest_where_the_plain_one_does() -> None:
+    resp = ROBOT_PRESETS["nominal"]
+    fast, plain = ArmPredictor(resp, ITP, 0.0), _PlainPredictor(resp, ITP, 0.0)
+    for p in (fast, plain):
+        p.command(0.0, np.array([0.3, -0.1, 0.05, 0.01, 0, 0]))
+    for u in np.arange(0.0, 40.0, 0.137):  # batches of ~17 ITPs, until both are at rest
+        fast.advance(float(u))
+        plain.advance(float(u))
+        assert fast._at_rest == plain._at_rest
+        assert fast._k == plain._k
+    assert fast._at_rest
+    np.testing.assert_array_equal(fast.motion_at(40.0), plain.motion_at(40.0))
