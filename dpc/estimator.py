@@ -49,7 +49,13 @@ from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance, WaitSpec
 from dpc.records import Measurement
 from dpc.response import RobotResponse, TrackerResponse
 from dpc.response_model import ArmPredictor
-from dpc.spatial import make_transform, nearest_rotation, uframe_error, uframe_error_array
+from dpc.spatial import (
+    make_transform,
+    near_orthogonal_step,
+    nearest_rotation,
+    uframe_error,
+    uframe_error_array,
+)
 
 ROTATION_ZERO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 """Multiplies a six-axis array to zero w, p, r (position-only control)."""
@@ -129,8 +135,11 @@ class _PartWindow:
     def add(self, pose: np.ndarray, t: float) -> None:
         n = len(self._ring)
         if n:
-            d = pose[:3, 3] - self._sum[:3, 3] / n  # from the window's mean position
-            if math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) > self.jump_mm:
+            S = self._sum  # from the window's mean position:
+            d0 = float(pose[0, 3]) - float(S[0, 3]) / n
+            d1 = float(pose[1, 3]) - float(S[1, 3]) / n
+            d2 = float(pose[2, 3]) - float(S[2, 3]) / n
+            if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) > self.jump_mm:
                 self.window.clear()
                 self._ring, self._sum = [], np.zeros((4, 4))
         if self.spread:
@@ -196,7 +205,7 @@ class KalmanEstimator:
         self.rho = float(rho)
         self.sigma = np.array([spec.noise_mm] * 3 + [spec.noise_deg] * 3)
         self._sigma2 = self.sigma**2
-        self._r_floor = (0.05 * self.sigma) ** 2  # the measurement variance's floor
+        self._r_floor_list = ((0.05 * self.sigma) ** 2).tolist()  # the frame variance's floor
         self.part = (
             _PartWindow(
                 filter_spec.kind,
@@ -226,7 +235,7 @@ class KalmanEstimator:
             self.P[:, 4, 4] = (self.mode_w * ring) ** 2
         self._H = np.array([1.0, 1.0, 1.0, 1.0, 0.0])
         self._transitions: dict[
-            tuple[float, float | None], tuple[float, np.ndarray, np.ndarray, np.ndarray]
+            tuple[float, float | None], tuple[float, np.ndarray, np.ndarray, list[float]]
         ] = {}
         self._settle_sigma = np.array([spec.settle_sigma_mm] * 3 + [spec.settle_sigma_deg] * 3)
         self._arrived_tol = spec.arrived_fraction * self.tol
@@ -400,12 +409,20 @@ class KalmanEstimator:
             return None
         pred = self.predictor
         m = pred.motion_at(t)
-        transit = np.abs(pred.executed_at(t) - m)
+        ex = pred.executed_at(t)
         # when within its ITP the real arm makes a step is not known to better than the
         # step itself (the exposure time against the controller's ITP grid)
         half = 0.5 * pred.itp_s
-        timing = np.abs(pred.motion_at(t + half) - pred.motion_at(t - half))
-        self._update(y, m, transit, timing, t)
+        hi, lo = pred.motion_at(t + half), pred.motion_at(t - half)
+        # the frame's variance: the motion in transit, the timing, a floor (per axis)
+        me = self.spec.model_error
+        R = [
+            (me * abs(e - u)) * (me * abs(e - u)) + (0.5 * abs(h - v)) * (0.5 * abs(h - v)) + r
+            for e, u, h, v, r in zip(
+                ex.tolist(), m.tolist(), hi.tolist(), lo.tolist(), self._r_floor_list, strict=True
+            )
+        ]
+        self._update(y, m, np.array(R), t)
         self.count += 1
         if not pred.sent.any():  # the tool at rest at the start
             self.tool_sum += tool
@@ -417,9 +434,10 @@ class KalmanEstimator:
 
     # -- the filter -----------------------------------------------------------------------
 
-    def _update(
-        self, y: np.ndarray, m: np.ndarray, transit: np.ndarray, timing: np.ndarray, t: float
-    ) -> None:
+    def _update(self, y: np.ndarray, m: np.ndarray, R: np.ndarray, t: float) -> None:
+        """The filter's step to a frame at ``t``: predict (the transition since the last
+        frame, its process noise) and correct with ``y + m = b + n + s + q + v`` (R: the
+        variance of v per axis)."""
         sp = self.spec
         if self.last_t is not None:
             dt = max(t - self.last_t, 1e-6)
@@ -430,20 +448,21 @@ class KalmanEstimator:
             size_mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
             size_deg = math.sqrt(m3 * m3 + m4 * m4 + m5 * m5)
             g_mm, g_deg = sp.gain_sigma * size_mm, sp.gain_sigma * size_deg
+            g_mm, g_deg = g_mm * g_mm, g_deg * g_deg
             drift = (sp.drift_mm_s * dt) ** 2
+            if self.mode_w > 0:
+                e_mm, e_deg = sp.model_error * 0.2 * size_mm, sp.model_error * 0.2 * size_deg
+                e_mm, e_deg = e_mm * e_mm, e_deg * e_deg
+            else:
+                e_mm = e_deg = 0.0
             # the process noise on the diagonal of P per axis: b (the gain error of the
             # move, the backlash of a reversal, the drift), n (the AR(1) innovation), q
             # (the move's model error) — added in one go on the diagonal's strided view
-            Q = np.zeros((6, 5))
-            Q[:, 0] = self.backlash_var
-            Q[:3, 0] += g_mm * g_mm
-            Q[3:, 0] += g_deg * g_deg
-            Q[:3, 0] += drift
-            Q[:, 1] = q_n
-            if self.mode_w > 0:
-                e_mm, e_deg = sp.model_error * 0.2 * size_mm, sp.model_error * 0.2 * size_deg
-                Q[:3, 3] = e_mm * e_mm
-                Q[3:, 3] = e_deg * e_deg
+            bv = self.backlash_var.tolist()
+            Q = np.array(
+                [[bv[i] + g_mm + drift, q_n[i], 0.0, e_mm, 0.0] for i in range(3)]
+                + [[bv[i] + g_deg, q_n[i], 0.0, e_deg, 0.0] for i in range(3, 6)]
+            )
             self.backlash_var = np.zeros(6)
             self.x = self.x @ FT
             P = F @ self.P @ FT
@@ -451,8 +470,6 @@ class KalmanEstimator:
             self.P = P
         self.last_t = t
         self.last_motion = m
-        # measurement y + m = b + n + s + q + v
-        R = (sp.model_error * transit) ** 2 + (0.5 * timing) ** 2 + self._r_floor
         H = self._H
         innov = y + m - self.x @ H
         PH = self.P @ H  # (6, 5)
@@ -461,7 +478,7 @@ class KalmanEstimator:
         self.x = self.x + K * innov[:, None]
         self.P = self.P - K[:, :, None] * PH[:, None, :]
 
-    def _transition(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    def _transition(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, list[float]]:
         """(noise correlation a, F, Fᵀ, the noise state's process variance σ²(1 − a²))
         over ``dt`` seconds between frames (cached per µs)."""
         key = (round(dt, 6), self.period_s)
@@ -472,7 +489,7 @@ class KalmanEstimator:
             F = np.zeros((5, 5))
             F[0, 0], F[1, 1] = 1.0, a
             F[2:, 2:] = self.tail.step(dt)
-            hit = (a, F, np.ascontiguousarray(F.T), self._sigma2 * (1.0 - a * a))
+            hit = (a, F, np.ascontiguousarray(F.T), (self._sigma2 * (1.0 - a * a)).tolist())
             if len(self._transitions) < 1024:
                 self._transitions[key] = hit
         return hit
@@ -683,8 +700,16 @@ class _TailModel:
 
 
 def _mean_pose(summed: np.ndarray) -> np.ndarray:
-    """The pose nearest (chordal) to an averaged 4×4 matrix."""
-    return make_transform(nearest_rotation(summed[:3, :3]), summed[:3, 3])
+    """The pose nearest (chordal) to an averaged 4×4 matrix (the rotation of a mean of
+    close rotations by one Newton–Schulz step on Python floats, the pose built at once)."""
+    (r0, r1, r2, _) = s = summed.tolist()
+    rows = near_orthogonal_step([r0[:3], r1[:3], r2[:3]])
+    if rows is None:
+        return make_transform(nearest_rotation(summed[:3, :3]), summed[:3, 3])
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    return np.array(
+        [[a, b, c, s[0][3]], [d, e, f, s[1][3]], [g, h, i, s[2][3]], [0.0, 0.0, 0.0, 1.0]]
+    )
 
 
 # --- the window estimator (dpc's first loop, the thesis's) -------------------------------

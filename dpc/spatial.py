@@ -141,34 +141,40 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     decomposition instead, ``M·(3I − MᵀM)/2`` — the same rotation to ≈ 1e-12 at a
     fraction of an SVD's cost."""
     M = np.asarray(M, dtype=float)
-    rows = M.tolist()
-    (a, b, c), (d, e, f), (h, i, j) = rows
-    # the Gram matrix MᵀM (symmetric), on Python floats: cheaper than numpy at 3×3
-    g00, g11, g22 = a * a + d * d + h * h, b * b + e * e + i * i, c * c + f * f + j * j
-    g01, g02, g12 = a * b + d * e + h * i, a * c + d * f + h * j, b * c + e * f + i * j
-    eps = _NEAR_ORTHOGONAL
-    if (
-        max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12)) <= eps
-        and a * (e * j - f * i) - b * (d * j - f * h) + c * (d * i - e * h) > 0
-    ):
-        k00, k11, k22 = 1.5 - 0.5 * g00, 1.5 - 0.5 * g11, 1.5 - 0.5 * g22
-        k01, k02, k12 = -0.5 * g01, -0.5 * g02, -0.5 * g12
-        return np.array(
-            [
-                [
-                    x * k00 + y * k01 + z * k02,
-                    x * k01 + y * k11 + z * k12,
-                    x * k02 + y * k12 + z * k22,
-                ]
-                for x, y, z in rows
-            ]
-        )
+    rows = near_orthogonal_step(M.tolist())
+    if rows is not None:
+        return np.array(rows)
     U, _, Vt = np.linalg.svd(M)
     R = U @ Vt
     if np.linalg.det(R) < 0:
         U[:, 2] = -U[:, 2]
         R = U @ Vt
     return R
+
+
+def near_orthogonal_step(rows: list[list[float]]) -> list[list[float]] | None:
+    """:func:`nearest_rotation`'s Newton–Schulz step on the rows of a 3×3 matrix (Python
+    floats), or None where it does not apply (not nearly orthogonal, or ``det ≤ 0``)."""
+    (a, b, c), (d, e, f), (h, i, j) = rows
+    # the Gram matrix MᵀM (symmetric), on Python floats: cheaper than numpy at 3×3
+    g00, g11, g22 = a * a + d * d + h * h, b * b + e * e + i * i, c * c + f * f + j * j
+    g01, g02, g12 = a * b + d * e + h * i, a * c + d * f + h * j, b * c + e * f + i * j
+    eps = _NEAR_ORTHOGONAL
+    if not (
+        max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12)) <= eps
+        and a * (e * j - f * i) - b * (d * j - f * h) + c * (d * i - e * h) > 0
+    ):
+        return None
+    k00, k11, k22 = 1.5 - 0.5 * g00, 1.5 - 0.5 * g11, 1.5 - 0.5 * g22
+    k01, k02, k12 = -0.5 * g01, -0.5 * g02, -0.5 * g12
+    return [
+        [
+            x * k00 + y * k01 + z * k02,
+            x * k01 + y * k11 + z * k12,
+            x * k02 + y * k12 + z * k22,
+        ]
+        for x, y, z in rows
+    ]
 
 
 def mean_rotation(
