@@ -29,6 +29,7 @@ loop object: its state lives in the run's estimator, actuator and :class:`_Run`.
 
 from __future__ import annotations
 
+import math
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
@@ -348,9 +349,13 @@ class Actuator:
         if est.ringing is None or k <= 0:
             return s
         assert isinstance(self.estimator, KalmanEstimator)
-        ring = k * est.ringing
-        short = np.where(ring > self.estimator.goal, np.minimum(0.5 * np.abs(s), ring), 0.0)
-        return s - np.sign(s) * short
+        goal = self.estimator.goal.tolist()
+        out = []  # per axis on Python floats (six numbers: cheaper than numpy calls)
+        for v, r, g in zip(s.tolist(), est.ringing.tolist(), goal, strict=True):
+            ring = k * r
+            short = min(0.5 * abs(v), ring) if ring > g else 0.0
+            out.append(v - (1.0 if v > 0 else -1.0 if v < 0 else 0.0) * short)
+        return np.array(out)
 
     def send(self, corr: np.ndarray, take_up: bool = True) -> np.ndarray:
         """Apply a correction: whole (window estimator), or shaped and streamed one ITP
@@ -470,19 +475,20 @@ class Actuator:
 
     def _check_envelope(self, corr: np.ndarray) -> None:
         sf = self.s.safety
-        if not np.all(np.isfinite(corr)):
+        c = corr.tolist()  # six numbers: Python floats are cheaper than numpy calls
+        if not all(math.isfinite(v) for v in c):
             raise _Abort("controller returned a non-finite correction")
-        step_mm = float(np.linalg.norm(corr[:3]))
-        step_deg = float(np.max(np.abs(corr[3:])))
+        step_mm = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+        step_deg = max(abs(c[3]), abs(c[4]), abs(c[5]))
         if step_mm > sf.max_step_mm:
             raise _Abort(
                 f"correction of {step_mm:.3f} mm exceeds max_step_mm {sf.max_step_mm:g} mm"
             )
         if step_deg > sf.max_step_deg:
             raise _Abort(f"correction of {step_deg:.3f}° exceeds max_step_deg {sf.max_step_deg:g}°")
-        total = self.acc + corr
-        total_mm = float(np.linalg.norm(total[:3]))
-        total_deg = float(np.max(np.abs(total[3:])))
+        t = [a + v for a, v in zip(self.acc.tolist(), c, strict=True)]
+        total_mm = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
+        total_deg = max(abs(t[3]), abs(t[4]), abs(t[5]))
         if total_mm > sf.max_total_mm:
             raise _Abort(
                 f"accumulated correction of {total_mm:.3f} mm would exceed max_total_mm {sf.max_total_mm:g} mm"
