@@ -37,6 +37,7 @@ long-lived loop. Units: mm and degrees, uframe; times in seconds on the job cloc
 
 from __future__ import annotations
 
+import cmath
 import functools
 import math
 from dataclasses import dataclass
@@ -54,7 +55,7 @@ from dpc.spatial import (
     near_orthogonal_step,
     nearest_rotation,
     uframe_error,
-    uframe_error_array,
+    uframe_error_rows,
 )
 
 ROTATION_ZERO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
@@ -189,6 +190,8 @@ class KalmanEstimator:
             + [tolerance.goal_orientation_deg or tolerance.orientation_deg] * 3
         )
         self.uframe2sensor = uframe2sensor
+        self._uframe_rows = np.asarray(uframe2sensor, dtype=float).tolist()
+        self._desired_ref_rows: list[list[float]] = []
         self.target = target
         self.tool_model = tool_model
         self.part_model = part_model
@@ -272,9 +275,16 @@ class KalmanEstimator:
         at ``t_s``: q(t) = Re(c·e^{p(t−t_s)}), p = −ζω + iω_d — the gross move's (the
         estimated tail) and the one the offsets commanded so far leave (predicted; the
         error rings opposite to the arm). Zeros without a mode."""
+        return np.array(self._ringing_list(t_s))
+
+    def _ringing_list(self, t_s: float, rows: list[list[float]] | None = None) -> list[complex]:
+        """:meth:`ringing` on Python numbers (``rows``: ``self.x.tolist()`` if at hand)."""
         if self.mode_w <= 0 or self.last_t is None:
-            return np.zeros(6, dtype=complex)
-        return self.tail.phasor(self.x[:, 2:], t_s - self.last_t) - self.predictor.ringing(t_s)
+            return [0j] * 6
+        tail = [r[2:] for r in (self.x.tolist() if rows is None else rows)]
+        mine = self.tail.phasor_list(tail, t_s - self.last_t)
+        arm = self.predictor.ringing_list(t_s)
+        return [u - v for u, v in zip(mine, arm, strict=True)]
 
     def ringing_decay_s(self, t_s: float) -> float:
         """Seconds from ``t_s`` until the mode's ringing (:meth:`ringing`) has decayed
@@ -402,25 +412,25 @@ class KalmanEstimator:
             desired = self.target.desired2sensor(None)
         if self.desired_ref is None:
             self.desired_ref = desired
-        y = uframe_error_array(tool, self.desired_ref, self.uframe2sensor)
+            self._desired_ref_rows = desired.tolist()
+        y_vals = uframe_error_rows(tool.tolist(), self._desired_ref_rows, self._uframe_rows)
+        if not all(map(math.isfinite, y_vals)):
+            return None
+        y = np.array(y_vals)
         if self._masked:
             y = y * self.mask
-        if not np.isfinite(y).all():
-            return None
         pred = self.predictor
         m = pred.motion_at(t)
-        ex = pred.executed_at(t)
+        ex = pred.executed_list(t)
         # when within its ITP the real arm makes a step is not known to better than the
         # step itself (the exposure time against the controller's ITP grid)
         half = 0.5 * pred.itp_s
-        hi, lo = pred.motion_at(t + half), pred.motion_at(t - half)
+        hi, lo = pred.motion_list(t + half), pred.motion_list(t - half)
         # the frame's variance: the motion in transit, the timing, a floor (per axis)
         me = self.spec.model_error
         R = [
             (me * abs(e - u)) * (me * abs(e - u)) + (0.5 * abs(h - v)) * (0.5 * abs(h - v)) + r
-            for e, u, h, v, r in zip(
-                ex.tolist(), m.tolist(), hi.tolist(), lo.tolist(), self._r_floor_list, strict=True
-            )
+            for e, u, h, v, r in zip(ex, m.tolist(), hi, lo, self._r_floor_list, strict=True)
         ]
         self._update(y, m, np.array(R), t)
         self.count += 1
@@ -501,7 +511,7 @@ class KalmanEstimator:
         sp = self.spec
         assert self.desired_ref is not None
         mask = self._mask_list if self._masked else None
-        delta = uframe_error(self.desired_ref, desired, self.uframe2sensor)
+        delta = uframe_error_rows(self._desired_ref_rows, desired.tolist(), self._uframe_rows)
         if mask is not None:
             delta = [d * k for d, k in zip(delta, mask, strict=True)]
         var_b = self.P[:, 0, 0].tolist()
@@ -511,10 +521,11 @@ class KalmanEstimator:
             neff = max(n * (1 - self.rho) / (1 + self.rho) if self.rho > 0 else n, 1.0)
             part_var = [v / neff for v in self._sigma2_list]
         pred = self.predictor
-        m_now = pred.motion_at(now_s).tolist()
-        executed = pred.executed_at(now_s).tolist()
+        m_now = pred.motion_list(now_s)
+        executed = pred.executed_list(now_s)
         sent = pred.sent.tolist()
-        b = self.x[:, 0].tolist()
+        x_rows = self.x.tolist()
+        b = [r[0] for r in x_rows]
         rem = [u - v for u, v in zip(sent, m_now, strict=True)]
         r0, r1, r2, r3, r4, r5 = rem
         g_mm = sp.gain_sigma * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
@@ -528,7 +539,7 @@ class KalmanEstimator:
         current = [u - v + e + d for u, v, e, d in zip(b, m_now, tail_err, delta, strict=True)]
         # still to come: current − settled (the commanded motion not yet made and the
         # gross move's tail) less the mode's ringing in it, which counts by its amplitude
-        ring = self.ringing(now_s).tolist()
+        ring = self._ringing_list(now_s, x_rows)
         transit_now = [abs(r + e - c.real) for r, e, c in zip(rem, tail_err, ring, strict=True)]
         ring_amp = [abs(c) for c in ring]
         me = sp.model_error
@@ -637,8 +648,9 @@ class _TailModel:
             j = self.mode_index
             self._vinv_j = np.zeros(3, dtype=complex)
             self._vinv_j[idx] = self._Vinv[j]
-            self._c2 = 2.0 * self._HV[j]
-            self._lam_j = self._lam[j]
+            self._vinv_list = self._vinv_j.tolist()
+            self._c2 = complex(2.0 * self._HV[j])
+            self._lam_j = complex(self._lam[j])
             g = self._c2 * self._vinv_j
             self._gram = np.ascontiguousarray(np.outer(g, g.conj()).real.reshape(9))
 
@@ -693,10 +705,15 @@ class _TailModel:
 
     def phasor(self, x: np.ndarray, dt: float) -> np.ndarray:
         """The mode's part of the tail ``x`` (6, 3) ``dt`` seconds later, as phasors (6)."""
-        j = self.mode_index
-        if j is None:
-            return np.zeros(len(x), dtype=complex)
-        return (self._c2 * (x @ self._vinv_j)) * np.exp(self._lam_j * dt)
+        return np.array(self.phasor_list(x.tolist(), dt))
+
+    def phasor_list(self, rows: list[list[float]], dt: float) -> list[complex]:
+        """:meth:`phasor` of tails given as rows (6 × [s, q, q̇]) on Python numbers."""
+        if self.mode_index is None:
+            return [0j] * len(rows)
+        e = self._c2 * cmath.exp(self._lam_j * dt)
+        v0, v1, v2 = self._vinv_list
+        return [(s_ * v0 + q * v1 + qd * v2) * e for s_, q, qd in rows]
 
 
 def _mean_pose(summed: np.ndarray) -> np.ndarray:

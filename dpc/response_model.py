@@ -26,6 +26,7 @@ next one starts so that the pieces superpose linearly.
 
 from __future__ import annotations
 
+import cmath
 import copy
 import functools
 import math
@@ -104,6 +105,15 @@ class ResponseChain:
             self.CV = self.C[0] @ self._V
             up = [i for i, v in enumerate(self._lam) if v.imag > 0]
             self.mode_index = up[0] if up else None
+            if self.mode_index is not None:
+                j = self.mode_index
+                self.ringing_terms = (
+                    self._Vinv[j].tolist(),
+                    self.x_rest.tolist(),
+                    complex(2.0 * self.CV[j]),
+                    complex(self._lam[j]),
+                )
+                """(V⁻¹)ⱼ, x_rest, 2 (C V)ⱼ, λⱼ of the mode (Python numbers)."""
 
     @staticmethod
     @functools.lru_cache(maxsize=64)
@@ -396,15 +406,51 @@ class ArmPredictor:
         ``t_s``: the arm's mode part is Re(c·e^{p(t−t_s)}), p = −ζω + iω_d) once the
         offsets commanded so far are executed; zeros without a mode. Exact (the chain's
         modal form), valid when nothing is queued."""
+        return np.array(self.ringing_list(t_s))
+
+    def ringing_list(self, t_s: float) -> list[complex]:
+        """:meth:`ringing` as six Python complex numbers (computed on them: per axis
+        a dot product of three, cheaper than the numpy calls)."""
         self.advance(t_s)
         chain = self._chain
         j = chain.mode_index
         if j is None:
-            return np.zeros(6, dtype=complex)
-        # deviation from rest in modal coordinates, at chain time k·T = arm time k·T + d
-        eta = chain.Vinv[j] @ (self._x - np.multiply.outer(chain.x_rest, self._cmd))
-        c = 2.0 * chain.CV[j] * eta
-        return c * np.exp(chain.lam[j] * (t_s - self._k * self.itp_s - self._dead))
+            return [0j] * 6
+        # deviation from rest in modal coordinates, at chain time k·T = arm time k·T + d:
+        # c = 2 (C V)ⱼ · (V⁻¹)ⱼ (x − x_rest u)
+        v, r, c2, lam = chain.ringing_terms
+        e = c2 * cmath.exp(lam * (t_s - self._k * self.itp_s - self._dead))
+        X = self._x.tolist()
+        out = []
+        for a, u in enumerate(self._cmd.tolist()):
+            eta = 0j
+            for vi, ri, row in zip(v, r, X, strict=True):
+                eta += vi * (row[a] - ri * u)
+            out.append(eta * e)
+        return out
+
+    def motion_list(self, t_s: float) -> list[float]:
+        """:meth:`motion_at` as six Python floats (the same numbers)."""
+        self.advance(t_s)
+        return self._interp_list(self._arm, t_s - self._dead)
+
+    def executed_list(self, t_s: float) -> list[float]:
+        """:meth:`executed_at` as six Python floats (the same numbers)."""
+        self.advance(t_s)
+        return self._interp_list(self._executed, t_s)
+
+    def _interp_list(self, series: list[np.ndarray], t_s: float) -> list[float]:
+        u = t_s / self.itp_s - self._k0
+        if u < 0.0:
+            return [0.0] * 6
+        i = min(int(u), len(series) - 2)
+        if i < 0:
+            return series[0].tolist()
+        f = min(u - i, 1.0)
+        a, b = series[i], series[i + 1]
+        if f <= 0.0 or a is b:
+            return a.tolist()
+        return [x + (y - x) * f for x, y in zip(a.tolist(), b.tolist(), strict=True)]
 
     def in_transit(self, t_s: float) -> np.ndarray:
         """|commanded − predicted arm| per axis at ``t_s``: motion still to come (6)."""

@@ -372,9 +372,20 @@ def _uframe_error_values(
     """The six numbers of :func:`uframe_error`, on Python floats: at 3×3, numpy's
     products of strided views cost more than the arithmetic (≈ 10 µs against ≈ 4 µs;
     the same to rounding, ~1e-16 relative)."""
-    (t00, t01, t02, t03), (t10, t11, t12, t13), (t20, t21, t22, t23), _ = tool2sensor.tolist()
-    (d00, d01, d02, d03), (d10, d11, d12, d13), (d20, d21, d22, d23), _ = desired2sensor.tolist()
-    (u00, u01, u02, _), (u10, u11, u12, _), (u20, u21, u22, _) = uframe2sensor[:3].tolist()
+    return uframe_error_rows(tool2sensor.tolist(), desired2sensor.tolist(), uframe2sensor.tolist())
+
+
+def uframe_error_rows(
+    tool2sensor: list[list[float]],
+    desired2sensor: list[list[float]],
+    uframe2sensor: list[list[float]],
+) -> tuple[float, float, float, float, float, float]:
+    """:func:`uframe_error`'s six numbers for transforms given as rows of Python floats
+    (``T.tolist()``: at least the first three rows; a caller keeping a constant frame
+    as rows saves converting it per frame)."""
+    (t00, t01, t02, t03), (t10, t11, t12, t13), (t20, t21, t22, t23) = tool2sensor[:3]
+    (d00, d01, d02, d03), (d10, d11, d12, d13), (d20, d21, d22, d23) = desired2sensor[:3]
+    (u00, u01, u02, _), (u10, u11, u12, _), (u20, u21, u22, _) = uframe2sensor[:3]
     # R_uᵀ·(p_des − p_cur)
     e0, e1, e2 = d03 - t03, d13 - t13, d23 - t23
     dx = e0 * u00 + e1 * u10 + e2 * u20

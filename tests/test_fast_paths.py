@@ -255,3 +255,36 @@ def test_arm_predictor_snaps_to_rest_where_the_plain_one_does() -> None:
         assert fast._k == plain._k
     assert fast._at_rest
     np.testing.assert_array_equal(fast.motion_at(40.0), plain.motion_at(40.0))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    which=st.integers(0, len(RESPONSES) - 1),
+    offs=st.lists(vec6, min_size=1, max_size=4),
+    t=st.floats(0.0, 2.0),
+    tail=st.lists(st.floats(-0.3, 0.3), min_size=18, max_size=18),
+)
+def test_list_forms_and_ringing_equal_the_array_formulas(which, offs, t, tail) -> None:
+    resp = RESPONSES[which]
+    est = _estimator(resp, 0.0)
+    for k, off in enumerate(offs):
+        est.commanded(0.002 + 0.03 * k, off)
+    pred = est.predictor
+    for u in (t, t + 0.004, t + 0.3):
+        assert pred.motion_list(u) == pred.motion_at(u).tolist()
+        assert pred.executed_list(u) == pred.executed_at(u).tolist()
+    # the phasors, against the matrix formulas they are written out from
+    chain = pred._chain
+    j = chain.mode_index
+    T = t + 0.5
+    if j is None:
+        np.testing.assert_array_equal(pred.ringing(T), 0.0)
+        return
+    eta = chain.Vinv[j] @ (pred._x - np.multiply.outer(chain.x_rest, pred._cmd))
+    ref = 2.0 * chain.CV[j] * eta * np.exp(chain.lam[j] * (T - pred._k * ITP - pred._dead))
+    np.testing.assert_allclose(pred.ringing(T), ref, rtol=1e-12, atol=1e-15)
+    est.last_t = t
+    est.x[:, 2:] = np.reshape(tail, (6, 3))
+    tm = est.tail
+    mine = (tm._c2 * (est.x[:, 2:] @ tm._vinv_j)) * np.exp(tm._lam_j * (T - t))
+    np.testing.assert_allclose(est.ringing(T), mine - pred.ringing(T), rtol=1e-12, atol=1e-15)
