@@ -277,6 +277,7 @@ def test_list_forms_and_ringing_equal_the_array_formulas(which, offs, t, tail) -
     chain = pred._chain
     j = chain.mode_index
     T = t + 0.5
+    pred.advance(T)
     if j is None:
         np.testing.assert_array_equal(pred.ringing(T), 0.0)
         return
