@@ -37,6 +37,7 @@ long-lived loop. Units: mm and degrees, uframe; times in seconds on the job cloc
 
 from __future__ import annotations
 
+import cmath
 import functools
 import math
 from dataclasses import dataclass
@@ -49,7 +50,13 @@ from dpc.recipe.schema import EstimatorSpec, FilterSpec, Tolerance, WaitSpec
 from dpc.records import Measurement
 from dpc.response import RobotResponse, TrackerResponse
 from dpc.response_model import ArmPredictor
-from dpc.spatial import make_transform, nearest_rotation, uframe_error
+from dpc.spatial import (
+    make_transform,
+    near_orthogonal_step,
+    nearest_rotation,
+    uframe_error,
+    uframe_error_rows,
+)
 
 ROTATION_ZERO = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
 """Multiplies a six-axis array to zero w, p, r (position-only control)."""
@@ -129,8 +136,11 @@ class _PartWindow:
     def add(self, pose: np.ndarray, t: float) -> None:
         n = len(self._ring)
         if n:
-            d = pose[:3, 3] - self._sum[:3, 3] / n  # from the window's mean position
-            if math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) > self.jump_mm:
+            S = self._sum  # from the window's mean position:
+            d0 = float(pose[0, 3]) - float(S[0, 3]) / n
+            d1 = float(pose[1, 3]) - float(S[1, 3]) / n
+            d2 = float(pose[2, 3]) - float(S[2, 3]) / n
+            if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) > self.jump_mm:
                 self.window.clear()
                 self._ring, self._sum = [], np.zeros((4, 4))
         if self.spread:
@@ -180,10 +190,13 @@ class KalmanEstimator:
             + [tolerance.goal_orientation_deg or tolerance.orientation_deg] * 3
         )
         self.uframe2sensor = uframe2sensor
+        self._uframe_rows = np.asarray(uframe2sensor, dtype=float).tolist()
+        self._desired_ref_rows: list[list[float]] = []
         self.target = target
         self.tool_model = tool_model
         self.part_model = part_model
         self.mask = ROTATION_ZERO if position_only else np.ones(6)
+        self._masked = bool(position_only)  # False: the mask is all ones (× mask is a no-op)
         self.predictor = ArmPredictor(
             robot_response, itp_s, t0_s, spec.max_mm_per_itp, spec.max_deg_per_itp
         )
@@ -194,6 +207,8 @@ class KalmanEstimator:
         )
         self.rho = float(rho)
         self.sigma = np.array([spec.noise_mm] * 3 + [spec.noise_deg] * 3)
+        self._sigma2 = self.sigma**2
+        self._r_floor_list = ((0.05 * self.sigma) ** 2).tolist()  # the frame variance's floor
         self.part = (
             _PartWindow(
                 filter_spec.kind,
@@ -223,10 +238,17 @@ class KalmanEstimator:
             self.P[:, 4, 4] = (self.mode_w * ring) ** 2
         self._H = np.array([1.0, 1.0, 1.0, 1.0, 0.0])
         self._transitions: dict[
-            tuple[float, float | None], tuple[float, np.ndarray, np.ndarray]
+            tuple[float, float | None], tuple[float, np.ndarray, np.ndarray, list[float]]
         ] = {}
         self._settle_sigma = np.array([spec.settle_sigma_mm] * 3 + [spec.settle_sigma_deg] * 3)
         self._arrived_tol = spec.arrived_fraction * self.tol
+        # the same as Python floats for the per-axis arithmetic of _estimate
+        self._mask_list = self.mask.tolist()
+        self._sigma2_list = self._sigma2.tolist()
+        self._tol_list = self.tol.tolist()
+        self._goal_list = self.goal.tolist()
+        self._settle_sigma_list = self._settle_sigma.tolist()
+        self._arrived_list = self._arrived_tol.tolist()
         self.backlash_mm = resp.backlash_mm
         self.backlash_var = np.zeros(6)
         self.last_sign = np.zeros(3)
@@ -246,16 +268,23 @@ class KalmanEstimator:
         """The tail's state [s, q, q̇] (6, 3) propagated from the last frame to ``t_s``."""
         if self.last_t is None:
             return self.x[:, 2:]
-        return self.x[:, 2:] @ self.tail.step(max(t_s - self.last_t, 0.0)).T
+        return self.x[:, 2:] @ self.tail.step_t(max(t_s - self.last_t, 0.0))
 
     def ringing(self, t_s: float) -> np.ndarray:
         """The ringing of the structural mode the error will have as complex phasors (6)
         at ``t_s``: q(t) = Re(c·e^{p(t−t_s)}), p = −ζω + iω_d — the gross move's (the
         estimated tail) and the one the offsets commanded so far leave (predicted; the
         error rings opposite to the arm). Zeros without a mode."""
+        return np.array(self._ringing_list(t_s))
+
+    def _ringing_list(self, t_s: float, rows: list[list[float]] | None = None) -> list[complex]:
+        """:meth:`ringing` on Python numbers (``rows``: ``self.x.tolist()`` if at hand)."""
         if self.mode_w <= 0 or self.last_t is None:
-            return np.zeros(6, dtype=complex)
-        return self.tail.phasor(self.x[:, 2:], t_s - self.last_t) - self.predictor.ringing(t_s)
+            return [0j] * 6
+        tail = [r[2:] for r in (self.x.tolist() if rows is None else rows)]
+        mine = self.tail.phasor_list(tail, t_s - self.last_t)
+        arm = self.predictor.ringing_list(t_s)
+        return [u - v for u, v in zip(mine, arm, strict=True)]
 
     def ringing_decay_s(self, t_s: float) -> float:
         """Seconds from ``t_s`` until the mode's ringing (:meth:`ringing`) has decayed
@@ -315,15 +344,24 @@ class KalmanEstimator:
         period = 2.0 * math.pi / self.mode_w if self.mode_w > 0 else 0.0
         span = len(pieces) * itp_s + pred.response.dead_time_s + 1.5 * period
         span += 3.0 * self.tail.tau
-        worst = np.zeros(6)
-        sign = None
-        for t in t_s + np.arange(0.0, span + 1e-9, itp_s):
-            tail = self._tail_at(float(t))
-            e = (self._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * self.mask
-            if sign is None:
-                sign = np.sign(e)
-            worst = np.maximum(worst, -e * sign)
-        return worst
+        ts = t_s + np.arange(0.0, span + 1e-9, itp_s)
+        # every instant at once: the arm in closed form once the pieces are executed, the
+        # tail through its transitions per instant (as _tail_at: dt rounded to the µs)
+        e = self._b_delta - pred.motion_many(ts) + self._tail_err_many(ts)
+        if self._masked:
+            e = e * self.mask
+        sign = np.sign(e[0])
+        return np.maximum((-e * sign).max(axis=0), 0.0)
+
+    def _tail_err_many(self, ts: np.ndarray) -> np.ndarray:
+        """The tail's error s + q (N, 6) at the times ``ts`` (:meth:`_tail_at` of each)."""
+        x = self.x[:, 2:]
+        if self.last_t is None:
+            return np.broadcast_to(x[:, 0] + x[:, 1], (len(ts), 6))
+        last = self.last_t
+        F = self.tail.steps_many([max(t - last, 0.0) for t in ts.tolist()])  # (N, 3, 3)
+        tail = x @ F.transpose(0, 2, 1)  # (N, 6, 3)
+        return tail[:, :, 0] + tail[:, :, 1]
 
     def lost_to_play(self, offset: np.ndarray) -> np.ndarray:
         """Per axis (6, bool): an offset that reverses the last commanded direction of a
@@ -376,19 +414,29 @@ class KalmanEstimator:
             desired = self.target.desired2sensor(None)
         if self.desired_ref is None:
             self.desired_ref = desired
-        y = uframe_error(tool, self.desired_ref, self.uframe2sensor).as_array() * self.mask
-        if not np.all(np.isfinite(y)):
+            self._desired_ref_rows = desired.tolist()
+        y_vals = uframe_error_rows(tool.tolist(), self._desired_ref_rows, self._uframe_rows)
+        if not all(map(math.isfinite, y_vals)):
             return None
+        y = np.array(y_vals)
+        if self._masked:
+            y = y * self.mask
         pred = self.predictor
         m = pred.motion_at(t)
-        transit = np.abs(pred.executed_at(t) - m)
+        ex = pred.executed_list(t)
         # when within its ITP the real arm makes a step is not known to better than the
         # step itself (the exposure time against the controller's ITP grid)
         half = 0.5 * pred.itp_s
-        timing = np.abs(pred.motion_at(t + half) - pred.motion_at(t - half))
-        self._update(y, m, transit, timing, t)
+        hi, lo = pred.motion_list(t + half), pred.motion_list(t - half)
+        # the frame's variance: the motion in transit, the timing, a floor (per axis)
+        me = self.spec.model_error
+        R = [
+            (me * abs(e - u)) * (me * abs(e - u)) + (0.5 * abs(h - v)) * (0.5 * abs(h - v)) + r
+            for e, u, h, v, r in zip(ex, m.tolist(), hi, lo, self._r_floor_list, strict=True)
+        ]
+        self._update(y, m, np.array(R), t)
         self.count += 1
-        if not self.predictor.sent.any():  # the tool at rest at the start
+        if not pred.sent.any():  # the tool at rest at the start
             self.tool_sum += tool
             self.tool_n += 1
             self.tool_mean = None
@@ -398,33 +446,42 @@ class KalmanEstimator:
 
     # -- the filter -----------------------------------------------------------------------
 
-    def _update(
-        self, y: np.ndarray, m: np.ndarray, transit: np.ndarray, timing: np.ndarray, t: float
-    ) -> None:
+    def _update(self, y: np.ndarray, m: np.ndarray, R: np.ndarray, t: float) -> None:
+        """The filter's step to a frame at ``t``: predict (the transition since the last
+        frame, its process noise) and correct with ``y + m = b + n + s + q + v`` (R: the
+        variance of v per axis)."""
         sp = self.spec
         if self.last_t is not None:
             dt = max(t - self.last_t, 1e-6)
             if self.period_s is None or dt < self.period_s:
                 self.period_s = max(dt, 1e-3)
-            a, F, FT = self._transition(dt)
-            moved = m - self.last_motion
-            size_mm = math.sqrt(moved[0] ** 2 + moved[1] ** 2 + moved[2] ** 2)
-            size_deg = math.sqrt(moved[3] ** 2 + moved[4] ** 2 + moved[5] ** 2)
-            size = np.array([size_mm] * 3 + [size_deg] * 3)
-            q_b = (sp.gain_sigma * size) ** 2 + self.backlash_var
-            q_b[:3] += (sp.drift_mm_s * dt) ** 2
+            _, F, FT, q_n = self._transition(dt)
+            m0, m1, m2, m3, m4, m5 = (m - self.last_motion).tolist()
+            size_mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            size_deg = math.sqrt(m3 * m3 + m4 * m4 + m5 * m5)
+            g_mm, g_deg = sp.gain_sigma * size_mm, sp.gain_sigma * size_deg
+            g_mm, g_deg = g_mm * g_mm, g_deg * g_deg
+            drift = (sp.drift_mm_s * dt) ** 2
+            if self.mode_w > 0:
+                e_mm, e_deg = sp.model_error * 0.2 * size_mm, sp.model_error * 0.2 * size_deg
+                e_mm, e_deg = e_mm * e_mm, e_deg * e_deg
+            else:
+                e_mm = e_deg = 0.0
+            # the process noise on the diagonal of P per axis: b (the gain error of the
+            # move, the backlash of a reversal, the drift), n (the AR(1) innovation), q
+            # (the move's model error) — added in one go on the diagonal's strided view
+            bv = self.backlash_var.tolist()
+            Q = np.array(
+                [[bv[i] + g_mm + drift, q_n[i], 0.0, e_mm, 0.0] for i in range(3)]
+                + [[bv[i] + g_deg, q_n[i], 0.0, e_deg, 0.0] for i in range(3, 6)]
+            )
             self.backlash_var = np.zeros(6)
             self.x = self.x @ FT
             P = F @ self.P @ FT
-            P[:, 0, 0] += q_b
-            P[:, 1, 1] += self.sigma**2 * (1.0 - a * a)
-            if self.mode_w > 0:
-                P[:, 3, 3] += (sp.model_error * 0.2 * size) ** 2
+            P.reshape(6, 25)[:, ::6] += Q
             self.P = P
         self.last_t = t
         self.last_motion = m
-        # measurement y + m = b + n + s + q + v
-        R = (sp.model_error * transit) ** 2 + (0.5 * timing) ** 2 + (0.05 * self.sigma) ** 2
         H = self._H
         innov = y + m - self.x @ H
         PH = self.P @ H  # (6, 5)
@@ -433,8 +490,9 @@ class KalmanEstimator:
         self.x = self.x + K * innov[:, None]
         self.P = self.P - K[:, :, None] * PH[:, None, :]
 
-    def _transition(self, dt: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """(noise correlation, F, Fᵀ) over ``dt`` seconds between frames (cached per µs)."""
+    def _transition(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, list[float]]:
+        """(noise correlation a, F, Fᵀ, the noise state's process variance σ²(1 − a²))
+        over ``dt`` seconds between frames (cached per µs)."""
         key = (round(dt, 6), self.period_s)
         hit = self._transitions.get(key)
         if hit is None:
@@ -443,75 +501,111 @@ class KalmanEstimator:
             F = np.zeros((5, 5))
             F[0, 0], F[1, 1] = 1.0, a
             F[2:, 2:] = self.tail.step(dt)
-            hit = (a, F, np.ascontiguousarray(F.T))
+            hit = (a, F, np.ascontiguousarray(F.T), (self._sigma2 * (1.0 - a * a)).tolist())
             if len(self._transitions) < 1024:
                 self._transitions[key] = hit
         return hit
 
     def _estimate(self, desired: np.ndarray, tool: np.ndarray, now_s: float) -> Estimate:
+        # per axis on Python floats (six of each): at this size a numpy call costs more
+        # than its arithmetic, and the loop makes ~60 of them per frame otherwise; the
+        # same IEEE operations in the same order, so the same numbers
         sp = self.spec
         assert self.desired_ref is not None
-        delta = uframe_error(self.desired_ref, desired, self.uframe2sensor).as_array() * self.mask
-        part_var = np.zeros(6)
+        mask = self._mask_list if self._masked else None
+        delta = uframe_error_rows(self._desired_ref_rows, desired.tolist(), self._uframe_rows)
+        if mask is not None:
+            delta = [d * k for d, k in zip(delta, mask, strict=True)]
+        var_b = self.P[:, 0, 0].tolist()
+        part_var = None  # the part pose's variance (none: no part, or no frame of it)
         if self.part is not None and self.part.count:
             n = self.part.count
-            neff = n * (1 - self.rho) / (1 + self.rho) if self.rho > 0 else n
-            part_var = self.sigma**2 / max(neff, 1.0)
+            neff = max(n * (1 - self.rho) / (1 + self.rho) if self.rho > 0 else n, 1.0)
+            part_var = [v / neff for v in self._sigma2_list]
         pred = self.predictor
-        m_now = pred.motion_at(now_s)
-        executed = pred.executed_at(now_s)
-        remaining = pred.sent - m_now
-        b = self.x[:, 0]
-        var_b = self.P[:, 0, 0]
-        r = remaining
-        g_mm = sp.gain_sigma * math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-        g_deg = sp.gain_sigma * math.sqrt(r[3] * r[3] + r[4] * r[4] + r[5] * r[5])
-        gain_var = np.array([g_mm, g_mm, g_mm, g_deg, g_deg, g_deg]) ** 2
-        mask = self.mask
-        self._b_delta = b + delta
-        settled = (b - pred.sent + delta) * mask
-        sig_s = np.sqrt(var_b + gain_var + part_var) * mask
-        tail_now = self._tail_at(now_s)
-        tail_err = tail_now[:, 0] + tail_now[:, 1]
-        current = (b - m_now + tail_err + delta) * mask
+        m_now = pred.motion_list(now_s)
+        executed = pred.executed_list(now_s)
+        sent = pred.sent.tolist()
+        x_rows = self.x.tolist()
+        b = [r[0] for r in x_rows]
+        rem = [u - v for u, v in zip(sent, m_now, strict=True)]
+        r0, r1, r2, r3, r4, r5 = rem
+        g_mm = sp.gain_sigma * math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        g_deg = sp.gain_sigma * math.sqrt(r3 * r3 + r4 * r4 + r5 * r5)
+        g_mm, g_deg = g_mm * g_mm, g_deg * g_deg
+        gain_var = (g_mm, g_mm, g_mm, g_deg, g_deg, g_deg)
+        self._b_delta = np.array([u + d for u, d in zip(b, delta, strict=True)])
+        settled = [u - v + d for u, v, d in zip(b, sent, delta, strict=True)]
+        var_s = [u + g for u, g in zip(var_b, gain_var, strict=True)]
+        tail_err = [s_ + q for s_, q, _ in self._tail_at(now_s).tolist()]
+        current = [u - v + e + d for u, v, e, d in zip(b, m_now, tail_err, delta, strict=True)]
         # still to come: current − settled (the commanded motion not yet made and the
         # gross move's tail) less the mode's ringing in it, which counts by its amplitude
-        ring = self.ringing(now_s)
-        transit_now = np.abs(remaining + tail_err - ring.real)
-        ring_amp = np.abs(ring) * mask
-        sig_e = np.sqrt(var_b + (sp.model_error * remaining) ** 2 + part_var) * mask
-        tol = self.tol
-        z = self.z
-        abs_settled = np.abs(settled)
-        in_tol = bool(
-            ((np.abs(current) + z * sig_e) <= tol).all()
-            and ((abs_settled + z * sig_s) <= tol).all()
-            and (sig_s <= self._settle_sigma).all()
-            and ((transit_now * mask + ring_amp) <= self._arrived_tol).all()
+        ring = self._ringing_list(now_s, x_rows)
+        transit_now = [abs(r + e - c.real) for r, e, c in zip(rem, tail_err, ring, strict=True)]
+        ring_amp = [abs(c) for c in ring]
+        me = sp.model_error
+        var_e = [u + (me * r) * (me * r) for u, r in zip(var_b, rem, strict=True)]
+        if part_var is not None:
+            var_s = [u + v for u, v in zip(var_s, part_var, strict=True)]
+            var_e = [u + v for u, v in zip(var_e, part_var, strict=True)]
+        sig_s = [math.sqrt(v) for v in var_s]
+        sig_e = [math.sqrt(v) for v in var_e]
+        if mask is not None:
+            settled = [v * k for v, k in zip(settled, mask, strict=True)]
+            sig_s = [v * k for v, k in zip(sig_s, mask, strict=True)]
+            current = [v * k for v, k in zip(current, mask, strict=True)]
+            ring_amp = [v * k for v, k in zip(ring_amp, mask, strict=True)]
+            sig_e = [v * k for v, k in zip(sig_e, mask, strict=True)]
+            transit_masked = [v * k for v, k in zip(transit_now, mask, strict=True)]
+        else:
+            transit_masked = transit_now
+        tol, z = self._tol_list, self.z
+        arrived = self._arrived_list
+        in_tol = (
+            all(abs(c) + z * e <= t for c, e, t in zip(current, sig_e, tol, strict=True))
+            and all(abs(v) + z * e <= t for v, e, t in zip(settled, sig_s, tol, strict=True))
+            and all(e <= t for e, t in zip(sig_s, self._settle_sigma_list, strict=True))
+            and all(v + a <= t for v, a, t in zip(transit_masked, ring_amp, arrived, strict=True))
         )
-        significant = (abs_settled > self.goal) & (abs_settled > sp.step_sigmas * sig_s)
-        in_goal = not significant.any()
-        ringing = (ring_amp > self._arrived_tol) & (ring_amp > 2.0 * self.ringing_sigma())
-        worth = bool(significant.any() or ringing.any()) and not (
-            pred.queue_ticks() > 0 or bool((np.abs(pred.sent - executed) > 1e-9).any())
+        k = sp.step_sigmas
+        significant = any(
+            abs(v) > g and abs(v) > k * e
+            for v, g, e in zip(settled, self._goal_list, sig_s, strict=True)
+        )
+        # worth correcting: a significant settled error, or a ringing above the arrival
+        # threshold and clearly above its own uncertainty — while nothing is in flight
+        worth = (
+            not pred.queue_ticks()
+            and not any(abs(u - v) > 1e-9 for u, v in zip(sent, executed, strict=True))
+            and (significant or self._ringing_clearly(ring_amp))
         )
         if self.tool_mean is None and self.tool_n:
             self.tool_mean = _mean_pose(self.tool_sum / self.tool_n)
         tool_est = tool if self.tool_mean is None else self.tool_mean
         return Estimate(
-            error=current,
-            settled=settled,
+            error=np.array(current),
+            settled=np.array(settled),
             tool2sensor=tool_est,
             desired2sensor=desired,
             samples=self.count,
             in_tol=in_tol,
-            in_goal=in_goal,
-            sigma_settled=sig_s,
-            sigma_error=sig_e,
-            in_transit=transit_now,
+            in_goal=not significant,
+            sigma_settled=np.array(sig_s),
+            sigma_error=np.array(sig_e),
+            in_transit=np.array(transit_now),
             worth_correcting=worth,
-            ringing=ring_amp,
+            ringing=np.array(ring_amp),
         )
+
+    def _ringing_clearly(self, ring_amp: list[float]) -> bool:
+        """Some axis rings above the arrival threshold and above twice the 1σ of its
+        estimated phasor (:meth:`ringing_sigma`, computed only when the first holds)."""
+        above = [a > t for a, t in zip(ring_amp, self._arrived_list, strict=True)]
+        if not any(above):
+            return False
+        sig = self.ringing_sigma().tolist()
+        return any(u and a > 2.0 * g for u, a, g in zip(above, ring_amp, sig, strict=True))
 
 
 _LAG_PRIOR_PER_RINGING = 3.0
@@ -548,7 +642,19 @@ class _TailModel:
             self.mode_index = up[0] if up else None
             H = np.array([1.0, 1.0, 0.0])[idx]  # the error's tail: s + q
             self._HV = H @ V
-        self._cache: dict[float, np.ndarray] = {}
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        # the phasor of the mode's part of a tail x (3, the inactive states' entries 0):
+        # c2 · (x · v) · e^{λ dt}; its variance for a covariance P: Σᵢⱼ Pᵢⱼ Re(gᵢ ḡⱼ)
+        self._gram: np.ndarray | None = None
+        if self.mode_index is not None:
+            j = self.mode_index
+            self._vinv_j = np.zeros(3, dtype=complex)
+            self._vinv_j[idx] = self._Vinv[j]
+            self._vinv_list = self._vinv_j.tolist()
+            self._c2 = complex(2.0 * self._HV[j])
+            self._lam_j = complex(self._lam[j])
+            g = self._c2 * self._vinv_j
+            self._gram = np.ascontiguousarray(np.outer(g, g.conj()).real.reshape(9))
 
     @staticmethod
     @functools.cache
@@ -559,41 +665,70 @@ class _TailModel:
 
     def step(self, dt: float) -> np.ndarray:
         """Transition (3×3) over ``dt`` ≥ 0 seconds."""
+        return self._steps(dt)[0]
+
+    def step_t(self, dt: float) -> np.ndarray:
+        """The transpose of :meth:`step` (contiguous: ``x @ step_t`` for states (6, 3))."""
+        return self._steps(dt)[1]
+
+    def steps_many(self, dts: list[float]) -> np.ndarray:
+        """:meth:`step` of many ``dt`` ≥ 0 (s) at once, (N, 3, 3) (not cached)."""
+        keys = np.array([round(dt, 6) for dt in dts])
+        F = np.zeros((len(keys), 3, 3))
+        idx = self._idx
+        if idx:
+            e = np.exp(np.multiply.outer(keys, self._lam))  # (N, n)
+            E = ((self._V[None, :, :] * e[:, None, :]) @ self._Vinv).real
+            F[np.ix_(range(len(keys)), idx, idx)] = E
+        return F
+
+    def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         key = round(dt, 6)
-        F = self._cache.get(key)
-        if F is None:
+        hit = self._cache.get(key)
+        if hit is None:
             F = np.zeros((3, 3))
             idx = self._idx
             if idx:
                 E = ((self._V * np.exp(self._lam * key)) @ self._Vinv).real
                 F[np.ix_(idx, idx)] = E
+            hit = (F, np.ascontiguousarray(F.T))
             if len(self._cache) < 4096:
-                self._cache[key] = F
-        return F
+                self._cache[key] = hit
+        return hit
 
     def phasor_sigma(self, P: np.ndarray) -> np.ndarray:
         """1σ of :meth:`phasor` at dt = 0 for tail covariances ``P`` (6, 3, 3):
-        √(g P gᴴ) with the phasor's gain g (complex, 3), per axis."""
-        j = self.mode_index
-        if j is None:
+        √(g P gᴴ) with the phasor's gain g (complex, 3), per axis — for a symmetric P
+        the real quadratic form ``Σᵢⱼ Pᵢⱼ Re(gᵢ ḡⱼ)`` (one product, precomputed weights)."""
+        if self._gram is None:
             return np.zeros(len(P))
-        g = np.zeros(3, dtype=complex)
-        g[self._idx] = 2.0 * self._HV[j] * self._Vinv[j]
-        var = np.einsum("i,aij,j->a", g, P, g.conj()).real
+        var = P.reshape(len(P), 9) @ self._gram
         return np.sqrt(np.maximum(var, 0.0))
 
     def phasor(self, x: np.ndarray, dt: float) -> np.ndarray:
         """The mode's part of the tail ``x`` (6, 3) ``dt`` seconds later, as phasors (6)."""
-        j = self.mode_index
-        if j is None:
-            return np.zeros(len(x), dtype=complex)
-        eta = x[:, self._idx] @ self._Vinv[j]
-        return 2.0 * self._HV[j] * eta * np.exp(self._lam[j] * dt)
+        return np.array(self.phasor_list(x.tolist(), dt))
+
+    def phasor_list(self, rows: list[list[float]], dt: float) -> list[complex]:
+        """:meth:`phasor` of tails given as rows (6 × [s, q, q̇]) on Python numbers."""
+        if self.mode_index is None:
+            return [0j] * len(rows)
+        e = self._c2 * cmath.exp(self._lam_j * dt)
+        v0, v1, v2 = self._vinv_list
+        return [(s_ * v0 + q * v1 + qd * v2) * e for s_, q, qd in rows]
 
 
 def _mean_pose(summed: np.ndarray) -> np.ndarray:
-    """The pose nearest (chordal) to an averaged 4×4 matrix."""
-    return make_transform(nearest_rotation(summed[:3, :3]), summed[:3, 3])
+    """The pose nearest (chordal) to an averaged 4×4 matrix (the rotation of a mean of
+    close rotations by one Newton–Schulz step on Python floats, the pose built at once)."""
+    (r0, r1, r2, _) = s = summed.tolist()
+    rows = near_orthogonal_step([r0[:3], r1[:3], r2[:3]])
+    if rows is None:
+        return make_transform(nearest_rotation(summed[:3, :3]), summed[:3, 3])
+    (a, b, c), (d, e, f), (g, h, i) = rows
+    return np.array(
+        [[a, b, c, s[0][3]], [d, e, f, s[1][3]], [g, h, i, s[2][3]], [0.0, 0.0, 0.0, 1.0]]
+    )
 
 
 # --- the window estimator (dpc's first loop, the thesis's) -------------------------------

@@ -26,6 +26,7 @@ next one starts so that the pieces superpose linearly.
 
 from __future__ import annotations
 
+import cmath
 import copy
 import functools
 import math
@@ -38,6 +39,10 @@ DPM_MAX_MM_PER_ITP = 0.2
 """Fanuc DPM: largest linear offset executed per ITP (mm)."""
 DPM_MAX_DEG_PER_ITP = 0.05
 """Largest rotation executed per ITP (deg) of the simulated cell."""
+_BATCH_TICKS = 3
+"""ITPs with nothing queued from which :meth:`ArmPredictor.advance` steps in one batch."""
+_BATCH_MAX = 32
+"""ITPs of one such batch at most (the stacked powers are cached per batch length)."""
 
 
 class ResponseChain:
@@ -84,6 +89,7 @@ class ResponseChain:
             D = D2 @ D
         self.A, self.B, self.C, self.D = A, B, C, D
         self.order = A.shape[0]
+        self._free_stacks: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         # Φ, Γ (`phi`, `gamma`) on first use: scipy.linalg takes ~0.4 s to import, and a
         # chain built with a device in check mode (`dpc validate`) never steps
         # state at rest for a unit input: A x + B = 0 (A is Hurwitz: τ > 0, ω > 0, ζ ≥ 0)
@@ -99,6 +105,15 @@ class ResponseChain:
             self.CV = self.C[0] @ self._V
             up = [i for i, v in enumerate(self._lam) if v.imag > 0]
             self.mode_index = up[0] if up else None
+            if self.mode_index is not None:
+                j = self.mode_index
+                self.ringing_terms = (
+                    self._Vinv[j].tolist(),
+                    self.x_rest.tolist(),
+                    complex(2.0 * self.CV[j]),
+                    complex(self._lam[j]),
+                )
+                """(V⁻¹)ⱼ, x_rest, 2 (C V)ⱼ, λⱼ of the mode (Python numbers)."""
 
     @staticmethod
     @functools.lru_cache(maxsize=64)
@@ -152,6 +167,24 @@ class ResponseChain:
         """The output ``h_s`` (0 ≤ h < ITP) after a state, with input ``u`` held."""
         return self.output(self.propagate(x, u, h_s), u)
 
+    def free_stack(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For ``n`` ITPs of a held input: (G, h, Φⁿ, Sₙ) with rows ``G[m−1] = C Φᵐ`` and
+        ``h[m−1] = C Sₘ`` (m = 1 … n), ``Sₘ = Σ_{i<m} Φⁱ Γ``: the output after m steps
+        is ``G[m−1] x + h[m−1] u`` and the state after n is ``Φⁿ x + Sₙ u`` (cached per n)."""
+        hit = self._free_stacks.get(n)
+        if hit is None:
+            phi, gamma, C = self.phi, self.gamma, self.C[0]
+            G = np.zeros((n, self.order))
+            h = np.zeros(n)
+            Pm, Sm = np.eye(self.order), np.zeros(self.order)
+            for m in range(n):
+                Pm, Sm = phi @ Pm, phi @ Sm + gamma
+                G[m], h[m] = C @ Pm, C @ Sm
+            hit = (G, h, Pm, Sm)
+            if len(self._free_stacks) < 256:
+                self._free_stacks[n] = hit
+        return hit
+
     def settle_time_s(self) -> float:
         """A time after which any transient has decayed by ≥ e⁻³⁰ (s)."""
         r = self.response
@@ -181,7 +214,10 @@ class ArmPredictor:
         self._dead = float(response.dead_time_s)
         self._max_mm = float(max_mm_per_itp)
         self._max_deg = float(max_deg_per_itp)
+        self._order = chain.order
+        self._gamma_col = np.ascontiguousarray(self._gamma[:, None])
         self._x = np.zeros((chain.order, 6))  # chain state per axis
+        self._cx = self._Cv @ self._x  # C x: the chain's output less D u (kept per tick)
         self._queue = np.zeros(6)  # commanded, not yet executed by the interpolator
         self._queued = False
         self._cmd = np.zeros(6)  # executed by the interpolator (cumulative)
@@ -229,30 +265,125 @@ class ArmPredictor:
             self._cmd = self._cmd + step
             self._at_rest = False
         # the command of ITP k is held over [kT, (k+1)T); the arm follows it d later
-        if self._at_rest or not len(self._x):
-            arm_start = arm_end = self._cmd
+        cmd = self._cmd
+        if self._at_rest or not self._order:
+            arm_start = arm_end = cmd
         else:
-            arm_start = self._Cv @ self._x + self._Dv * self._cmd
-            self._x = self._phi @ self._x + self._gamma[:, None] * self._cmd
-            arm_end = self._Cv @ self._x + self._Dv * self._cmd
-            if not self._queued and np.all(np.abs(arm_end - self._cmd) < 1e-12):
-                if np.all(np.abs(arm_start - self._cmd) < 1e-12):
-                    self._at_rest = True  # settled to well below a nanometre
+            # C x is kept from the previous tick (x has not changed since): one product
+            # per ITP; D u is added only where the chain has a direct term
+            dcmd = self._Dv * cmd if self._Dv else None
+            cx = self._cx
+            arm_start = cx if dcmd is None else cx + dcmd
+            self._x = x = self._phi @ self._x + self._gamma_col * cmd
+            self._cx = cx = self._Cv @ x
+            arm_end = cx if dcmd is None else cx + dcmd
+            if (
+                not self._queued
+                and abs(arm_end - cmd).max() < 1e-12
+                and abs(arm_start - cmd).max() < 1e-12
+            ):
+                self._at_rest = True  # settled to well below a nanometre
         self._arm[-1] = arm_start
-        self._executed[-1] = self._cmd
+        self._executed[-1] = cmd
         self._k += 1
         self._arm.append(arm_end)
-        self._executed.append(self._cmd)
+        self._executed.append(cmd)
 
     def advance(self, t_s: float) -> None:
-        """Simulate every ITP that starts (in arm time, dead time included) by ``t_s``."""
-        while self._k * self.itp_s <= t_s + 1e-12:
+        """Simulate every ITP that starts (in arm time, dead time included) by ``t_s``:
+        one by one while the interpolator has a queue, in one batch where it has none
+        (:meth:`_free_ticks`)."""
+        T = self.itp_s
+        while self._k * T <= t_s + 1e-12:
+            if not self._queued and not self._at_rest and self._order:
+                n = 1
+                while n < _BATCH_MAX and (self._k + n) * T <= t_s + 1e-12:
+                    n += 1
+                if n >= _BATCH_TICKS and self._free_ticks(n):
+                    continue
             self._tick()
+
+    def _free_ticks(self, n: int) -> bool:
+        """``n`` ITPs with nothing queued (the command held) at once: the arm at the
+        ``n`` boundaries ``C Φᵐ x + C Sₘ u`` and the state ``Φⁿ x + Sₙ u`` from stacked
+        powers (:meth:`ResponseChain.free_stack`) — a dozen array operations instead of
+        seven per ITP, the same to rounding. False (nothing done) where the arm comes
+        within the at-rest threshold: those ITPs are stepped one by one, so the at-rest
+        snap happens exactly where it would."""
+        G, h, Pn, Sn = self._chain.free_stack(n)
+        x, cmd = self._x, self._cmd
+        arm = G @ x + np.multiply.outer(h, cmd)  # (n, 6): boundaries k+1 … k+n
+        if self._Dv:
+            arm = arm + self._Dv * cmd
+        if abs(arm - cmd).max(axis=1).min() < 1e-12 or abs(self._cx - cmd).max() < 1e-12:
+            return False
+        self._x = Pn @ x + np.multiply.outer(Sn, cmd)
+        self._cx = self._Cv @ self._x
+        self._k += n
+        self._arm.extend(arm)
+        self._executed.extend([cmd] * n)
+        return True
 
     def motion_at(self, t_s: float) -> np.ndarray:
         """Predicted arm displacement at ``t_s`` (6: mm, deg), linear within an ITP."""
         self.advance(t_s)
         return self._interp(self._arm, t_s - self._dead)
+
+    def motion_many(self, ts: np.ndarray) -> np.ndarray:
+        """:meth:`motion_at` of many times (N, ascending) at once, (N, 6), as a loop of it
+        would answer: while the interpolator still has a queue each time is asked in turn
+        (stepping the ITPs up to it); once the queue is empty the command is held and the
+        chain's free response is taken in closed form (its modal form:
+        ``x(mT) = x_rest u + V e^{Λ mT} V⁻¹ (x − x_rest u)``), so a query over a long span
+        costs a few array operations, not one step per ITP — the same numbers to rounding
+        (and to the at-rest snap below 1e-12). The ITPs computed in closed form are not
+        kept: the predictor stays where the queue emptied."""
+        ts = np.asarray(ts, dtype=float)
+        N = len(ts)
+        out = np.empty((N, 6))
+        j = 0
+        while j < N and self._queued:
+            out[j] = self.motion_at(float(ts[j]))
+            j += 1
+        if j == N:
+            return out
+        T = self.itp_s
+        t_last = float(ts[-1])
+        # the ITP boundaries a loop of motion_at would have stepped to: k0 … k_end
+        k_end = self._k
+        while k_end * T <= t_last + 1e-12:
+            k_end += 1
+        rest_ts = ts[j:]
+        u = (rest_ts - self._dead) / T - self._k0  # each query's place in the series
+        n_have = len(self._arm)
+        n_all = n_have + (k_end - self._k)
+        i = np.maximum(np.minimum(np.floor(np.maximum(u, 0.0)).astype(int), n_all - 2), 0)
+        lo = min(int(i.min()), n_have - 1)
+        past = np.array(self._arm[lo:n_have])
+        future = self._free_arm(k_end - self._k)
+        series = np.vstack([past, future]) if len(future) else past
+        a = series[i - lo]
+        b = series[i + 1 - lo] if n_all > 1 else a
+        f = np.minimum(u - i, 1.0)[:, None]
+        part = np.where(f > 0.0, a + (b - a) * f, a)
+        part[u < 0.0] = 0.0
+        out[j:] = part
+        return out
+
+    def _free_arm(self, m: int) -> np.ndarray:
+        """The arm at the next ``m`` ITP boundaries (m, 6) with nothing queued (the
+        command held): closed form, without stepping."""
+        cmd = self._cmd
+        if m <= 0:
+            return np.zeros((0, 6))
+        if self._at_rest or not self._order:
+            return np.broadcast_to(cmd, (m, 6))
+        chain = self._chain
+        rest = np.multiply.outer(chain.x_rest, cmd)
+        eta = chain.Vinv @ (self._x - rest)  # modal coordinates of the deviation
+        mu = np.exp(np.multiply.outer(np.arange(1, m + 1) * self.itp_s, chain.lam))  # (m, n)
+        arm = ((chain.CV * mu) @ eta).real + self._Cv @ rest
+        return arm + self._Dv * cmd if self._Dv else arm
 
     def executed_at(self, t_s: float) -> np.ndarray:
         """What the interpolator had executed by ``t_s`` (6: mm, deg)."""
@@ -275,15 +406,51 @@ class ArmPredictor:
         ``t_s``: the arm's mode part is Re(c·e^{p(t−t_s)}), p = −ζω + iω_d) once the
         offsets commanded so far are executed; zeros without a mode. Exact (the chain's
         modal form), valid when nothing is queued."""
+        return np.array(self.ringing_list(t_s))
+
+    def ringing_list(self, t_s: float) -> list[complex]:
+        """:meth:`ringing` as six Python complex numbers (computed on them: per axis
+        a dot product of three, cheaper than the numpy calls)."""
         self.advance(t_s)
         chain = self._chain
         j = chain.mode_index
         if j is None:
-            return np.zeros(6, dtype=complex)
-        # deviation from rest in modal coordinates, at chain time k·T = arm time k·T + d
-        eta = chain.Vinv[j] @ (self._x - np.multiply.outer(chain.x_rest, self._cmd))
-        c = 2.0 * chain.CV[j] * eta
-        return c * np.exp(chain.lam[j] * (t_s - self._k * self.itp_s - self._dead))
+            return [0j] * 6
+        # deviation from rest in modal coordinates, at chain time k·T = arm time k·T + d:
+        # c = 2 (C V)ⱼ · (V⁻¹)ⱼ (x − x_rest u)
+        v, r, c2, lam = chain.ringing_terms
+        e = c2 * cmath.exp(lam * (t_s - self._k * self.itp_s - self._dead))
+        X = self._x.tolist()
+        out = []
+        for a, u in enumerate(self._cmd.tolist()):
+            eta = 0j
+            for vi, ri, row in zip(v, r, X, strict=True):
+                eta += vi * (row[a] - ri * u)
+            out.append(eta * e)
+        return out
+
+    def motion_list(self, t_s: float) -> list[float]:
+        """:meth:`motion_at` as six Python floats (the same numbers)."""
+        self.advance(t_s)
+        return self._interp_list(self._arm, t_s - self._dead)
+
+    def executed_list(self, t_s: float) -> list[float]:
+        """:meth:`executed_at` as six Python floats (the same numbers)."""
+        self.advance(t_s)
+        return self._interp_list(self._executed, t_s)
+
+    def _interp_list(self, series: list[np.ndarray], t_s: float) -> list[float]:
+        u = t_s / self.itp_s - self._k0
+        if u < 0.0:
+            return [0.0] * 6
+        i = min(int(u), len(series) - 2)
+        if i < 0:
+            return series[0].tolist()
+        f = min(u - i, 1.0)
+        a, b = series[i], series[i + 1]
+        if f <= 0.0 or a is b:
+            return a.tolist()
+        return [x + (y - x) * f for x, y in zip(a.tolist(), b.tolist(), strict=True)]
 
     def in_transit(self, t_s: float) -> np.ndarray:
         """|commanded − predicted arm| per axis at ``t_s``: motion still to come (6)."""

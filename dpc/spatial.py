@@ -24,13 +24,14 @@ import numpy as np
 from dpc.records import Correction, PoseError
 
 _GIMBAL_EPS = 1e-9
+_EYE4 = np.eye(4)
 
 
 def make_transform(
     rotation: np.ndarray | None = None, translation_mm: Sequence[float] | None = None
 ) -> np.ndarray:
     """A 4×4 transform from a 3×3 rotation and a translation (mm)."""
-    T = np.eye(4)
+    T = _EYE4.copy()  # a copy of a constant: a third of np.eye's cost
     if rotation is not None:
         T[:3, :3] = rotation
     if translation_mm is not None:
@@ -140,34 +141,40 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     decomposition instead, ``M·(3I − MᵀM)/2`` — the same rotation to ≈ 1e-12 at a
     fraction of an SVD's cost."""
     M = np.asarray(M, dtype=float)
-    rows = M.tolist()
-    (a, b, c), (d, e, f), (h, i, j) = rows
-    # the Gram matrix MᵀM (symmetric), on Python floats: cheaper than numpy at 3×3
-    g00, g11, g22 = a * a + d * d + h * h, b * b + e * e + i * i, c * c + f * f + j * j
-    g01, g02, g12 = a * b + d * e + h * i, a * c + d * f + h * j, b * c + e * f + i * j
-    eps = _NEAR_ORTHOGONAL
-    if (
-        max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12)) <= eps
-        and a * (e * j - f * i) - b * (d * j - f * h) + c * (d * i - e * h) > 0
-    ):
-        k00, k11, k22 = 1.5 - 0.5 * g00, 1.5 - 0.5 * g11, 1.5 - 0.5 * g22
-        k01, k02, k12 = -0.5 * g01, -0.5 * g02, -0.5 * g12
-        return np.array(
-            [
-                [
-                    x * k00 + y * k01 + z * k02,
-                    x * k01 + y * k11 + z * k12,
-                    x * k02 + y * k12 + z * k22,
-                ]
-                for x, y, z in rows
-            ]
-        )
+    rows = near_orthogonal_step(M.tolist())
+    if rows is not None:
+        return np.array(rows)
     U, _, Vt = np.linalg.svd(M)
     R = U @ Vt
     if np.linalg.det(R) < 0:
         U[:, 2] = -U[:, 2]
         R = U @ Vt
     return R
+
+
+def near_orthogonal_step(rows: list[list[float]]) -> list[list[float]] | None:
+    """:func:`nearest_rotation`'s Newton–Schulz step on the rows of a 3×3 matrix (Python
+    floats), or None where it does not apply (not nearly orthogonal, or ``det ≤ 0``)."""
+    (a, b, c), (d, e, f), (h, i, j) = rows
+    # the Gram matrix MᵀM (symmetric), on Python floats: cheaper than numpy at 3×3
+    g00, g11, g22 = a * a + d * d + h * h, b * b + e * e + i * i, c * c + f * f + j * j
+    g01, g02, g12 = a * b + d * e + h * i, a * c + d * f + h * j, b * c + e * f + i * j
+    eps = _NEAR_ORTHOGONAL
+    if not (
+        max(abs(g00 - 1.0), abs(g11 - 1.0), abs(g22 - 1.0), abs(g01), abs(g02), abs(g12)) <= eps
+        and a * (e * j - f * i) - b * (d * j - f * h) + c * (d * i - e * h) > 0
+    ):
+        return None
+    k00, k11, k22 = 1.5 - 0.5 * g00, 1.5 - 0.5 * g11, 1.5 - 0.5 * g22
+    k01, k02, k12 = -0.5 * g01, -0.5 * g02, -0.5 * g12
+    return [
+        [
+            x * k00 + y * k01 + z * k02,
+            x * k01 + y * k11 + z * k12,
+            x * k02 + y * k12 + z * k22,
+        ]
+        for x, y, z in rows
+    ]
 
 
 def mean_rotation(
@@ -290,7 +297,18 @@ def matrix_to_wpr(R: np.ndarray) -> tuple[float, float, float]:
     At P = ±90° (gimbal lock) only W∓R is defined; like the thesis (eq. 3.35) R is
     set to 0 and W carries the whole rotation about the X/Z axis.
     """
-    (r11, r12, _), (r21, r22, _), (r31, r32, r33) = np.asarray(R, dtype=float)[:3, :3].tolist()
+    return _wpr_of(np.asarray(R, dtype=float)[:3, :3])
+
+
+def _wpr_of(R: np.ndarray) -> tuple[float, float, float]:
+    """:func:`matrix_to_wpr` of a float array (at least 3×3)."""
+    (r11, r12, _), (r21, r22, _), (r31, r32, r33) = R[:3, :3].tolist()
+    return _wpr_of_entries(r11, r12, r21, r22, r31, r32, r33)
+
+
+def _wpr_of_entries(
+    r11: float, r12: float, r21: float, r22: float, r31: float, r32: float, r33: float
+) -> tuple[float, float, float]:
     r31 = min(max(r31, -1.0), 1.0)
     cp = math.hypot(r11, r21)
     if cp < _GIMBAL_EPS:
@@ -346,11 +364,71 @@ def uframe_error(
     ``R_corr = R_des · R_curᵀ`` with both rotations expressed in uframe, as Fanuc W,P,R;
     pre-multiplying the current orientation by it gives the desired one.
     """
-    R_u = uframe2sensor[:3, :3]
-    dp = (desired2sensor[:3, 3] - tool2sensor[:3, 3]) @ R_u  # = R_uᵀ·(p_des − p_cur)
-    # (R_uᵀ·R_des)·(R_uᵀ·R_cur)ᵀ = R_uᵀ·(R_des·R_curᵀ)·R_u
-    w, p, r = matrix_to_wpr(R_u.T @ (desired2sensor[:3, :3] @ tool2sensor[:3, :3].T) @ R_u)
-    return PoseError(float(dp[0]), float(dp[1]), float(dp[2]), w, p, r)
+    return PoseError(*_uframe_error_values(tool2sensor, desired2sensor, uframe2sensor))
+
+
+def uframe_error_array(
+    tool2sensor: np.ndarray, desired2sensor: np.ndarray, uframe2sensor: np.ndarray
+) -> np.ndarray:
+    """:func:`uframe_error` as a float array of six (mm ×3, deg ×3), the same numbers
+    without the record in between (the estimators' per-frame path)."""
+    return np.array(_uframe_error_values(tool2sensor, desired2sensor, uframe2sensor))
+
+
+def _uframe_error_values(
+    tool2sensor: np.ndarray, desired2sensor: np.ndarray, uframe2sensor: np.ndarray
+) -> tuple[float, float, float, float, float, float]:
+    """The six numbers of :func:`uframe_error`, on Python floats: at 3×3, numpy's
+    products of strided views cost more than the arithmetic (≈ 10 µs against ≈ 4 µs;
+    the same to rounding, ~1e-16 relative)."""
+    return uframe_error_rows(tool2sensor.tolist(), desired2sensor.tolist(), uframe2sensor.tolist())
+
+
+def uframe_error_rows(
+    tool2sensor: list[list[float]],
+    desired2sensor: list[list[float]],
+    uframe2sensor: list[list[float]],
+) -> tuple[float, float, float, float, float, float]:
+    """:func:`uframe_error`'s six numbers for transforms given as rows of Python floats
+    (``T.tolist()``: at least the first three rows; a caller keeping a constant frame
+    as rows saves converting it per frame)."""
+    (t00, t01, t02, t03), (t10, t11, t12, t13), (t20, t21, t22, t23) = tool2sensor[:3]
+    (d00, d01, d02, d03), (d10, d11, d12, d13), (d20, d21, d22, d23) = desired2sensor[:3]
+    (u00, u01, u02, _), (u10, u11, u12, _), (u20, u21, u22, _) = uframe2sensor[:3]
+    # R_uᵀ·(p_des − p_cur)
+    e0, e1, e2 = d03 - t03, d13 - t13, d23 - t23
+    dx = e0 * u00 + e1 * u10 + e2 * u20
+    dy = e0 * u01 + e1 * u11 + e2 * u21
+    dz = e0 * u02 + e1 * u12 + e2 * u22
+    # (R_uᵀ·R_des)·(R_uᵀ·R_cur)ᵀ = R_uᵀ·C·R_u with C = R_des·R_curᵀ
+    c00 = d00 * t00 + d01 * t01 + d02 * t02
+    c01 = d00 * t10 + d01 * t11 + d02 * t12
+    c02 = d00 * t20 + d01 * t21 + d02 * t22
+    c10 = d10 * t00 + d11 * t01 + d12 * t02
+    c11 = d10 * t10 + d11 * t11 + d12 * t12
+    c12 = d10 * t20 + d11 * t21 + d12 * t22
+    c20 = d20 * t00 + d21 * t01 + d22 * t02
+    c21 = d20 * t10 + d21 * t11 + d22 * t12
+    c22 = d20 * t20 + d21 * t21 + d22 * t22
+    n00 = u00 * c00 + u10 * c10 + u20 * c20  # N = R_uᵀ·C
+    n01 = u00 * c01 + u10 * c11 + u20 * c21
+    n02 = u00 * c02 + u10 * c12 + u20 * c22
+    n10 = u01 * c00 + u11 * c10 + u21 * c20
+    n11 = u01 * c01 + u11 * c11 + u21 * c21
+    n12 = u01 * c02 + u11 * c12 + u21 * c22
+    n20 = u02 * c00 + u12 * c10 + u22 * c20
+    n21 = u02 * c01 + u12 * c11 + u22 * c21
+    n22 = u02 * c02 + u12 * c12 + u22 * c22
+    w, p, r = _wpr_of_entries(
+        n00 * u00 + n01 * u10 + n02 * u20,  # (N·R_u): the entries W, P, R are read from
+        n00 * u01 + n01 * u11 + n02 * u21,
+        n10 * u00 + n11 * u10 + n12 * u20,
+        n10 * u01 + n11 * u11 + n12 * u21,
+        n20 * u00 + n21 * u10 + n22 * u20,
+        n20 * u01 + n21 * u11 + n22 * u21,
+        n20 * u02 + n21 * u12 + n22 * u22,
+    )
+    return dx, dy, dz, w, p, r
 
 
 def apply_correction(tool2uframe: np.ndarray, correction: Correction) -> np.ndarray:
