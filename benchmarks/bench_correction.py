@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from bench_figures import _load, machine  # the same folder (run as a script)
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_RECIPE = REPO / "recipes" / "moving_cube_pose.yaml"
@@ -939,6 +940,38 @@ def targets_text(checks: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# --- markdown (the READMEs' tables, rendered from a run's JSON) ------------------------
+
+
+def markdown_table(record: dict[str, Any]) -> str:
+    """The per-variant table the READMEs quote, from a ``--json`` record (never typed)."""
+
+    def n(v: Any, digits: int) -> str:
+        return "-" if v is None else f"{v:.{digits}f}"
+
+    head = (
+        "| variant | inserted | t_ins med / p95 (s) | t_tol med (s) | cycles med | true os p95 / max (mm) "
+        "| true os* max (mm / deg) | final p95 (mm / deg) | compute med (ms CPU) | speed × CPU |"
+    )
+    rows = [head, "|---" * 10 + "|"]
+    for label, a in record["figures"].items():
+        rows.append(
+            f"| {label} | {a['holes_inserted']}/{a['holes_total']} "
+            f"| {n(a['time_to_insertion_s']['median'], 2)} / {n(a['time_to_insertion_s']['p95'], 2)} "
+            f"| {n(a['time_to_tolerance_s']['median'], 2)} | {n(a['cycles']['median'], 1).rstrip('0').rstrip('.')} "
+            f"| {n(a['true_overshoot_mm']['p95'], 3)} / {n(a['true_overshoot_mm']['max'], 3)} "
+            f"| {n(a['true_overshoot_all_mm']['max'], 3)} / {n(a['true_overshoot_all_deg']['max'], 3)} "
+            f"| {n(a['final_true_mm']['p95'], 4)} / {n(a['final_true_deg']['p95'], 3)} "
+            f"| {n(a['compute_ms']['median'], 2)} | {n(a['speed_factor_cpu']['median'], 0)} |"
+        )
+    meta = record["meta"]
+    return "\n".join(rows) + (
+        f"\n\n{meta['seeds']} seeds ({meta['seed_list']}), {meta['jobs']} worker(s), "
+        f"{meta['elapsed_s']:.0f} s, code {meta.get('git', '?')}, {meta.get('machine', '?')}, "
+        f"{meta.get('load_average', '?')} at the end"
+    )
+
+
 # --- main ------------------------------------------------------------------------------
 
 
@@ -1006,6 +1039,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help=f"smoke check: 3 seeds, {BEST} on nominal only",
     )
+    ap.add_argument(
+        "--markdown-from",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="print the READMEs' per-variant table from a --json record and exit (runs nothing)",
+    )
     args = ap.parse_args(argv)
     if args.quick:
         args.seeds, args.loops, args.dynamics, args.no_mismatch = 3, BEST, "nominal", True
@@ -1016,6 +1056,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.markdown_from is not None:
+        print(markdown_table(json.loads(args.markdown_from.read_text(encoding="utf-8"))))
+        return 0
     loops = [c.strip() for c in args.loops.split(",") if c.strip()]
     unknown = [c for c in loops if c not in LOOPS]
     if unknown:
@@ -1107,6 +1150,8 @@ def main(argv: list[str] | None = None) -> int:
         "user_overrides": list(args.overrides),
         "elapsed_s": elapsed,
         "cpu_count": os.cpu_count(),
+        "machine": machine(),
+        "load_average": _load(),
         "python": sys.version.split()[0],
         "git": _git_state(),
     }
