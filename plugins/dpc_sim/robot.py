@@ -385,9 +385,10 @@ class SimRobot:
 
     def move_to(self, tool2uframe: np.ndarray) -> None:
         """Joint move (blocking, FINE) to a commanded ``tool2uframe``; sleeps for
-        ``max(distance/speed_mm_s, angle/speed_deg_s, joint travel/joint_speed_deg_s)
-        + settle_s``. Of the two wrist configurations the least wound is taken. Raises
-        :class:`~dpc_sim.kinematics.UnreachableError` (a DeviceError) before moving."""
+        the move's duration (speed- or, for a short move, acceleration-limited: see
+        :meth:`_duration`) ``+ settle_s``. Of the two wrist configurations the least
+        wound is taken. Raises :class:`~dpc_sim.kinematics.UnreachableError` (a
+        DeviceError) before moving."""
         self._check_idle("move_to")
         target = check_transform(tool2uframe, "move_to: tool2uframe")
         q0 = self.joints()
