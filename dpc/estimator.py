@@ -270,6 +270,14 @@ class KalmanEstimator:
             return self.x[:, 2:]
         return self.x[:, 2:] @ self.tail.step_t(max(t_s - self.last_t, 0.0))
 
+    def _tail_err_list(self, t_s: float, rows: list[list[float]]) -> list[float]:
+        """The tail's error s + q per axis at ``t_s`` (:meth:`_tail_at`'s first two
+        columns summed) on Python floats, ``rows`` being ``self.x.tolist()``."""
+        if self.last_t is None:
+            return [r[2] + r[3] for r in rows]
+        h0, h1, h2 = self.tail.err_weights(max(t_s - self.last_t, 0.0))
+        return [r[2] * h0 + r[3] * h1 + r[4] * h2 for r in rows]
+
     def ringing(self, t_s: float) -> np.ndarray:
         """The ringing of the structural mode the error will have as complex phasors (6)
         at ``t_s``: q(t) = Re(c·e^{p(t−t_s)}), p = −ζω + iω_d — the gross move's (the
@@ -535,7 +543,7 @@ class KalmanEstimator:
         self._b_delta = np.array([u + d for u, d in zip(b, delta, strict=True)])
         settled = [u - v + d for u, v, d in zip(b, sent, delta, strict=True)]
         var_s = [u + g for u, g in zip(var_b, gain_var, strict=True)]
-        tail_err = [s_ + q for s_, q, _ in self._tail_at(now_s).tolist()]
+        tail_err = self._tail_err_list(now_s, x_rows)
         current = [u - v + e + d for u, v, e, d in zip(b, m_now, tail_err, delta, strict=True)]
         # still to come: current − settled (the commanded motion not yet made and the
         # gross move's tail) less the mode's ringing in it, which counts by its amplitude
@@ -581,19 +589,20 @@ class KalmanEstimator:
         if self.tool_mean is None and self.tool_n:
             self.tool_mean = _mean_pose(self.tool_sum / self.tool_n)
         tool_est = tool if self.tool_mean is None else self.tool_mean
+        rows = np.array([current, settled, sig_s, sig_e, transit_now, ring_amp])  # one array
         return Estimate(
-            error=np.array(current),
-            settled=np.array(settled),
+            error=rows[0],
+            settled=rows[1],
             tool2sensor=tool_est,
             desired2sensor=desired,
             samples=self.count,
             in_tol=in_tol,
             in_goal=not significant,
-            sigma_settled=np.array(sig_s),
-            sigma_error=np.array(sig_e),
-            in_transit=np.array(transit_now),
+            sigma_settled=rows[2],
+            sigma_error=rows[3],
+            in_transit=rows[4],
             worth_correcting=worth,
-            ringing=np.array(ring_amp),
+            ringing=rows[5],
         )
 
     def _ringing_clearly(self, ring_amp: list[float]) -> bool:
@@ -640,7 +649,7 @@ class _TailModel:
             self.mode_index = up[0] if up else None
             H = np.array([1.0, 1.0, 0.0])[idx]  # the error's tail: s + q
             self._HV = H @ V
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray, tuple[float, float, float]]] = {}
         # the phasor of the mode's part of a tail x (3, the inactive states' entries 0):
         # c2 · (x · v) · e^{λ dt}; its variance for a covariance P: Σᵢⱼ Pᵢⱼ Re(gᵢ ḡⱼ)
         self._gram: np.ndarray | None = None
@@ -680,7 +689,12 @@ class _TailModel:
             F[np.ix_(range(len(keys)), idx, idx)] = E
         return F
 
-    def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def err_weights(self, dt: float) -> tuple[float, float, float]:
+        """The weights h (3) with ``tail_err = x · h`` ``dt`` s later for a tail x = [s, q, q̇]
+        (the error's tail s + q of :meth:`step`: its first two rows summed)."""
+        return self._steps(dt)[2]
+
+    def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
         key = round(dt, 6)
         hit = self._cache.get(key)
         if hit is None:
@@ -689,7 +703,8 @@ class _TailModel:
             if idx:
                 E = ((self._V * np.exp(self._lam * key)) @ self._Vinv).real
                 F[np.ix_(idx, idx)] = E
-            hit = (F, np.ascontiguousarray(F.T))
+            h0, h1, h2 = (F[0] + F[1]).tolist()
+            hit = (F, np.ascontiguousarray(F.T), (h0, h1, h2))
             if len(self._cache) < 4096:
                 self._cache[key] = hit
         return hit
