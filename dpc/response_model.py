@@ -579,17 +579,75 @@ def _unit_ramp_phasor(
 ) -> tuple[complex, float]:
     """The ringing phasor (at the returned reference time) a unit ramp of ``ramp_s``
     sent per ITP from ``t_s`` leaves on one axis."""
-    pred = ArmPredictor(response, itp_s, t_s, 1e9, 1e9)
     t = np.arange(n + 1) * itp_s
     prof = np.clip(t / ramp_s, 0.0, 1.0)
     prof[-1] = 1.0
-    for k, d in enumerate(np.diff(prof)):
-        pred.command(t_s + k * itp_s, np.array([d, 0, 0, 0, 0, 0]))
     t_ref = t_s + (n + 1) * itp_s + response.dead_time_s + 8.0 * max(response.servo_lag_s, itp_s)
     h = 1e-3
-    q = pred.motion_at(t_ref)[0] - 1.0
-    qd = (pred.motion_at(t_ref + h)[0] - pred.motion_at(t_ref - h)[0]) / (2 * h)
+    q, q_hi, q_lo = _unit_ramp_motion(
+        response, itp_s, t_s, np.diff(prof).tolist(), (t_ref, t_ref + h, t_ref - h)
+    )
+    q -= 1.0
+    qd = (q_hi - q_lo) / (2 * h)
     z = response.mode_damping
     w = 2.0 * math.pi * response.mode_hz
     wd = w * math.sqrt(1.0 - z * z)
     return complex(q, -(qd + z * w * q) / wd), t_ref
+
+
+def _unit_ramp_motion(
+    response: RobotResponse,
+    itp_s: float,
+    t_s: float,
+    pieces: list[float],
+    queries: tuple[float, ...],
+) -> list[float]:
+    """The arm's motion on one axis at the ``queries`` (asked in that order) when
+    ``pieces`` are sent one per ITP from ``t_s``: what :meth:`ArmPredictor.motion_at` of
+    a predictor without rate limits answers (each piece executed whole at the first ITP
+    after it is sent, the arm linear between ITP boundaries a dead time behind), on
+    Python floats for one axis instead of arrays of six — ~0.25 ms instead of ~1.5 ms;
+    the same to rounding."""
+    T = float(itp_s)
+    chain = ResponseChain.of(response, T)
+    order = chain.order
+    if not order:  # no dynamics: the predictor itself (never asked for a ramp's ringing)
+        pred = ArmPredictor(response, itp_s, t_s, 1e9, 1e9)
+        for j, d in enumerate(pieces):
+            pred.command(t_s + j * itp_s, np.array([d, 0, 0, 0, 0, 0]))
+        return [float(pred.motion_at(tq)[0]) for tq in queries]
+    phi = chain.phi.tolist()
+    gamma = chain.gamma.tolist()
+    C = chain.C[0].tolist()
+    rows = range(order)
+    dead = float(response.dead_time_s)
+    k0 = math.floor(t_s / T + 1e-9) + 1  # the first ITP, as ArmPredictor
+    k = k0  # the next ITP to step
+    x = [0.0] * order
+    cmd = queue = 0.0
+    arm = [0.0]  # the arm at the ITP boundaries k0, k0 + 1, … (D = 0: C x)
+
+    def advance(t: float) -> None:
+        nonlocal k, x, cmd, queue
+        while k * T <= t + 1e-12:
+            cmd += queue
+            queue = 0.0
+            x = [sum(phi[r][c] * x[c] for c in rows) + gamma[r] * cmd for r in rows]
+            arm.append(sum(C[c] * x[c] for c in rows))
+            k += 1
+
+    for j, d in enumerate(pieces):
+        advance(t_s + j * itp_s)
+        queue += d
+    out = []
+    for tq in queries:
+        advance(tq)
+        u = (tq - dead) / T - k0
+        if u < 0.0:
+            out.append(0.0)
+            continue
+        i = min(int(u), len(arm) - 2)
+        f = min(u - i, 1.0)
+        a, b = arm[i], arm[i + 1]
+        out.append(a if f <= 0.0 else a + (b - a) * f)
+    return out

@@ -289,3 +289,36 @@ def test_list_forms_and_ringing_equal_the_array_formulas(which, offs, t, tail) -
     tm = est.tail
     mine = (tm._c2 * (est.x[:, 2:] @ tm._vinv_j)) * np.exp(tm._lam_j * (T - t))
     np.testing.assert_allclose(est.ringing(T), mine - pred.ringing(T), rtol=1e-12, atol=1e-15)
+
+
+def _reference_ramp_phasor(response, itp_s, t_s, ramp_s, n):
+    """``_unit_ramp_phasor`` as it was: a predictor without rate limits."""
+    pred = ArmPredictor(response, itp_s, t_s, 1e9, 1e9)
+    t = np.arange(n + 1) * itp_s
+    prof = np.clip(t / ramp_s, 0.0, 1.0)
+    prof[-1] = 1.0
+    for k, d in enumerate(np.diff(prof)):
+        pred.command(t_s + k * itp_s, np.array([d, 0, 0, 0, 0, 0]))
+    t_ref = t_s + (n + 1) * itp_s + response.dead_time_s + 8.0 * max(response.servo_lag_s, itp_s)
+    h = 1e-3
+    q = pred.motion_at(t_ref)[0] - 1.0
+    qd = (pred.motion_at(t_ref + h)[0] - pred.motion_at(t_ref - h)[0]) / (2 * h)
+    z, w = response.mode_damping, 2.0 * math.pi * response.mode_hz
+    return complex(q, -(qd + z * w * q) / (w * math.sqrt(1.0 - z * z))), t_ref
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    which=st.sampled_from([1, 2, 3, 4]),
+    t_s=st.floats(0.0, 20.0),
+    ramp_s=st.floats(0.024, 0.5),
+)
+def test_unit_ramp_phasor_equals_the_predictor(which, t_s, ramp_s) -> None:
+    from dpc.response_model import _unit_ramp_phasor
+
+    resp = RESPONSES[which]
+    n = max(1, math.ceil((ramp_s + 0.06) / ITP - 1e-9))
+    fast, t_ref = _unit_ramp_phasor(resp, ITP, t_s, ramp_s, n)
+    ref, ref_t = _reference_ramp_phasor(resp, ITP, t_s, ramp_s, n)
+    assert t_ref == ref_t
+    assert abs(fast - ref) <= 1e-10 * abs(ref) + 1e-13
