@@ -63,7 +63,7 @@ def _reference_crossing(est: KalmanEstimator, pieces: np.ndarray, t_s: float) ->
         tail = est._tail_at(float(t))
         e = (est._b_delta - pred.motion_at(float(t)) + tail[:, 0] + tail[:, 1]) * est.mask
         if sign is None:
-            sign = np.where(np.abs(e) > est.tol, np.sign(e), 0.0)
+            sign = np.sign(e)
         worst = np.maximum(worst, -e * sign)
     return worst
 
