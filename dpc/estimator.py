@@ -54,7 +54,7 @@ from dpc.spatial import (
     make_transform,
     near_orthogonal_step,
     nearest_rotation,
-    uframe_error,
+    uframe_error_array,
     uframe_error_rows,
 )
 
@@ -840,10 +840,10 @@ class WindowEstimator:
         part_w = self.part.window if self.part is not None else None
         part_est = part_w.value() if part_w is not None else None
         desired = self.target.desired2sensor(part_est)
-        err = uframe_error(tool_est, desired, self.uframe2sensor).as_array()
+        err = uframe_error_array(tool_est, desired, self.uframe2sensor)
         if self.position_only:
             err = err * ROTATION_ZERO
-        if not np.all(np.isfinite(err)):
+        if not np.isfinite(err).all():
             return Estimate(err, err, tool_est, desired, self.tool_w.count, False, False)
         margin = self._noise_margin(part_w)
         goal = (
@@ -899,17 +899,17 @@ class WindowEstimator:
     def _within_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
         a = np.abs(err) + m
         if self.position_only:
-            return bool(np.all(a[:3] <= tol_mm))
-        return bool(np.all(a[:3] <= tol_mm) and np.all(a[3:] <= tol_deg))
+            return bool((a[:3] <= tol_mm).all())
+        return bool((a[:3] <= tol_mm).all() and (a[3:] <= tol_deg).all())
 
     def _outside_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
         a = np.abs(err) - m
         if self.position_only:
-            return bool(np.any(a[:3] > tol_mm))
-        return bool(np.any(a[:3] > tol_mm) or np.any(a[3:] > tol_deg))
+            return bool((a[:3] > tol_mm).any())
+        return bool((a[:3] > tol_mm).any() or (a[3:] > tol_deg).any())
 
     def _within(self, err: np.ndarray, tol_mm: float, tol_deg: float, margin_mm: float) -> bool:
-        pos_ok = bool(np.all(np.abs(err[:3]) + margin_mm <= tol_mm))
+        pos_ok = bool((np.abs(err[:3]) + margin_mm <= tol_mm).all())
         if self.position_only:
             return pos_ok
-        return pos_ok and bool(np.all(np.abs(err[3:]) <= tol_deg))
+        return pos_ok and bool((np.abs(err[3:]) <= tol_deg).all())

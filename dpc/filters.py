@@ -24,6 +24,7 @@ from dpc.spatial import (
     nearest_rotation,
     pose_from_xyzwpr,
     xyzwpr_from_pose,
+    xyzwpr_values,
 )
 
 __all__ = ["FILTERS", "FilterKind", "PoseWindow", "make_window", "rms", "rms_pose"]
@@ -147,7 +148,7 @@ class PoseWindow:
         self._poses[i] = T
         self._times[i] = timestamp
         if self._xyzwpr is not None:
-            self._xyzwpr[i] = xyzwpr_from_pose(T)
+            self._xyzwpr[i] = xyzwpr_values(T)
         self._head = (i + 1) % self._length
         if self._count < self._length:
             self._count += 1

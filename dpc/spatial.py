@@ -329,7 +329,14 @@ def pose_from_xyzwpr(xyzwpr: Sequence[float]) -> np.ndarray:
 
 def xyzwpr_from_pose(T: np.ndarray) -> np.ndarray:
     """Fanuc position ``[X, Y, Z, W, P, R]`` (mm, deg) of a 4×4 transform."""
-    return np.array([*T[:3, 3], *matrix_to_wpr(T[:3, :3])])
+    return np.array(xyzwpr_values(T))
+
+
+def xyzwpr_values(T: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """:func:`xyzwpr_from_pose` as six Python floats (one conversion of the matrix)."""
+    (r11, r12, _, x), (r21, r22, _, y), (r31, r32, r33, z) = np.asarray(T, dtype=float)[:3].tolist()
+    w, p, r = _wpr_of_entries(r11, r12, r21, r22, r31, r32, r33)
+    return x, y, z, w, p, r
 
 
 def angle_axis(R: np.ndarray) -> tuple[float, np.ndarray]:
