@@ -54,7 +54,7 @@ from dpc.spatial import (
     make_transform,
     near_orthogonal_step,
     nearest_rotation,
-    uframe_error,
+    uframe_error_array,
     uframe_error_rows,
 )
 
@@ -269,6 +269,14 @@ class KalmanEstimator:
         if self.last_t is None:
             return self.x[:, 2:]
         return self.x[:, 2:] @ self.tail.step_t(max(t_s - self.last_t, 0.0))
+
+    def _tail_err_list(self, t_s: float, rows: list[list[float]]) -> list[float]:
+        """The tail's error s + q per axis at ``t_s`` (:meth:`_tail_at`'s first two
+        columns summed) on Python floats, ``rows`` being ``self.x.tolist()``."""
+        if self.last_t is None:
+            return [r[2] + r[3] for r in rows]
+        h0, h1, h2 = self.tail.err_weights(max(t_s - self.last_t, 0.0))
+        return [r[2] * h0 + r[3] * h1 + r[4] * h2 for r in rows]
 
     def ringing(self, t_s: float) -> np.ndarray:
         """The ringing of the structural mode the error will have as complex phasors (6)
@@ -537,7 +545,7 @@ class KalmanEstimator:
         self._b_delta = np.array([u + d for u, d in zip(b, delta, strict=True)])
         settled = [u - v + d for u, v, d in zip(b, sent, delta, strict=True)]
         var_s = [u + g for u, g in zip(var_b, gain_var, strict=True)]
-        tail_err = [s_ + q for s_, q, _ in self._tail_at(now_s).tolist()]
+        tail_err = self._tail_err_list(now_s, x_rows)
         current = [u - v + e + d for u, v, e, d in zip(b, m_now, tail_err, delta, strict=True)]
         # still to come: current − settled (the commanded motion not yet made and the
         # gross move's tail) less the mode's ringing in it, which counts by its amplitude
@@ -583,19 +591,20 @@ class KalmanEstimator:
         if self.tool_mean is None and self.tool_n:
             self.tool_mean = _mean_pose(self.tool_sum / self.tool_n)
         tool_est = tool if self.tool_mean is None else self.tool_mean
+        rows = np.array([current, settled, sig_s, sig_e, transit_now, ring_amp])  # one array
         return Estimate(
-            error=np.array(current),
-            settled=np.array(settled),
+            error=rows[0],
+            settled=rows[1],
             tool2sensor=tool_est,
             desired2sensor=desired,
             samples=self.count,
             in_tol=in_tol,
             in_goal=not significant,
-            sigma_settled=np.array(sig_s),
-            sigma_error=np.array(sig_e),
-            in_transit=np.array(transit_now),
+            sigma_settled=rows[2],
+            sigma_error=rows[3],
+            in_transit=rows[4],
             worth_correcting=worth,
-            ringing=np.array(ring_amp),
+            ringing=rows[5],
         )
 
     def _ringing_clearly(self, ring_amp: list[float]) -> bool:
@@ -642,7 +651,7 @@ class _TailModel:
             self.mode_index = up[0] if up else None
             H = np.array([1.0, 1.0, 0.0])[idx]  # the error's tail: s + q
             self._HV = H @ V
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray, tuple[float, float, float]]] = {}
         # the phasor of the mode's part of a tail x (3, the inactive states' entries 0):
         # c2 · (x · v) · e^{λ dt}; its variance for a covariance P: Σᵢⱼ Pᵢⱼ Re(gᵢ ḡⱼ)
         self._gram: np.ndarray | None = None
@@ -682,7 +691,12 @@ class _TailModel:
             F[np.ix_(range(len(keys)), idx, idx)] = E
         return F
 
-    def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def err_weights(self, dt: float) -> tuple[float, float, float]:
+        """The weights h (3) with ``tail_err = x · h`` ``dt`` s later for a tail x = [s, q, q̇]
+        (the error's tail s + q of :meth:`step`: its first two rows summed)."""
+        return self._steps(dt)[2]
+
+    def _steps(self, dt: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
         key = round(dt, 6)
         hit = self._cache.get(key)
         if hit is None:
@@ -691,7 +705,8 @@ class _TailModel:
             if idx:
                 E = ((self._V * np.exp(self._lam * key)) @ self._Vinv).real
                 F[np.ix_(idx, idx)] = E
-            hit = (F, np.ascontiguousarray(F.T))
+            h0, h1, h2 = (F[0] + F[1]).tolist()
+            hit = (F, np.ascontiguousarray(F.T), (h0, h1, h2))
             if len(self._cache) < 4096:
                 self._cache[key] = hit
         return hit
@@ -825,10 +840,10 @@ class WindowEstimator:
         part_w = self.part.window if self.part is not None else None
         part_est = part_w.value() if part_w is not None else None
         desired = self.target.desired2sensor(part_est)
-        err = uframe_error(tool_est, desired, self.uframe2sensor).as_array()
+        err = uframe_error_array(tool_est, desired, self.uframe2sensor)
         if self.position_only:
             err = err * ROTATION_ZERO
-        if not np.all(np.isfinite(err)):
+        if not np.isfinite(err).all():
             return Estimate(err, err, tool_est, desired, self.tool_w.count, False, False)
         margin = self._noise_margin(part_w)
         goal = (
@@ -884,17 +899,17 @@ class WindowEstimator:
     def _within_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
         a = np.abs(err) + m
         if self.position_only:
-            return bool(np.all(a[:3] <= tol_mm))
-        return bool(np.all(a[:3] <= tol_mm) and np.all(a[3:] <= tol_deg))
+            return bool((a[:3] <= tol_mm).all())
+        return bool((a[:3] <= tol_mm).all() and (a[3:] <= tol_deg).all())
 
     def _outside_se(self, err: np.ndarray, tol_mm: float, tol_deg: float, m: np.ndarray) -> bool:
         a = np.abs(err) - m
         if self.position_only:
-            return bool(np.any(a[:3] > tol_mm))
-        return bool(np.any(a[:3] > tol_mm) or np.any(a[3:] > tol_deg))
+            return bool((a[:3] > tol_mm).any())
+        return bool((a[:3] > tol_mm).any() or (a[3:] > tol_deg).any())
 
     def _within(self, err: np.ndarray, tol_mm: float, tol_deg: float, margin_mm: float) -> bool:
-        pos_ok = bool(np.all(np.abs(err[:3]) + margin_mm <= tol_mm))
+        pos_ok = bool((np.abs(err[:3]) + margin_mm <= tol_mm).all())
         if self.position_only:
             return pos_ok
-        return pos_ok and bool(np.all(np.abs(err[3:]) <= tol_deg))
+        return pos_ok and bool((np.abs(err[3:]) <= tol_deg).all())
