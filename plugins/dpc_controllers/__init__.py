@@ -37,7 +37,7 @@ def error_array(error: PoseError, dt_s: float) -> np.ndarray:
     values = np.asarray(tuple(error), dtype=float)
     if values.shape != (6,):
         raise ValueError(f"pose error must have 6 components (x,y,z,w,p,r), got {values.shape}")
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         raise ValueError(f"pose error is not finite: {tuple(float(v) for v in values)}")
     dt = float(dt_s)
     if not math.isfinite(dt) or dt < 0.0:
@@ -60,12 +60,12 @@ def saturate(
     out = np.array(step, dtype=float)
     pos_sat = rot_sat = False
     if max_mm is not None:
-        length = float(np.linalg.norm(out[POSITION]))
+        length = math.hypot(*out[POSITION].tolist())
         if length > max_mm:
             out[POSITION] *= max_mm / length
             pos_sat = True
     if max_deg is not None:
-        largest = float(np.max(np.abs(out[ROTATION])))
+        largest = float(np.abs(out[ROTATION]).max())
         if largest > max_deg:
             out[ROTATION] *= max_deg / largest
             rot_sat = True
@@ -74,6 +74,6 @@ def saturate(
 
 def check_output(step: np.ndarray) -> np.ndarray:
     """Last line of defence: a step that is not finite is a bug, never sent."""
-    if not np.all(np.isfinite(step)):
+    if not np.isfinite(step).all():
         raise ValueError(f"controller produced a non-finite correction: {step.tolist()}")
     return step

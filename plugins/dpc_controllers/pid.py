@@ -297,6 +297,10 @@ class PidController:
             self._kp, self._ki, self._kd = np.full(6, kp), np.full(6, ki), np.full(6, kd)
         self._band = _per_axis(self.config.integral_band_mm, self.config.integral_band_deg)
         self._ilimit = _per_axis(self.config.integral_limit_mm, self.config.integral_limit_deg)
+        # the integral's cap per unit of scale: ilimit / ki (no cap where ki is 0)
+        ki_pos = self._ki > 0
+        self._cap_unit = np.full(6, np.inf)
+        self._cap_unit[ki_pos] = self._ilimit[ki_pos] / self._ki[ki_pos]
         self.reset()
 
     # -- state ----------------------------------------------------------------
@@ -338,8 +342,7 @@ class PidController:
                 derivative = raw
 
         integral = self._integral + np.where(np.abs(e) <= self._band, e * t, 0.0)
-        with np.errstate(divide="ignore"):
-            cap = np.where(self._ki > 0, self._ilimit / (self._ki * scale), np.inf)
+        cap = self._cap_unit / scale  # ilimit / (ki · scale); inf where ki is 0
         integral = np.clip(integral, -cap, cap)
 
         def step_for(i: np.ndarray) -> np.ndarray:
@@ -352,7 +355,7 @@ class PidController:
             saturated[POSITION] = pos_sat
             saturated[ROTATION] = rot_sat
             winding = saturated & (e * unsaturated > 0)
-            if np.any(winding):
+            if winding.any():
                 integral = np.where(winding, self._integral, integral)
                 step, _, _ = saturate(step_for(integral), cfg.max_step_mm, cfg.max_step_deg)
 
