@@ -100,10 +100,11 @@ class Estimate:
 
 @functools.cache
 def _t_quantile(confidence: float, dof: int) -> float:
-    """One-sided Student-t quantile (scipy, cached)."""
-    from scipy.stats import t
+    """One-sided Student-t quantile (``scipy.special.stdtrit``, the same values as
+    ``scipy.stats.t.ppf`` without importing scipy.stats: 0.7–1.4 s; cached)."""
+    from scipy.special import stdtrit
 
-    return float(t.ppf(confidence, max(dof, 1)))
+    return float(stdtrit(max(dof, 1), confidence))
 
 
 @functools.cache

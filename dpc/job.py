@@ -232,6 +232,7 @@ class Job:
     def run(self) -> JobOutcome:
         """Run the whole recipe; never raises for known failures (see the outcome)."""
         ctx = self.context
+        import_run_libraries()  # before the job's clock: its wall time is the job's own
         wall0 = time.perf_counter()
         tol = self.recipe.tolerance
         ctx.report = RunReport(
