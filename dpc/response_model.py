@@ -248,7 +248,9 @@ class ArmPredictor:
         self._queued = bool(np.any(self._queue))
         self.sent = self.sent + off
 
-    def _tick(self) -> None:
+    def _interpolate(self) -> None:
+        """One ITP of the DPM queue: at most ``max_mm_per_itp`` / ``max_deg_per_itp`` of
+        it is added to the command."""
         if self._queued:
             q = self._queue
             n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
@@ -264,6 +266,9 @@ class ArmPredictor:
                 self._queue = q - step
             self._cmd = self._cmd + step
             self._at_rest = False
+
+    def _tick(self) -> None:
+        self._interpolate()
         # the command of ITP k is held over [kT, (k+1)T); the arm follows it d later
         cmd = self._cmd
         if self._at_rest or not self._order:

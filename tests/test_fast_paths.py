@@ -188,21 +188,7 @@ class _PlainPredictor(ArmPredictor):
     """The ITP step as it was first written (two products per tick, np.all)."""
 
     def _tick(self) -> None:
-        if self._queued:
-            q = self._queue
-            n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2])
-            r = math.sqrt(q[3] * q[3] + q[4] * q[4] + q[5] * q[5])
-            fl = 1.0 if n <= self._max_mm else self._max_mm / n
-            fr = 1.0 if r <= self._max_deg else self._max_deg / r
-            if fl == 1.0 and fr == 1.0:
-                step = q
-                self._queue = np.zeros(6)
-                self._queued = False
-            else:
-                step = q * np.array([fl, fl, fl, fr, fr, fr])
-                self._queue = q - step
-            self._cmd = self._cmd + step
-            self._at_rest = False
+        self._interpolate()
         if self._at_rest or not len(self._x):
             arm_start = arm_end = self._cmd
         else:
