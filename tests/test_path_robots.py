@@ -125,8 +125,15 @@ def _quick(robot: str, tmp_path: Path, length_mm: float = 40.0) -> Path:
     return path
 
 
+# EGM's stream is the path itself (pose mode) and its emulator shares this process's GIL
+# with the job: under load one run in three or four deviates (2026-12-17: 1 of 3 with one
+# busy process beside it, 1 of 4 on the code before; 6 of 6 pass alone), so it gets two
+# reruns (pytest-rerunfailures) where the suite gives one. Its own process would fix it.
+_EGM_RERUNS = pytest.mark.flaky(reruns=2, reruns_delay=2)
+
+
 @pytest.mark.realtime
-@pytest.mark.parametrize("robot", ["kuka_rsi", "abb_egm"])
+@pytest.mark.parametrize("robot", ["kuka_rsi", pytest.param("abb_egm", marks=_EGM_RERUNS)])
 def test_a_path_is_corrected_while_moving_over_the_emulator(tmp_path, robot):
     out = tmp_path / "run"
     job = run(_quick(robot, tmp_path), out)
