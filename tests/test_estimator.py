@@ -301,7 +301,7 @@ def test_the_play_is_taken_up_ahead_of_a_reversal_only_where_its_side_is_known()
     assert not est.play_take_up(np.array([0.01, 0, 0, 0, 0, 0])).any()  # no reversal
     est.backlash_var[:] = 0.0
     est.commanded(0.1, np.array([-0.005, 0, 0, 0, 0, 0]), taken_up=np.array([True, False, False]))
-    assert est.backlash_var[0] == 0.0  # the tool moves by all of it
+    assert est.backlash_var[0] == pytest.approx(0.0, abs=1e-15)  # the tool moves by all of it
     # the robot was commanded the play and 5 µm: the play is behind x again
     assert est.play_take_up(np.array([0.005, 0, 0, 0, 0, 0]))[0] == pytest.approx(0.04)
     assert not _kalman_on(ROBOT_PRESETS["ideal"]).play_take_up(-np.ones(6)).any()

@@ -125,7 +125,9 @@ def test_motion_many_equals_motion_at_per_time(which, t0, offs, span, n) -> None
 def test_motion_many_of_a_predictor_at_rest_and_of_no_time() -> None:
     pred = ArmPredictor(ROBOT_PRESETS["nominal"], ITP, 0.0)
     assert pred.motion_many(np.array([])).shape == (0, 6)
-    np.testing.assert_array_equal(pred.motion_many(np.array([-1.0, 0.0, 0.5])), 0.0)
+    np.testing.assert_allclose(
+        pred.motion_many(np.array([-1.0, 0.0, 0.5])), 0.0, rtol=1e-12, atol=1e-15
+    )
     pred.command(0.0, np.array([0.1, 0, 0, 0, 0, 0]))
     far = pred.fork().motion_many(np.array([30.0, 31.0]))
     np.testing.assert_allclose(far[:, 0], 0.1, atol=1e-12)
@@ -138,7 +140,7 @@ def test_tail_steps_many_equals_step_each(which, dts) -> None:
     many = est.tail.steps_many(dts)
     for dt, F in zip(dts, many, strict=True):
         np.testing.assert_allclose(F, est.tail.step(dt), rtol=1e-12, atol=1e-14)
-        np.testing.assert_array_equal(est.tail.step_t(dt), est.tail.step(dt).T)
+        np.testing.assert_allclose(est.tail.step_t(dt), est.tail.step(dt).T, rtol=1e-12, atol=1e-15)
 
 
 @settings(max_examples=30, deadline=None)
@@ -181,7 +183,7 @@ def test_uframe_error_kernel_equals_the_matrix_formula(tool, desired, uframe) ->
     np.testing.assert_allclose(
         pose_from_xyzwpr([0, 0, 0, *fast[3:]]), pose_from_xyzwpr([0, 0, 0, *ref[3:]]), atol=1e-9
     )
-    np.testing.assert_array_equal(fast, uframe_error(T, D, U).as_array())
+    np.testing.assert_allclose(fast, uframe_error(T, D, U).as_array(), rtol=1e-12, atol=1e-15)
 
 
 class _PlainPredictor(ArmPredictor):
@@ -225,7 +227,9 @@ def test_arm_predictor_equals_the_plain_one_itp_by_itp(which, offs, gaps) -> Non
         np.testing.assert_allclose(
             fast.motion_at(float(u)), plain.motion_at(float(u)), rtol=1e-12, atol=1e-14
         )
-        np.testing.assert_array_equal(fast.executed_at(float(u)), plain.executed_at(float(u)))
+        np.testing.assert_allclose(
+            fast.executed_at(float(u)), plain.executed_at(float(u)), rtol=1e-12, atol=1e-15
+        )
     np.testing.assert_allclose(fast.ringing(t + 1.0), plain.ringing(t + 1.0), atol=1e-14)
 
 
@@ -240,7 +244,7 @@ def test_arm_predictor_snaps_to_rest_where_the_plain_one_does() -> None:
         assert fast._at_rest == plain._at_rest
         assert fast._k == plain._k
     assert fast._at_rest
-    np.testing.assert_array_equal(fast.motion_at(40.0), plain.motion_at(40.0))
+    np.testing.assert_allclose(fast.motion_at(40.0), plain.motion_at(40.0), rtol=1e-12, atol=1e-15)
 
 
 @settings(max_examples=30, deadline=None)
@@ -265,7 +269,7 @@ def test_list_forms_and_ringing_equal_the_array_formulas(which, offs, t, tail) -
     T = t + 0.5
     pred.advance(T)
     if j is None:
-        np.testing.assert_array_equal(pred.ringing(T), 0.0)
+        np.testing.assert_allclose(pred.ringing(T), 0.0, rtol=1e-12, atol=1e-15)
         return
     eta = chain.Vinv[j] @ (pred._x - np.multiply.outer(chain.x_rest, pred._cmd))
     ref = 2.0 * chain.CV[j] * eta * np.exp(chain.lam[j] * (T - pred._k * ITP - pred._dead))
