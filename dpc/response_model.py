@@ -396,15 +396,8 @@ class ArmPredictor:
         return self._interp(self._executed, t_s)
 
     def _interp(self, series: list[np.ndarray], t_s: float) -> np.ndarray:
-        u = t_s / self.itp_s - self._k0
-        if u < 0.0:
-            return np.zeros(6)
-        i = min(int(u), len(series) - 2)
-        if i < 0:
-            return series[0]
-        f = min(u - i, 1.0)
-        a, b = series[i], series[i + 1]
-        return a if f <= 0.0 or a is b else a + (b - a) * f
+        """The series (one row per ITP boundary) at ``t_s``, linear within an ITP."""
+        return np.array(self._interp_list(series, t_s))
 
     def ringing(self, t_s: float) -> np.ndarray:
         """The structural mode's ringing of the predicted arm (6 complex phasors at
@@ -445,6 +438,7 @@ class ArmPredictor:
         return self._interp_list(self._executed, t_s)
 
     def _interp_list(self, series: list[np.ndarray], t_s: float) -> list[float]:
+        """:meth:`_interp` as six Python floats (the same numbers)."""
         u = t_s / self.itp_s - self._k0
         if u < 0.0:
             return [0.0] * 6
