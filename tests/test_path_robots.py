@@ -7,6 +7,7 @@ the log kept — wall-clock tests are marked ``realtime``."""
 
 from __future__ import annotations
 
+import gc
 import json
 import time
 from pathlib import Path
@@ -136,7 +137,15 @@ _EGM_RERUNS = pytest.mark.flaky(reruns=2, reruns_delay=2)
 @pytest.mark.parametrize("robot", ["kuka_rsi", pytest.param("abb_egm", marks=_EGM_RERUNS)])
 def test_a_path_is_corrected_while_moving_over_the_emulator(tmp_path, robot):
     out = tmp_path / "run"
-    job = run(_quick(robot, tmp_path), out)
+    # late in the realtime pass this process holds every earlier test's garbage: a full
+    # collection mid-path stalls the emulator's stream with the job (one GIL); a robot
+    # controller's process is small, so the suite's heap is not the cell's
+    gc.collect()
+    gc.disable()
+    try:
+        job = run(_quick(robot, tmp_path), out)
+    finally:
+        gc.enable()
     assert (job.outcome.status, job.outcome.exit_code) == ("completed", 0), job.outcome.error
     report = json.loads((out / "report.json").read_text())
     (entry,) = report["rounds"][0]["paths"]
